@@ -56,9 +56,7 @@ fn forward(c: &mut Criterion) {
     match GpuExecutor::new(Weights::deterministic(preset, 1), false) {
         Ok(mut gpu) => {
             eprintln!("{}", gpu.describe());
-            group.bench_function("gpu", |b| {
-                b.iter(|| gpu.run(&x, Default::default()).unwrap())
-            });
+            group.bench_function("gpu", |b| b.iter(|| gpu.run(&x, Default::default()).unwrap()));
         }
         Err(e) => eprintln!("GPU path skipped: {e}"),
     }

@@ -42,7 +42,13 @@ pub fn error_stats(a: &[f32], reference: &[f32]) -> (f64, f64, usize) {
             worst = i;
         }
     }
-    let rel_l2 = if num == 0.0 { 0.0 } else if den > 0.0 { (num / den).sqrt() } else { f64::INFINITY };
+    let rel_l2 = if num == 0.0 {
+        0.0
+    } else if den > 0.0 {
+        (num / den).sqrt()
+    } else {
+        f64::INFINITY
+    };
     (rel_l2, max_abs, worst)
 }
 
@@ -110,11 +116,10 @@ fn parse_rows_cols(s: &str) -> Option<(usize, usize, usize, usize)> {
 /// How a tensor of one file relates to the full tensors of the other.
 fn window_of(file: &TensorFile, stored: &str) -> Result<Option<(String, (usize, usize, usize, usize))>> {
     if let Some(base) = stored.strip_suffix(".crop") {
-        let meta = file
-            .meta("crop")
-            .ok_or_else(|| Error::tensor(stored, "a `.crop` tensor but the file has no `crop` metadata"))?;
-        let v: serde_json::Value = serde_json::from_str(meta)
-            .map_err(|e| Error::format(&file.origin, format!("metadata `crop` is not JSON: {e}")))?;
+        let meta =
+            file.meta("crop").ok_or_else(|| Error::tensor(stored, "a `.crop` tensor but the file has no `crop` metadata"))?;
+        let v: serde_json::Value =
+            serde_json::from_str(meta).map_err(|e| Error::format(&file.origin, format!("metadata `crop` is not JSON: {e}")))?;
         let g = |k: &str| v.get(k).and_then(|x| x.as_u64()).map(|x| x as usize);
         let (y0, x0, h, w) = match (g("y0"), g("x0"), g("h"), g("w")) {
             (Some(a), Some(b), Some(c), Some(d)) => (a, b, c, d),

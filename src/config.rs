@@ -78,9 +78,7 @@ impl FromStr for Preset {
         match s {
             "paper" => Ok(Preset::Paper),
             "challenge" => Ok(Preset::Challenge),
-            other => Err(Error::Config(format!(
-                "unknown preset `{other}` (expected `paper` or `challenge`)"
-            ))),
+            other => Err(Error::Config(format!("unknown preset `{other}` (expected `paper` or `challenge`)"))),
         }
     }
 }
@@ -88,11 +86,7 @@ impl FromStr for Preset {
 /// Decide the preset from an explicit choice, the weights file's metadata and the input grid.
 /// `--preset` overrides the weights file; with neither, the input grid decides; a conflict
 /// between the effective preset and the input's grid is an error.
-pub fn resolve_preset(
-    explicit: Option<Preset>,
-    from_weights: Option<Preset>,
-    input_grid: Option<usize>,
-) -> Result<Preset> {
+pub fn resolve_preset(explicit: Option<Preset>, from_weights: Option<Preset>, input_grid: Option<usize>) -> Result<Preset> {
     let chosen = explicit.or(from_weights);
     match (chosen, input_grid) {
         (Some(p), Some(g)) if p.grid() != g => Err(Error::Config(format!(
@@ -104,9 +98,8 @@ pub fn resolve_preset(
             }
         ))),
         (Some(p), _) => Ok(p),
-        (None, Some(g)) => Preset::from_grid(g).ok_or_else(|| {
-            Error::Config(format!("input grid {g}x{g} matches no preset (256: paper, 512: challenge)"))
-        }),
+        (None, Some(g)) => Preset::from_grid(g)
+            .ok_or_else(|| Error::Config(format!("input grid {g}x{g} matches no preset (256: paper, 512: challenge)"))),
         (None, None) => Ok(Preset::Paper),
     }
 }

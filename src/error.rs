@@ -55,13 +55,7 @@ pub struct WeightProblems {
 
 impl fmt::Display for WeightProblems {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        writeln!(
-            f,
-            "{}: {} problem(s) with the weights for preset `{}`:",
-            self.origin,
-            self.problems.len(),
-            self.preset
-        )?;
+        writeln!(f, "{}: {} problem(s) with the weights for preset `{}`:", self.origin, self.problems.len(), self.preset)?;
         for p in &self.problems {
             writeln!(f, "  - {p}")?;
         }

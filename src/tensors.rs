@@ -26,7 +26,12 @@ impl Array {
         Array { shape: shape.to_vec(), data: vec![0.0; shape.iter().product()] }
     }
     pub fn new(shape: &[usize], data: Vec<f32>) -> Self {
-        assert_eq!(shape.iter().product::<usize>(), data.len(), "Array::new: shape {shape:?} does not match {} values", data.len());
+        assert_eq!(
+            shape.iter().product::<usize>(),
+            data.len(),
+            "Array::new: shape {shape:?} does not match {} values",
+            data.len()
+        );
         Array { shape: shape.to_vec(), data }
     }
     pub fn len(&self) -> usize {
@@ -74,10 +79,7 @@ pub fn to_f32(dtype: Dtype, bytes: &[u8]) -> Option<Vec<f32>> {
         Dtype::F32 => bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
         Dtype::F16 => bytes.chunks_exact(2).map(|c| half::f16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
         Dtype::BF16 => bytes.chunks_exact(2).map(|c| half::bf16::from_le_bytes([c[0], c[1]]).to_f32()).collect(),
-        Dtype::F64 => bytes
-            .chunks_exact(8)
-            .map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32)
-            .collect(),
+        Dtype::F64 => bytes.chunks_exact(8).map(|c| f64::from_le_bytes(c.try_into().unwrap()) as f32).collect(),
         Dtype::U8 | Dtype::BOOL => bytes.iter().map(|&b| b as f32).collect(),
         Dtype::I8 => bytes.iter().map(|&b| b as i8 as f32).collect(),
         Dtype::I32 => bytes.chunks_exact(4).map(|c| i32::from_le_bytes(c.try_into().unwrap()) as f32).collect(),
@@ -124,9 +126,7 @@ impl TensorFile {
 
     /// Parse safetensors bytes; `origin` names the source in errors.
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self> {
-        let not_st = |e: safetensors::SafeTensorError| {
-            Error::format(origin, format!("not a valid safetensors file ({e})"))
-        };
+        let not_st = |e: safetensors::SafeTensorError| Error::format(origin, format!("not a valid safetensors file ({e})"));
         let (_, meta) = SafeTensors::read_metadata(bytes).map_err(not_st)?;
         let st = SafeTensors::deserialize(bytes).map_err(not_st)?;
         let mut tensors = BTreeMap::new();
@@ -144,9 +144,7 @@ impl TensorFile {
     }
 
     pub fn get(&self, name: &str) -> Result<&RawTensor> {
-        self.tensors
-            .get(name)
-            .ok_or_else(|| Error::tensor(name, format!("missing from {}", self.origin)))
+        self.tensors.get(name).ok_or_else(|| Error::tensor(name, format!("missing from {}", self.origin)))
     }
 
     pub fn meta(&self, key: &str) -> Option<&str> {
@@ -166,8 +164,8 @@ impl TensorFile {
                 ),
             ));
         }
-        let data = to_f32(t.dtype, &t.bytes)
-            .ok_or_else(|| Error::tensor(name, format!("dtype {:?} cannot be read as f32", t.dtype)))?;
+        let data =
+            to_f32(t.dtype, &t.bytes).ok_or_else(|| Error::tensor(name, format!("dtype {:?} cannot be read as f32", t.dtype)))?;
         Ok(Array { shape: t.shape.clone(), data })
     }
 
@@ -200,10 +198,7 @@ pub fn check_shape(name: &str, found: &[usize], expected: &[Option<usize>]) -> R
 /// Every value finite, else an error naming the tensor and the first bad index.
 pub fn check_finite(name: &str, a: &Array) -> Result<()> {
     if let Some(i) = a.data.iter().position(|v| !v.is_finite()) {
-        return Err(Error::tensor(
-            name,
-            format!("non-finite value {} at flat index {i} (shape {:?})", a.data[i], a.shape),
-        ));
+        return Err(Error::tensor(name, format!("non-finite value {} at flat index {i} (shape {:?})", a.data[i], a.shape)));
     }
     Ok(())
 }

@@ -6,7 +6,12 @@ use std::process::Command;
 
 fn strajnet(args: &[&str]) -> (bool, Option<i32>, String, String) {
     let out = Command::new(env!("CARGO_BIN_EXE_strajnet")).args(args).output().unwrap();
-    (out.status.success(), out.status.code(), String::from_utf8_lossy(&out.stdout).into(), String::from_utf8_lossy(&out.stderr).into())
+    (
+        out.status.success(),
+        out.status.code(),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
 }
 
 fn tmp(name: &str) -> String {
@@ -49,7 +54,8 @@ fn run_with_no_arguments_then_compare_with_the_golden_case() {
 fn run_dump_intermediates_matches_the_inter_file() {
     let out = tmp("inter.safetensors");
     let input = golden("case-1.safetensors.gz");
-    let (ok, _, _, stderr) = strajnet(&["run", "--backend", "cpu", "--input", input.to_str().unwrap(), "--dump-intermediates", "-o", &out]);
+    let (ok, _, _, stderr) =
+        strajnet(&["run", "--backend", "cpu", "--input", input.to_str().unwrap(), "--dump-intermediates", "-o", &out]);
     assert!(ok, "{stderr}");
     let inter = golden("inter/case-1-inter.safetensors.gz");
     let (ok, _, stdout, stderr) = strajnet(&["compare", &out, inter.to_str().unwrap()]);
@@ -74,7 +80,9 @@ fn init_weights_then_info_and_run_with_the_file() {
 
 #[test]
 fn help_for_every_subcommand() {
-    for sub in ["info", "run", "compare", "init-weights", "graph", "bench", "scene", "metrics", "eval", "render", "import-tf", "submit"] {
+    for sub in
+        ["info", "run", "compare", "init-weights", "graph", "bench", "scene", "metrics", "eval", "render", "import-tf", "submit"]
+    {
         let (ok, _, stdout, _) = strajnet(&[sub, "--help"]);
         assert!(ok && stdout.contains("Usage"), "{sub} --help: {stdout}");
     }

@@ -33,7 +33,9 @@ fn sharded_and_merged_equals_one_process() {
     let sub = dir.join("submission");
     let common = [rec, "--backend", "cpu", "--limit", "2", "--json"];
 
-    let single = ok(eval(&[&common[..], &["--submit", sub.to_str().unwrap(), "--account-name", "a@b.c", "--method-name", "test"]].concat()));
+    let single = ok(eval(
+        &[&common[..], &["--submit", sub.to_str().unwrap(), "--account-name", "a@b.c", "--method-name", "test"]].concat(),
+    ));
     let single: serde_json::Value = serde_json::from_str(&single).unwrap();
     assert_eq!(single["scenes"], 2);
     assert_eq!(single["num_waypoints_with_observed_occupancy"], 16);

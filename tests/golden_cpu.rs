@@ -13,8 +13,23 @@ fn run_case(i: usize) {
     let t = std::time::Instant::now();
     let o = e.run(&c.inputs).unwrap();
     let cmp = logits_error(&o, &c);
-    println!("{} ({}): logits rel L2 {:.3e}, max abs {:.3e} at {:?} [{:?}] in {:?}", c.name, c.preset, cmp.rel_l2, cmp.max_abs, cmp.worst, cmp.window, t.elapsed());
-    assert!(cmp.within(REL_TOL, ABS_TOL), "{}: logits rel L2 {:.3e} / max abs {:.3e} exceed {REL_TOL:e} / {ABS_TOL:e}", c.name, cmp.rel_l2, cmp.max_abs);
+    println!(
+        "{} ({}): logits rel L2 {:.3e}, max abs {:.3e} at {:?} [{:?}] in {:?}",
+        c.name,
+        c.preset,
+        cmp.rel_l2,
+        cmp.max_abs,
+        cmp.worst,
+        cmp.window,
+        t.elapsed()
+    );
+    assert!(
+        cmp.within(REL_TOL, ABS_TOL),
+        "{}: logits rel L2 {:.3e} / max abs {:.3e} exceed {REL_TOL:e} / {ABS_TOL:e}",
+        c.name,
+        cmp.rel_l2,
+        cmp.max_abs
+    );
 }
 
 #[test]

@@ -12,24 +12,14 @@ const REL_L2: f64 = 1e-5;
 const MAX_ABS: f64 = 1e-3;
 
 fn golden(case: usize) -> TensorFile {
-    let p = format!(
-        "{}/tests/golden/case-{case}.safetensors.gz",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let p = format!("{}/tests/golden/case-{case}.safetensors.gz", env!("CARGO_MANIFEST_DIR"));
     TensorFile::open(&p).unwrap_or_else(|e| panic!("{p}: {e}"))
 }
 
 fn preset_and_seed(f: &TensorFile) -> (Preset, u64) {
     let name = f.meta("preset").expect("golden case has a `preset`");
-    let preset = Preset::ALL
-        .into_iter()
-        .find(|p| p.name() == name)
-        .expect("known preset");
-    let seed = f
-        .meta("weights_seed")
-        .expect("golden case has a `weights_seed`")
-        .parse()
-        .unwrap();
+    let preset = Preset::ALL.into_iter().find(|p| p.name() == name).expect("known preset");
+    let seed = f.meta("weights_seed").expect("golden case has a `weights_seed`").parse().unwrap();
     (preset, seed)
 }
 
@@ -52,13 +42,8 @@ fn expected_and_got(f: &TensorFile, logits: &Array) -> (Vec<f32>, Vec<f32>) {
         return (f.f32("output.logits").unwrap().data, logits.data.clone());
     }
     let want = f.f32("output.logits.crop").unwrap();
-    let crop: serde_json::Value =
-        serde_json::from_str(f.meta("crop").expect("crop metadata")).unwrap();
-    let get = |k: &str| {
-        crop[k]
-            .as_u64()
-            .unwrap_or_else(|| crop[k].as_str().unwrap().parse().unwrap()) as usize
-    };
+    let crop: serde_json::Value = serde_json::from_str(f.meta("crop").expect("crop metadata")).unwrap();
+    let get = |k: &str| crop[k].as_u64().unwrap_or_else(|| crop[k].as_str().unwrap().parse().unwrap()) as usize;
     let (y0, x0, h, w) = (get("y0"), get("x0"), get("h"), get("w"));
     let (side, ch) = (logits.shape[2], logits.shape[3]);
     let mut got = Vec::with_capacity(h * w * ch);
@@ -74,28 +59,19 @@ fn check_case(exec: &mut GpuExecutor, case: usize) -> Array {
     let inputs = Inputs::from_file(&f).unwrap();
     let t = std::time::Instant::now();
     let out = exec.run(&inputs, RunOptions::default()).unwrap();
-    assert_golden(
-        &f,
-        case,
-        &out.logits,
-        t.elapsed().as_secs_f64(),
-        &exec.describe(),
-    );
+    assert_golden(&f, case, &out.logits, t.elapsed().as_secs_f64(), &exec.describe());
     out.logits
 }
 
 fn assert_golden(f: &TensorFile, case: usize, logits: &Array, secs: f64, device: &str) {
     let (want, got) = expected_and_got(f, logits);
     let (rel, mx) = errors(&got, &want);
-    println!(
-        "case-{case} ({}): relative L2 {rel:.3e}, max abs {mx:.3e}, {secs:.1} s on {device}",
-        f.meta("preset").unwrap()
-    );
+    println!("case-{case} ({}): relative L2 {rel:.3e}, max abs {mx:.3e}, {secs:.1} s on {device}", f.meta("preset").unwrap());
+    assert!(got.iter().all(|v| v.is_finite()), "case-{case}: non-finite logits");
     assert!(
-        got.iter().all(|v| v.is_finite()),
-        "case-{case}: non-finite logits"
+        rel < REL_L2 && mx < MAX_ABS,
+        "case-{case}: relative L2 {rel:.3e} (limit {REL_L2:e}), max abs {mx:.3e} (limit {MAX_ABS:e})"
     );
-    assert!(rel < REL_L2 && mx < MAX_ABS, "case-{case}: relative L2 {rel:.3e} (limit {REL_L2:e}), max abs {mx:.3e} (limit {MAX_ABS:e})");
 }
 
 /// Case 1 with `RunOptions { intermediates: true }`: the logits and all 27 MODEL.md section 14
@@ -104,46 +80,19 @@ fn check_case_1_with_intermediates(exec: &mut GpuExecutor) -> Array {
     let f = golden(1);
     let inputs = Inputs::from_file(&f).unwrap();
     let t = std::time::Instant::now();
-    let out = exec
-        .run(
-            &inputs,
-            RunOptions {
-                intermediates: true,
-            },
-        )
-        .unwrap();
-    assert_golden(
-        &f,
-        1,
-        &out.logits,
-        t.elapsed().as_secs_f64(),
-        &exec.describe(),
-    );
-    let p = format!(
-        "{}/tests/golden/inter/case-1-inter.safetensors.gz",
-        env!("CARGO_MANIFEST_DIR")
-    );
+    let out = exec.run(&inputs, RunOptions { intermediates: true }).unwrap();
+    assert_golden(&f, 1, &out.logits, t.elapsed().as_secs_f64(), &exec.describe());
+    let p = format!("{}/tests/golden/inter/case-1-inter.safetensors.gz", env!("CARGO_MANIFEST_DIR"));
     let inter = TensorFile::open(&p).unwrap();
     let mut w = strajnet::tensors::TensorWriter::new();
     out.write_into(&mut w);
     let ours = TensorFile::from_bytes(&w.to_bytes().unwrap(), "gpu outputs").unwrap();
     let cmp = strajnet::compare::compare_files(&ours, &inter).unwrap();
-    assert_eq!(
-        cmp.len(),
-        inter.tensors.len(),
-        "every golden intermediate has a GPU counterpart"
-    );
+    assert_eq!(cmp.len(), inter.tensors.len(), "every golden intermediate has a GPU counterpart");
     for x in &cmp {
-        println!(
-            "  {:40} rel L2 {:.3e}  max abs {:.3e}",
-            x.name, x.rel_l2, x.max_abs
-        );
+        println!("  {:40} rel L2 {:.3e}  max abs {:.3e}", x.name, x.rel_l2, x.max_abs);
     }
-    let bad: Vec<_> = cmp
-        .iter()
-        .filter(|x| !(x.rel_l2 < REL_L2))
-        .map(|x| format!("{} ({:.3e})", x.name, x.rel_l2))
-        .collect();
+    let bad: Vec<_> = cmp.iter().filter(|x| !(x.rel_l2 < REL_L2)).map(|x| format!("{} ({:.3e})", x.name, x.rel_l2)).collect();
     assert!(bad.is_empty(), "intermediates above {REL_L2:e}: {bad:?}");
     out.logits
 }
@@ -156,36 +105,21 @@ fn paper_cases_replay_and_batch2() {
     let mut exec = executor(Preset::Paper, 1, 1);
     let one = check_case_1_with_intermediates(&mut exec);
     let two = check_case(&mut exec, 2);
-    assert_ne!(
-        one.data, two.data,
-        "two different scenes gave identical logits"
-    );
+    assert_ne!(one.data, two.data, "two different scenes gave identical logits");
 
     let (f1, f2) = (golden(1), golden(2));
-    let both = Inputs::concat(&[
-        Inputs::from_file(&f1).unwrap(),
-        Inputs::from_file(&f2).unwrap(),
-    ])
-    .unwrap();
+    let both = Inputs::concat(&[Inputs::from_file(&f1).unwrap(), Inputs::from_file(&f2).unwrap()]).unwrap();
     let t = std::time::Instant::now();
     let out = exec.run(&both, RunOptions::default()).unwrap();
     let secs = t.elapsed().as_secs_f64();
     assert_eq!(out.logits.shape[0], 2);
-    let split = exec
-        .plan()
-        .steps
-        .iter()
-        .filter(|s| s.dispatches.len() > 1 && s.op != "concat")
-        .count();
+    let split = exec.plan().steps.iter().filter(|s| s.dispatches.len() > 1 && s.op != "concat").count();
     println!("batch 2: {secs:.1} s, {split} steps split across bindings");
     for (i, single) in [one, two].iter().enumerate() {
         let item = out.logits.item(i);
         let (rel, mx) = errors(&item.data, &single.data);
         println!("batch 2 item {i} vs batch 1: relative L2 {rel:.3e}, max abs {mx:.3e}");
-        assert!(
-            rel < 1e-6 && mx < 1e-5,
-            "batch item {i} differs from its batch-1 run: rel {rel:.3e}, max {mx:.3e}"
-        );
+        assert!(rel < 1e-6 && mx < 1e-5, "batch item {i} differs from its batch-1 run: rel {rel:.3e}, max {mx:.3e}");
     }
 }
 

@@ -244,23 +244,48 @@ fn bad_inputs_are_named_errors() {
     let mut nan = grid.clone();
     nan[12345] = f32::NAN;
     let cases: Vec<(&str, TensorWriter)> = vec![
-        ("output.observed_occupancy", { let mut w = base(); w.f32("output.observed_occupancy", &GRID, &nan); w }),
-        ("output.flow", { let mut w = base(); w.f32("output.flow", &[1, 8, 256, 256], &grid); w }),
-        ("truth.flow", { let mut w = base(); w.f32("truth.flow", &[2, 8, 256, 256, 2], &[flow.clone(), flow.clone()].concat()); w }),
-        ("output.occluded_occupancy", { let mut w = base(); let mut g = grid.clone(); g[7] = 1.5; w.f32("output.occluded_occupancy", &GRID, &g); w }),
-        ("truth.occluded_occupancy", { let mut w = base(); let mut z = zeros.clone(); z[3] = 2; w.u8("truth.occluded_occupancy", &GRID, &z); w }),
-        ("truth.flow_origin_occupancy", { let mut w = base(); w.f32("truth.flow_origin_occupancy", &[1, 8, 128, 128], &grid[..8 * 128 * 128]); w }),
+        ("output.observed_occupancy", {
+            let mut w = base();
+            w.f32("output.observed_occupancy", &GRID, &nan);
+            w
+        }),
+        ("output.flow", {
+            let mut w = base();
+            w.f32("output.flow", &[1, 8, 256, 256], &grid);
+            w
+        }),
+        ("truth.flow", {
+            let mut w = base();
+            w.f32("truth.flow", &[2, 8, 256, 256, 2], &[flow.clone(), flow.clone()].concat());
+            w
+        }),
+        ("output.occluded_occupancy", {
+            let mut w = base();
+            let mut g = grid.clone();
+            g[7] = 1.5;
+            w.f32("output.occluded_occupancy", &GRID, &g);
+            w
+        }),
+        ("truth.occluded_occupancy", {
+            let mut w = base();
+            let mut z = zeros.clone();
+            z[3] = 2;
+            w.u8("truth.occluded_occupancy", &GRID, &z);
+            w
+        }),
+        ("truth.flow_origin_occupancy", {
+            let mut w = base();
+            w.f32("truth.flow_origin_occupancy", &[1, 8, 128, 128], &grid[..8 * 128 * 128]);
+            w
+        }),
     ];
     for (name, w) in cases {
         let e = parse(&w).expect_err(name);
         assert!(e.contains(name), "error for {name} does not name it: {e}");
     }
     // A missing tensor.
-    let f = TensorFile::from_bytes(
-        &TensorWriter::new().f32("output.observed_occupancy", &GRID, &grid).to_bytes().unwrap(),
-        "t",
-    )
-    .unwrap();
+    let f = TensorFile::from_bytes(&TensorWriter::new().f32("output.observed_occupancy", &GRID, &grid).to_bytes().unwrap(), "t")
+        .unwrap();
     let e = PredictionBatch::from_file(&f).unwrap_err().to_string();
     assert!(e.contains("output.occluded_occupancy"), "{e}");
 }
@@ -365,7 +390,7 @@ mod waymo_unit_tests {
 #[test]
 fn waypoint_inclusion_rules() {
     let (k, n) = (5, 16); // 5 waypoints of 4x4 cells
-    // Observed at waypoints 0, 1, 3, 4; occluded at 2 and 3 only.
+                          // Observed at waypoints 0, 1, 3, 4; occluded at 2 and 3 only.
     let mut obs = vec![0f32; k * n];
     let mut occ = vec![0f32; k * n];
     for w in [0, 1, 3, 4] {
@@ -392,7 +417,8 @@ fn waypoint_inclusion_rules() {
 
     // No occupancy at all: every metric is 0 and no waypoint counts.
     let zeros = vec![0f32; k * n];
-    let empty = metrics::Truth { observed_occupancy: &zeros, occluded_occupancy: &zeros, flow_origin_occupancy: &zeros, flow: &flow };
+    let empty =
+        metrics::Truth { observed_occupancy: &zeros, occluded_occupancy: &zeros, flow_origin_occupancy: &zeros, flow: &flow };
     let m = metrics::scene_metrics(&pred, &empty, k, 4, 4).unwrap();
     assert_eq!(m.values, [0.0; 7]);
     assert_eq!(m.counts, [0, 0, 0]);

@@ -135,11 +135,8 @@ fn prediction_only_has_two_columns() {
 #[test]
 fn render_reads_a_scene_file_written_by_the_scene_pipeline() {
     let f = files("scene");
-    let sample = strajnet::scene::samples(&golden("womd-synth.tfrecord.gz"), strajnet::Preset::Paper)
-        .unwrap()
-        .next()
-        .unwrap()
-        .unwrap();
+    let sample =
+        strajnet::scene::samples(&golden("womd-synth.tfrecord.gz"), strajnet::Preset::Paper).unwrap().next().unwrap().unwrap();
     let scene_path = f.dir.join("from-scene.safetensors");
     strajnet::scene::write_scene_file(&[sample], strajnet::Preset::Paper, &scene_path).unwrap();
     let out = match std::env::var_os("STRAJNET_KEEP_RENDER") {

@@ -16,12 +16,7 @@ fn golden(name: &str) -> PathBuf {
 /// The three records' payloads, read once.
 fn payloads() -> &'static Vec<Vec<u8>> {
     static P: OnceLock<Vec<Vec<u8>>> = OnceLock::new();
-    P.get_or_init(|| {
-        tfrecord::open(&golden("womd-synth.tfrecord.gz"))
-            .unwrap()
-            .map(|r| r.unwrap().payload)
-            .collect()
-    })
+    P.get_or_init(|| tfrecord::open(&golden("womd-synth.tfrecord.gz")).unwrap().map(|r| r.unwrap().payload).collect())
 }
 
 fn womd(i: usize) -> Womd {
@@ -164,7 +159,8 @@ fn readme_vehicle_counts() {
         let boxes = AgentBoxes::new(&womd(i), i).unwrap();
         let wp = boxes.waypoints(&GridConfig::DEFAULT, AgentType::Vehicle);
         let n = 256 * 256;
-        let counts: Vec<usize> = (0..8).map(|k| wp.observed_occupancy[k * n..(k + 1) * n].iter().filter(|&&b| b != 0).count()).collect();
+        let counts: Vec<usize> =
+            (0..8).map(|k| wp.observed_occupancy[k * n..(k + 1) * n].iter().filter(|&&b| b != 0).count()).collect();
         assert_eq!(&counts[..], e, "record {i}");
     }
 }
@@ -386,7 +382,8 @@ fn traffic_lights_are_drawn_at_raw_world_coordinates() {
 #[test]
 fn streamed_scene_file_equals_the_batched_one() {
     use strajnet::scene::scenefile::SceneFileWriter;
-    let samples: Vec<_> = scene::samples(&golden("womd-synth.tfrecord.gz"), Preset::Challenge).unwrap().map(|s| s.unwrap()).collect();
+    let samples: Vec<_> =
+        scene::samples(&golden("womd-synth.tfrecord.gz"), Preset::Challenge).unwrap().map(|s| s.unwrap()).collect();
     let ids: Vec<String> = samples.iter().map(|s| s.scenario_id.clone()).collect();
     let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
     let (a, b) = (dir.join("streamed.safetensors"), dir.join("batched.safetensors"));

@@ -71,8 +71,7 @@ fn writer_reproduces_the_golden_shard() {
     let mut w = SubmissionWriter::new(&dir, golden_header(), 0).unwrap();
     let per = 8 * 256 * 256;
     for (b, id) in ids.iter().enumerate() {
-        w.add(id, &obs.data[b * per..][..per], &occ.data[b * per..][..per], &flow.data[2 * b * per..][..2 * per])
-            .unwrap();
+        w.add(id, &obs.data[b * per..][..per], &occ.data[b * per..][..per], &flow.data[2 * b * per..][..2 * per]).unwrap();
     }
     let path = w.finish().unwrap();
     assert_eq!(path, dir.join("occupancy_flow_submission.binproto-00000-of-00150"));
@@ -103,9 +102,21 @@ fn cli_submit_then_pack() {
     let pred = golden("predictions.safetensors.gz");
     let mut args: Vec<std::ffi::OsString> = vec!["submit".into(), pred.clone().into(), "-o".into(), out.clone().into()];
     for a in [
-        "--account-name", "someone@example.com", "--method-name", "strajnet-golden", "--authors", "A. Author",
-        "B. Author", "--affiliation", "Example Lab", "--description", "golden submission for tests",
-        "--method-link", "https://example.com/strajnet", "--num-model-parameters", "12.5M",
+        "--account-name",
+        "someone@example.com",
+        "--method-name",
+        "strajnet-golden",
+        "--authors",
+        "A. Author",
+        "B. Author",
+        "--affiliation",
+        "Example Lab",
+        "--description",
+        "golden submission for tests",
+        "--method-link",
+        "https://example.com/strajnet",
+        "--num-model-parameters",
+        "12.5M",
     ] {
         args.push(a.into());
     }
@@ -154,10 +165,7 @@ fn cli_submit_then_pack() {
         assert_eq!(bytes, std::fs::read(out.join(&name)).unwrap(), "{name}");
         names.push(name);
     }
-    assert_eq!(
-        names,
-        ["occupancy_flow_submission.binproto-00000-of-00150", "occupancy_flow_submission.binproto-00007-of-00150"]
-    );
+    assert_eq!(names, ["occupancy_flow_submission.binproto-00000-of-00150", "occupancy_flow_submission.binproto-00007-of-00150"]);
     let _ = std::fs::remove_dir_all(dir);
 }
 
@@ -204,9 +212,18 @@ fn bad_predictions_are_named_errors() {
     TensorWriter::new().meta("scenario_ids", r#"["only-one"]"#).u8("dummy", &[1], &[0]).write(&scene).unwrap();
     let pred = golden("predictions.safetensors.gz");
     let r = strajnet(&[
-        "submit".as_ref(), pred.as_os_str(), "--scene".as_ref(), scene.as_os_str(), "-o".as_ref(), dir.as_os_str(),
-        "--account-name".as_ref(), "a@b".as_ref(), "--method-name".as_ref(), "m".as_ref(),
-        "--num-model-parameters".as_ref(), "1M".as_ref(),
+        "submit".as_ref(),
+        pred.as_os_str(),
+        "--scene".as_ref(),
+        scene.as_os_str(),
+        "-o".as_ref(),
+        dir.as_os_str(),
+        "--account-name".as_ref(),
+        "a@b".as_ref(),
+        "--method-name".as_ref(),
+        "m".as_ref(),
+        "--num-model-parameters".as_ref(),
+        "1M".as_ref(),
     ]);
     assert!(!r.status.success());
     assert!(String::from_utf8_lossy(&r.stderr).contains("1 scenario ids for a batch of 2"));
@@ -252,7 +269,13 @@ fn plain_predictions_are_read_by_seeking_and_logits_work_too() {
     run_ok(&submit_args(&plain, &dir.join("a")));
     let ours = submit::read_submission(&dir.join("a/occupancy_flow_submission.binproto-00000-of-00150")).unwrap();
     let theirs = submit::read_submission(&golden("occupancy_flow_submission.binproto-00000-of-00150.gz")).unwrap();
-    let strip = |s: &ChallengeSubmission| ChallengeSubmission { authors: vec![], affiliation: None, description: None, method_link: None, ..s.clone() };
+    let strip = |s: &ChallengeSubmission| ChallengeSubmission {
+        authors: vec![],
+        affiliation: None,
+        description: None,
+        method_link: None,
+        ..s.clone()
+    };
     assert_same_submission(&strip(&ours), &strip(&theirs));
 
     // A file holding only `output.logits` (seeded values, seed printed): the CLI derives the
@@ -266,15 +289,27 @@ fn plain_predictions_are_read_by_seeking_and_logits_work_too() {
     };
     let logits: Vec<f32> = (0..256 * 256 * 32).map(|_| next()).collect();
     let lfile = dir.join("logits.safetensors");
-    TensorWriter::new().f32("output.logits", &[1, 256, 256, 32], &logits).meta("scenario_ids", r#"["lg"]"#).write(&lfile).unwrap();
+    TensorWriter::new()
+        .f32("output.logits", &[1, 256, 256, 32], &logits)
+        .meta("scenario_ids", r#"["lg"]"#)
+        .write(&lfile)
+        .unwrap();
     run_ok(&submit_args(&lfile, &dir.join("b")));
-    let o = strajnet::io::Outputs { logits: strajnet::tensors::Array::new(&[1, 256, 256, 32], logits), intermediates: Default::default() };
-    let mut wr = SubmissionWriter::new(&dir.join("c"), SubmissionHeader {
-        account_name: "someone@example.com".into(),
-        unique_method_name: "strajnet-golden".into(),
-        num_model_parameters: "12.5M".into(),
-        ..Default::default()
-    }, 0).unwrap();
+    let o = strajnet::io::Outputs {
+        logits: strajnet::tensors::Array::new(&[1, 256, 256, 32], logits),
+        intermediates: Default::default(),
+    };
+    let mut wr = SubmissionWriter::new(
+        &dir.join("c"),
+        SubmissionHeader {
+            account_name: "someone@example.com".into(),
+            unique_method_name: "strajnet-golden".into(),
+            num_model_parameters: "12.5M".into(),
+            ..Default::default()
+        },
+        0,
+    )
+    .unwrap();
     wr.add("lg", &o.observed_occupancy().data, &o.occluded_occupancy().data, &o.flow().data).unwrap();
     let direct = submit::read_submission(&wr.finish().unwrap()).unwrap();
     let via_cli = submit::read_submission(&dir.join("b/occupancy_flow_submission.binproto-00000-of-00150")).unwrap();

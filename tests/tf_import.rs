@@ -173,17 +173,25 @@ fn damaged_index_files_are_named_errors() {
         ("truncated to 20 bytes", good[..20].to_vec(), "truncated"),
         ("truncated by 100 bytes", good[..good.len() - 100].to_vec(), "magic"),
         ("empty", vec![], "truncated"),
-        ("wrong magic", {
-            let mut b = good.clone();
-            let n = b.len();
-            b[n - 1] ^= 0xff;
-            b
-        }, "magic"),
-        ("flipped byte in a block", {
-            let mut b = good.clone();
-            b[200] ^= 0x01;
-            b
-        }, "checksum"),
+        (
+            "wrong magic",
+            {
+                let mut b = good.clone();
+                let n = b.len();
+                b[n - 1] ^= 0xff;
+                b
+            },
+            "magic",
+        ),
+        (
+            "flipped byte in a block",
+            {
+                let mut b = good.clone();
+                b[200] ^= 0x01;
+                b
+            },
+            "checksum",
+        ),
     ];
     for (what, bytes, expect) in cases {
         std::fs::write(&index, &bytes).unwrap();
@@ -301,8 +309,7 @@ fn multi_shard_checkpoint() {
         let bytes = if e.dtype == DataType::String { vec![0u8; 4] } else { b.read(k).unwrap() };
         stored.push((k.clone(), e.dtype, e.shape.clone(), bytes));
     }
-    let tensors: Vec<NewTensor> =
-        stored.iter().map(|(k, d, s, b)| NewTensor { key: k, dtype: *d, shape: s, bytes: b }).collect();
+    let tensors: Vec<NewTensor> = stored.iter().map(|(k, d, s, b)| NewTensor { key: k, dtype: *d, shape: s, bytes: b }).collect();
     let dir = src.parent().unwrap().join("multi");
     std::fs::create_dir_all(&dir).unwrap();
     let prefix = dir.join("model_3.tf");

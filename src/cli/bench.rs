@@ -48,23 +48,23 @@ pub fn synthetic_inputs(preset: Preset, batch: usize) -> Inputs {
         Array::new(shape, (0..n).map(|_| f(next())).collect())
     };
     Inputs {
-        ogm: arr(&[batch, g, g, dims::STEPS], &mut |u| {
-            (u < 0.05) as u8 as f32
+        ogm: arr(&[batch, g, g, dims::STEPS], &mut |u| (u < 0.05) as u8 as f32),
+        map_image: arr(&[batch, dims::MAP, dims::MAP, 3], &mut |u| ((u * 256.0).floor() as f32 - 128.0) / 256.0),
+        vec_flow: arr(&[batch, g, g, 2], &mut |u| ((u * 64.0).floor() as f32 - 32.0) / 16.0),
+        actors: arr(&[batch, dims::ACTORS, dims::STEPS, dims::FEATURES], &mut |u| {
+            if u < 0.3 {
+                0.0
+            } else {
+                (u as f32 - 0.5) * 4.0
+            }
         }),
-        map_image: arr(&[batch, dims::MAP, dims::MAP, 3], &mut |u| {
-            ((u * 256.0).floor() as f32 - 128.0) / 256.0
+        occl_actors: arr(&[batch, dims::OCCL_ACTORS, dims::STEPS, dims::FEATURES], &mut |u| {
+            if u < 0.5 {
+                0.0
+            } else {
+                (u as f32 - 0.5) * 4.0
+            }
         }),
-        vec_flow: arr(&[batch, g, g, 2], &mut |u| {
-            ((u * 64.0).floor() as f32 - 32.0) / 16.0
-        }),
-        actors: arr(
-            &[batch, dims::ACTORS, dims::STEPS, dims::FEATURES],
-            &mut |u| if u < 0.3 { 0.0 } else { (u as f32 - 0.5) * 4.0 },
-        ),
-        occl_actors: arr(
-            &[batch, dims::OCCL_ACTORS, dims::STEPS, dims::FEATURES],
-            &mut |u| if u < 0.5 { 0.0 } else { (u as f32 - 0.5) * 4.0 },
-        ),
     }
 }
 
@@ -74,16 +74,9 @@ pub fn summary(xs: &mut [f64]) -> (f64, f64, f64) {
     (xs[xs.len() / 2], xs[0], xs[xs.len() - 1])
 }
 
-fn time_runs(
-    warmup: usize,
-    repeat: usize,
-    mut f: impl FnMut() -> anyhow::Result<()>,
-) -> anyhow::Result<Vec<f64>> {
+fn time_runs(warmup: usize, repeat: usize, mut f: impl FnMut() -> anyhow::Result<()>) -> anyhow::Result<Vec<f64>> {
     let bar = indicatif::ProgressBar::new((warmup + repeat) as u64);
-    bar.set_style(
-        indicatif::ProgressStyle::with_template("{msg} {bar:30} {pos}/{len} runs ({elapsed})")
-            .unwrap(),
-    );
+    bar.set_style(indicatif::ProgressStyle::with_template("{msg} {bar:30} {pos}/{len} runs ({elapsed})").unwrap());
     bar.set_message("warm-up + timed");
     for _ in 0..warmup {
         f()?;
@@ -106,10 +99,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let inputs = synthetic_inputs(args.preset, args.batch);
     let graph = strajnet::model::build(args.preset, args.batch);
     let gflop = graph.total_flops() as f64 / 1e9;
-    println!(
-        "preset {}, batch {}, {gflop:.1} GFLOP per forward pass as executed",
-        args.preset, args.batch
-    );
+    println!("preset {}, batch {}, {gflop:.1} GFLOP per forward pass as executed", args.preset, args.batch);
 
     if args.backend != "gpu" {
         let w = Weights::deterministic(args.preset, args.seed);
@@ -158,19 +148,13 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         })
         .context("GPU path")?;
         let (med, min, max) = summary(&mut times);
-        println!(
-            "  latency: median {med:.3} s, min {min:.3} s, max {max:.3} s ({:.1} GFLOP/s)",
-            gflop / med
-        );
+        println!("  latency: median {med:.3} s, min {min:.3} s, max {max:.3} s ({:.1} GFLOP/s)", gflop / med);
         let st = gpu.stage_times();
         if st.is_empty() {
             println!("  (the adapter has no timestamp queries: no per-stage times)");
         } else {
             println!("  per-stage GPU time of the last run:");
-            println!(
-                "    {:<8} {:>6} {:>10} {:>10} {:>10}",
-                "section", "steps", "ms", "GFLOP", "GFLOP/s"
-            );
+            println!("    {:<8} {:>6} {:>10} {:>10} {:>10}", "section", "steps", "ms", "GFLOP", "GFLOP/s");
             for s in st {
                 println!(
                     "    {:<8} {:>6} {:>10.2} {:>10.3} {:>10.2}",

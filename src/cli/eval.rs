@@ -191,11 +191,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let (pred_tx, pred_rx) = sync_channel::<Scored>(2);
     let (records, limit) = (args.records.clone(), args.limit);
     let reader = std::thread::spawn(move || read_records(&records, limit, (k, n), job_txs));
-    let builder_threads: Vec<_> = job_rxs
-        .into_iter()
-        .zip(scene_txs)
-        .map(|(jobs, tx)| std::thread::spawn(move || build_scenes(jobs, preset, tx)))
-        .collect();
+    let builder_threads: Vec<_> =
+        job_rxs.into_iter().zip(scene_txs).map(|(jobs, tx)| std::thread::spawn(move || build_scenes(jobs, preset, tx))).collect();
     let metrics_bar = bar.clone();
     let scorer = std::thread::spawn(move || score(pred_rx, submission, metrics_bar));
 
@@ -376,8 +373,7 @@ fn merge(args: &Args) -> anyhow::Result<()> {
     let mut parts = Vec::new();
     for p in &args.merge {
         let text = std::fs::read_to_string(p).with_context(|| p.display().to_string())?;
-        let part: Part =
-            serde_json::from_str(&text).with_context(|| format!("{}: not an eval part file", p.display()))?;
+        let part: Part = serde_json::from_str(&text).with_context(|| format!("{}: not an eval part file", p.display()))?;
         if part.format != PART_FORMAT {
             bail!("{}: format `{}`, expected `{PART_FORMAT}`", p.display(), part.format);
         }
@@ -392,13 +388,7 @@ fn merge(args: &Args) -> anyhow::Result<()> {
             bail!("{} is a part of {} shards, {} of {n}", p.display(), part.shards, first_path.display());
         }
         if part.run != first.run {
-            bail!(
-                "{} and {} come from different runs:\n  {:?}\n  {:?}",
-                p.display(),
-                first_path.display(),
-                part.run,
-                first.run
-            );
+            bail!("{} and {} come from different runs:\n  {:?}\n  {:?}", p.display(), first_path.display(), part.run, first.run);
         }
         if part.shard >= n {
             bail!("{}: shard {} of {n}", p.display(), part.shard);

@@ -41,11 +41,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }};
     }
     anyhow::ensure!(args.batch >= 1, "--batch must be at least 1");
-    let limits = PlanLimits {
-        max_binding: args.max_binding_mib << 20,
-        offset_align: 256,
-        direct_gemm: args.software,
-    };
+    let limits = PlanLimits { max_binding: args.max_binding_mib << 20, offset_align: 256, direct_gemm: args.software };
     let plan = Plan::build(args.preset, args.batch, limits, !args.no_buffer_reuse)?;
     let g = &plan.graph;
     println!(
@@ -54,42 +50,19 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         args.batch,
         if plan.reuse { "on" } else { "off" },
         args.max_binding_mib,
-        if args.software {
-            "gemm_direct"
-        } else {
-            "gemm / gemm_vec4 (workgroup tiles)"
-        }
+        if args.software { "gemm_direct" } else { "gemm / gemm_vec4 (workgroup tiles)" }
     );
     if !args.summary {
         println!(
             "\n{:>4} {:<7} {:<46} {:<17} {:<17} {:>5} {:<22} {:>6} {:>12} {:>10}",
-            "step",
-            "section",
-            "label",
-            "op",
-            "pipeline",
-            "disp",
-            "workgroups",
-            "buffer",
-            "out bytes",
-            "MFLOP"
+            "step", "section", "label", "op", "pipeline", "disp", "workgroups", "buffer", "out bytes", "MFLOP"
         );
         for (i, s) in plan.steps.iter().enumerate() {
             let out = g.nodes[s.node].output;
             let (pipeline, wg) = match s.dispatches.first() {
                 Some(d) => {
                     let [x, y, z] = d.workgroups;
-                    (
-                        d.kernel.entry().to_string(),
-                        format!(
-                            "{x}x{y}x{z}{}",
-                            if s.dispatches.len() > 1 {
-                                " (first)"
-                            } else {
-                                ""
-                            }
-                        ),
-                    )
+                    (d.kernel.entry().to_string(), format!("{x}x{y}x{z}{}", if s.dispatches.len() > 1 { " (first)" } else { "" }))
                 }
                 None => ("(alias)".to_string(), "-".to_string()),
             };
@@ -111,9 +84,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("\nbuffers:");
     let mut by_role = std::collections::BTreeMap::new();
     for b in &plan.buffers {
-        let e = by_role
-            .entry(format!("{:?}", b.role))
-            .or_insert((0usize, 0u64));
+        let e = by_role.entry(format!("{:?}", b.role)).or_insert((0usize, 0u64));
         e.0 += 1;
         e.1 += b.bytes;
     }
@@ -122,17 +93,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     if !args.summary {
         println!("  pool buffers (index: bytes, tensors sharing it):");
-        for (i, b) in plan
-            .buffers
-            .iter()
-            .enumerate()
-            .filter(|(_, b)| b.role == Role::Pool)
-        {
-            println!(
-                "    {i:>4}: {:>12} bytes, {} tensors",
-                b.bytes,
-                b.tensors.len()
-            );
+        for (i, b) in plan.buffers.iter().enumerate().filter(|(_, b)| b.role == Role::Pool) {
+            println!("    {i:>4}: {:>12} bytes, {} tensors", b.bytes, b.tensors.len());
         }
     }
     let m = plan.memory();
@@ -145,32 +107,16 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         plan.stages.len(),
         plan.kernels().len()
     );
-    println!(
-        "  {:.2} GFLOP per forward pass as executed",
-        g.total_flops() as f64 / 1e9
-    );
-    println!(
-        "  weights {}, inputs {}, output {}",
-        mib(m.weights),
-        mib(m.inputs),
-        mib(m.output)
-    );
+    println!("  {:.2} GFLOP per forward pass as executed", g.total_flops() as f64 / 1e9);
+    println!("  weights {}, inputs {}, output {}", mib(m.weights), mib(m.inputs), mib(m.output));
     println!(
         "  activations: {} as planned ({} pool buffers), {} if every activation had its own buffer",
         mib(m.pool),
         plan.buffers.iter().filter(|b| b.role == Role::Pool).count(),
         mib(m.pool_no_reuse)
     );
-    println!(
-        "  peak device memory: {} as planned, {} without buffer reuse",
-        mib(m.total()),
-        mib(m.total_no_reuse())
-    );
-    println!(
-        "  largest binding: {} (`{lt}`); largest buffer: {}",
-        mib(lb),
-        mib(plan.largest_buffer().0)
-    );
+    println!("  peak device memory: {} as planned, {} without buffer reuse", mib(m.total()), mib(m.total_no_reuse()));
+    println!("  largest binding: {} (`{lt}`); largest buffer: {}", mib(lb), mib(plan.largest_buffer().0));
     use std::io::Write as _;
     match std::io::stdout().lock().write_all(out.as_bytes()) {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),

@@ -1,9 +1,9 @@
 //! `strajnet import-tf`: a TensorFlow checkpoint (the authors' `model_<epoch>.tf`) to safetensors.
 
-use strajnet::config::Preset;
-use strajnet::weights::tf_import;
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
+use strajnet::config::Preset;
+use strajnet::weights::tf_import;
 
 /// Convert a TensorFlow object-based checkpoint (TensorBundle: PREFIX.index +
 /// PREFIX.data-NNNNN-of-MMMMM, as written by Keras `model.save_weights`) into a safetensors
@@ -37,9 +37,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         return Ok(());
     }
     let out = args.output.expect("clap requires --output without --list");
-    let bar = ProgressBar::new(0).with_style(
-        ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} tensors {elapsed}").expect("valid template"),
-    );
+    let bar = ProgressBar::new(0)
+        .with_style(ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} tensors {elapsed}").expect("valid template"));
     bar.set_prefix("import");
     let start = std::time::Instant::now();
     let summary = tf_import::import(&args.prefix, args.preset, &out, &mut |done, total| {

@@ -42,13 +42,17 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         bail!("the scene file holds {} scene(s), the prediction {}", map.shape[0], pred.batch());
     }
     let truth = if TruthBatch::present(&scene_file) {
-        Some(TruthBatch::from_file(&scene_file, Some(pred.batch())).with_context(|| format!("truth in {}", args.scene.display()))?)
+        Some(
+            TruthBatch::from_file(&scene_file, Some(pred.batch()))
+                .with_context(|| format!("truth in {}", args.scene.display()))?,
+        )
     } else {
         eprintln!("note: {} holds no truth.*; drawing the prediction only", args.scene.display());
         None
     };
     let ids: Vec<String> = match scene_file.meta("scenario_ids") {
-        Some(s) => serde_json::from_str(s).with_context(|| format!("{}: metadata `scenario_ids` is not a JSON list of strings", args.scene.display()))?,
+        Some(s) => serde_json::from_str(s)
+            .with_context(|| format!("{}: metadata `scenario_ids` is not a JSON list of strings", args.scene.display()))?,
         None => Vec::new(),
     };
     if let Some(&bad) = args.waypoints.iter().find(|&&k| k == 0 || k > WAYPOINTS) {

@@ -78,7 +78,8 @@ pub fn run(a: Args) -> Result<()> {
         );
     }
     if a.check {
-        let g = engine.gpu().ok_or_else(|| anyhow::anyhow!("--check compares the GPU path with the CPU path: use --backend gpu"))?;
+        let g =
+            engine.gpu().ok_or_else(|| anyhow::anyhow!("--check compares the GPU path with the CPU path: use --backend gpu"))?;
         eprintln!("checking every step of the plan against the CPU path (tolerance {:e}) ...", a.check_tol);
         return match g.check(&inputs, a.check_tol)? {
             None => {

@@ -44,8 +44,7 @@ fn chunk_size() -> usize {
 }
 
 fn spinner(template: &str) -> indicatif::ProgressBar {
-    indicatif::ProgressBar::new_spinner()
-        .with_style(indicatif::ProgressStyle::with_template(template).expect("a valid template"))
+    indicatif::ProgressBar::new_spinner().with_style(indicatif::ProgressStyle::with_template(template).expect("a valid template"))
 }
 
 /// Convert every record in order, a chunk at a time in parallel, handing each scene to `sink`.
@@ -65,10 +64,8 @@ fn convert_all(
         if chunk.is_empty() {
             return Ok(n);
         }
-        let samples: Vec<_> = chunk
-            .par_iter()
-            .map(|r| scene::sample_from_record(&r.payload, r.index, args.preset))
-            .collect::<Result<_, _>>()?;
+        let samples: Vec<_> =
+            chunk.par_iter().map(|r| scene::sample_from_record(&r.payload, r.index, args.preset)).collect::<Result<_, _>>()?;
         for s in &samples {
             sink(s)?;
         }
@@ -150,14 +147,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let total = start.elapsed().as_secs_f64();
     let n = ids.len();
     let shown = if n <= 4 { ids.join(", ") } else { format!("{}, ... {}", ids[..3].join(", "), ids[n - 1]) };
-    println!(
-        "wrote {n} scene(s) [{shown}] to {} (preset {}, grid {})",
-        args.output.display(),
-        args.preset,
-        args.preset.grid()
-    );
+    println!("wrote {n} scene(s) [{shown}] to {} (preset {}, grid {})", args.output.display(), args.preset, args.preset.grid());
     if args.all && !gz {
-        println!("{read} record(s) read twice (checked, then built and written) in {total:.3} s ({:.2} records/s)", n as f64 / total.max(1e-9));
+        println!(
+            "{read} record(s) read twice (checked, then built and written) in {total:.3} s ({:.2} records/s)",
+            n as f64 / total.max(1e-9)
+        );
     } else {
         println!(
             "{read} record(s) read, {n} built in {built:.3} s ({:.2} records/s), {total:.3} s with writing",

@@ -79,9 +79,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             (ids, scene.display().to_string(), meta)
         }
         None => {
-            let ids = submit::scenario_ids(&pred.metadata, pred.origin())?.with_context(|| {
-                format!("{}: no `scenario_ids` metadata; pass --scene SCENES.safetensors", pred.origin())
-            })?;
+            let ids = submit::scenario_ids(&pred.metadata, pred.origin())?
+                .with_context(|| format!("{}: no `scenario_ids` metadata; pass --scene SCENES.safetensors", pred.origin()))?;
             (ids, pred.origin().to_string(), Default::default())
         }
     };
@@ -127,9 +126,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         num_model_parameters,
     };
 
-    let bar = ProgressBar::new(batch as u64).with_style(
-        ProgressStyle::with_template("submit [{bar:40}] {pos}/{len} scenarios {elapsed}").expect("valid template"),
-    );
+    let bar = ProgressBar::new(batch as u64)
+        .with_style(ProgressStyle::with_template("submit [{bar:40}] {pos}/{len} scenarios {elapsed}").expect("valid template"));
     let start = std::time::Instant::now();
     let mut writer = SubmissionWriter::new(&args.output, header, args.shard)?;
     // Read scenario b+1 while packing scenario b (a channel of one keeps memory flat).

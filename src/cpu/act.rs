@@ -20,10 +20,7 @@ pub fn exp(x: f32) -> f32 {
     // the integer n sits in the low mantissa bits of t (no float-to-int conversion needed)
     let n_int = t.to_bits() as i32 - magic.to_bits() as i32;
     let r = (x - n * LN2_HI) - n * LN2_LO;
-    let p = 1.0
-        + r * (1.0
-            + r * (0.5
-                + r * (0.166_666_67 + r * (0.041_666_668 + r * (0.008_333_452 + r * 0.001_388_89)))));
+    let p = 1.0 + r * (1.0 + r * (0.5 + r * (0.166_666_67 + r * (0.041_666_668 + r * (0.008_333_452 + r * 0.001_388_89)))));
     let scale = f32::from_bits(((n_int + 127) << 23) as u32);
     p * scale
 }

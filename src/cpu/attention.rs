@@ -170,9 +170,21 @@ pub fn masked_attention(
         let qm: Vec<f32> = qmask.map_or(vec![1.0; n], |qm| qm[g * n..(g + 1) * n].to_vec());
         let mut logits = vec![0.0f32; n * m];
         for h in 0..heads {
-            attend(&qg[h * d..], hd, &kg[h * d..], hd, &vg[h * d..], hd, n, m, d, &mut logits, &mut og[h * d..], hd, |i, j, l| {
-                l + (-1e10f32) * (1.0 - qm[i] * km[j])
-            });
+            attend(
+                &qg[h * d..],
+                hd,
+                &kg[h * d..],
+                hd,
+                &vg[h * d..],
+                hd,
+                n,
+                m,
+                d,
+                &mut logits,
+                &mut og[h * d..],
+                hd,
+                |i, j, l| l + (-1e10f32) * (1.0 - qm[i] * km[j]),
+            );
         }
     });
     out

@@ -159,8 +159,9 @@ pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, 
     }
     out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
         let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci);
-        let rows: Vec<KernelRow> =
-            (0..3).map(|i| KernelRow { dr: i as isize - 1, dc: -1, taps: 3, w: &wt[i * 3 * per..][..3 * per], ldw: co }).collect();
+        let rows: Vec<KernelRow> = (0..3)
+            .map(|i| KernelRow { dr: i as isize - 1, dc: -1, taps: 3, w: &wt[i * 3 * per..][..3 * per], ldw: co })
+            .collect();
         let mut acc = pool::zeroed(h * (w + 2) * co);
         conv_products(&xp, h, w, ci, co, &rows, &mut acc, narrow(co));
         scatter(&acc, h, w, co, bias, oimg, |r, c| r * w + c);
@@ -172,7 +173,15 @@ pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, 
 }
 
 /// TimeConv on a repeated input: `y[b,t] = act(x[b]·Keff[t] + bias) (+ r[b,t])`.
-pub fn time_conv(x: &[f32], shape: &[usize], keff: &[f32], bias: &[f32], co: usize, a: Act, residual: Option<&[f32]>) -> Vec<f32> {
+pub fn time_conv(
+    x: &[f32],
+    shape: &[usize],
+    keff: &[f32],
+    bias: &[f32],
+    co: usize,
+    a: Act,
+    residual: Option<&[f32]>,
+) -> Vec<f32> {
     let (b, h, w, ci) = (shape[0], shape[1], shape[2], shape[3]);
     let px = h * w;
     let steps = keff.len() / (ci * co);

@@ -46,19 +46,11 @@ pub fn eval_op(op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Array {
         Op::GroupedConv3x3 { groups } => {
             conv::grouped_conv3x3(&x.data, xs, &inputs[1].data, &inputs[2].data, last(inputs[1]), *groups)
         }
-        Op::GroupProject { groups, act } => {
-            conv::group_project(&x.data, xs, &inputs[1].data, *groups, inputs[1].shape[1], *act)
-        }
+        Op::GroupProject { groups, act } => conv::group_project(&x.data, xs, &inputs[1].data, *groups, inputs[1].shape[1], *act),
         Op::AddRefGrid => layout::add_ref_grid(&x.data, xs),
-        Op::DeformAttention { heads } => attention::deform_attention(
-            &x.data,
-            &inputs[1].data,
-            &inputs[2].data,
-            &inputs[3].data,
-            &inputs[4].data,
-            xs,
-            *heads,
-        ),
+        Op::DeformAttention { heads } => {
+            attention::deform_attention(&x.data, &inputs[1].data, &inputs[2].data, &inputs[3].data, &inputs[4].data, xs, *heads)
+        }
         Op::Repeat { n } => layout::repeat(&x.data, xs[0], *n),
         Op::Slice { axis, start, len } => layout::slice(&x.data, xs, *axis, *start, *len),
         Op::Concat { axis } => {
@@ -203,7 +195,11 @@ impl CpuExecutor {
         if std::env::var_os("STRAJNET_PROFILE").is_some() {
             for (fam, (d, fl)) in &per_family {
                 let ms = d.as_secs_f64() * 1e3;
-                eprintln!("profile {fam:18} {ms:9.1} ms {:9.2} GFLOP {:7.1} GFLOP/s", *fl as f64 / 1e9, *fl as f64 / 1e6 / ms.max(1e-9));
+                eprintln!(
+                    "profile {fam:18} {ms:9.1} ms {:9.2} GFLOP {:7.1} GFLOP/s",
+                    *fl as f64 / 1e9,
+                    *fl as f64 / 1e6 / ms.max(1e-9)
+                );
             }
         }
         Ok(values[g.output].take().expect("logits computed"))
@@ -214,9 +210,10 @@ impl CpuExecutor {
 pub fn stage_of(label: &str) -> String {
     let parts: Vec<&str> = label.split('.').collect();
     match parts.as_slice() {
-        ["encoder", "patch_embed", ..] | ["encoder", "flow_norm", ..] | ["encoder", "embed", ..] | ["encoder", "embed_norm", ..] => {
-            "encoder.patch_embed".into()
-        }
+        ["encoder", "patch_embed", ..]
+        | ["encoder", "flow_norm", ..]
+        | ["encoder", "embed", ..]
+        | ["encoder", "embed_norm", ..] => "encoder.patch_embed".into(),
         ["encoder", "skip", ..] => "encoder.skips".into(),
         [a, b, ..] if *a == "encoder" || *a == "decoder" => format!("{a}.{b}"),
         ["cross", "query", ..] => "queries".into(),

@@ -94,12 +94,7 @@ pub fn compare_steps(
 }
 
 /// The first step whose output's relative L2 error against the CPU path exceeds `tol`, if any.
-pub fn first_divergence(
-    gpu: &mut GpuExecutor,
-    weights: &Weights,
-    inputs: &Inputs,
-    tol: f64,
-) -> Result<Option<Divergence>> {
+pub fn first_divergence(gpu: &mut GpuExecutor, weights: &Weights, inputs: &Inputs, tol: f64) -> Result<Option<Divergence>> {
     let steps = compare_steps(gpu, weights, inputs, tol, true)?;
     Ok(steps.into_iter().find(|s| s.rel_l2 > tol))
 }

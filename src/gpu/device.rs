@@ -21,10 +21,7 @@ fn instance() -> wgpu::Instance {
 
 pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
     let name = info.name.to_lowercase();
-    info.device_type == wgpu::DeviceType::Cpu
-        || ["llvmpipe", "lavapipe", "swiftshader", "warp"]
-            .iter()
-            .any(|s| name.contains(s))
+    info.device_type == wgpu::DeviceType::Cpu || ["llvmpipe", "lavapipe", "swiftshader", "warp"].iter().any(|s| name.contains(s))
 }
 
 /// Whether plans for this adapter use the register-only GEMM (`gemm_direct`) rather than the
@@ -62,22 +59,13 @@ fn candidates(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
 
 /// Whether a hardware (non-software) adapter exists (for `--backend auto`).
 pub fn hardware_adapter_available() -> bool {
-    candidates(&instance())
-        .iter()
-        .any(|a| !is_software(&a.get_info()))
+    candidates(&instance()).iter().any(|a| !is_software(&a.get_info()))
 }
 
 /// One line: name, backend and type of an adapter.
 pub fn describe_adapter(info: &wgpu::AdapterInfo) -> String {
-    let kind = if is_software(info) {
-        "software".to_string()
-    } else {
-        format!("{:?}", info.device_type)
-    };
-    format!(
-        "{} ({:?}, {kind}, driver {} {})",
-        info.name, info.backend, info.driver, info.driver_info
-    )
+    let kind = if is_software(info) { "software".to_string() } else { format!("{:?}", info.device_type) };
+    format!("{} ({:?}, {kind}, driver {} {})", info.name, info.backend, info.driver, info.driver_info)
 }
 
 /// A chosen adapter, before a device is requested.
@@ -89,11 +77,8 @@ pub struct AdapterChoice {
 pub fn choose_adapter(hardware_only: bool) -> Result<AdapterChoice> {
     let instance = instance();
     let all = candidates(&instance);
-    let filtered =
-        std::env::var("WGPU_ADAPTER_NAME").is_ok() || std::env::var("WGPU_BACKEND").is_ok();
-    let adapter = all
-        .into_iter()
-        .find(|a| !(hardware_only && is_software(&a.get_info())));
+    let filtered = std::env::var("WGPU_ADAPTER_NAME").is_ok() || std::env::var("WGPU_BACKEND").is_ok();
+    let adapter = all.into_iter().find(|a| !(hardware_only && is_software(&a.get_info())));
     match adapter {
         Some(adapter) => {
             let info = adapter.get_info();
@@ -161,20 +146,12 @@ impl GpuContext {
             )));
         }
         let mut limits = wgpu::Limits::downlevel_defaults();
-        limits.max_storage_buffer_binding_size = needs.max_binding.max(
-            limits
-                .max_storage_buffer_binding_size
-                .min(have.max_storage_buffer_binding_size),
-        );
-        limits.max_buffer_size = needs
-            .max_buffer
-            .max(limits.max_buffer_size.min(have.max_buffer_size));
-        limits.max_storage_buffers_per_shader_stage = needs
-            .storage_buffers_per_stage
-            .max(limits.max_storage_buffers_per_shader_stage);
-        limits.max_compute_workgroup_storage_size = needs
-            .workgroup_storage
-            .max(limits.max_compute_workgroup_storage_size);
+        limits.max_storage_buffer_binding_size =
+            needs.max_binding.max(limits.max_storage_buffer_binding_size.min(have.max_storage_buffer_binding_size));
+        limits.max_buffer_size = needs.max_buffer.max(limits.max_buffer_size.min(have.max_buffer_size));
+        limits.max_storage_buffers_per_shader_stage =
+            needs.storage_buffers_per_stage.max(limits.max_storage_buffers_per_shader_stage);
+        limits.max_compute_workgroup_storage_size = needs.workgroup_storage.max(limits.max_compute_workgroup_storage_size);
         limits.max_compute_invocations_per_workgroup = 256;
         limits.max_compute_workgroup_size_x = 256;
         limits.max_compute_workgroup_size_y = 256;
@@ -182,11 +159,7 @@ impl GpuContext {
         limits.min_storage_buffer_offset_alignment = have.min_storage_buffer_offset_alignment;
         limits.min_uniform_buffer_offset_alignment = have.min_uniform_buffer_offset_alignment;
         let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
-        let features = if timestamps {
-            wgpu::Features::TIMESTAMP_QUERY
-        } else {
-            wgpu::Features::empty()
-        };
+        let features = if timestamps { wgpu::Features::TIMESTAMP_QUERY } else { wgpu::Features::empty() };
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("strajnet"),
             required_features: features,
@@ -211,16 +184,7 @@ impl GpuContext {
                 *slot.lock().unwrap() = Some(format!("device lost ({reason:?}): {msg}"));
             });
         }
-        Ok(GpuContext {
-            adapter,
-            info,
-            device,
-            queue,
-            limits,
-            timestamps,
-            uncaptured,
-            lost,
-        })
+        Ok(GpuContext { adapter, info, device, queue, limits, timestamps, uncaptured, lost })
     }
 
     pub fn describe(&self) -> String {
@@ -257,9 +221,7 @@ impl GpuContext {
 
     /// Block until the queue is idle.
     pub fn wait(&self) -> Result<()> {
-        self.device
-            .poll(wgpu::PollType::wait_indefinitely())
-            .map_err(|e| gpu_err(format!("waiting for the device: {e}")))?;
+        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| gpu_err(format!("waiting for the device: {e}")))?;
         self.take_error()
     }
 
@@ -273,16 +235,10 @@ impl GpuContext {
         match done.lock().unwrap().take() {
             Some(Ok(())) => {}
             Some(Err(e)) => return Err(gpu_err(format!("reading back results: {e}"))),
-            None => {
-                return Err(gpu_err(
-                    "reading back results: the map request never completed",
-                ))
-            }
+            None => return Err(gpu_err("reading back results: the map request never completed")),
         }
         let out = {
-            let view = slice
-                .get_mapped_range()
-                .map_err(|e| gpu_err(format!("reading back results: {e}")))?;
+            let view = slice.get_mapped_range().map_err(|e| gpu_err(format!("reading back results: {e}")))?;
             bytemuck::pod_collect_to_vec::<u8, f32>(&view)
         };
         buf.unmap();

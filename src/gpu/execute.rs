@@ -93,19 +93,11 @@ pub struct Executor {
     pub last_stage_times: Vec<StageTime>,
 }
 
-pub(crate) fn storage_buffer(
-    device: &wgpu::Device,
-    label: &str,
-    bytes: u64,
-    extra: wgpu::BufferUsages,
-) -> wgpu::Buffer {
+pub(crate) fn storage_buffer(device: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
     device.create_buffer(&wgpu::BufferDescriptor {
         label: Some(label),
         size: bytes.max(16).next_multiple_of(4),
-        usage: wgpu::BufferUsages::STORAGE
-            | wgpu::BufferUsages::COPY_DST
-            | wgpu::BufferUsages::COPY_SRC
-            | extra,
+        usage: wgpu::BufferUsages::STORAGE | wgpu::BufferUsages::COPY_DST | wgpu::BufferUsages::COPY_SRC | extra,
         mapped_at_creation: false,
     })
 }
@@ -120,12 +112,7 @@ fn readback_buffer(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buff
 }
 
 impl Executor {
-    pub fn new(
-        weights: Weights,
-        hardware_only: bool,
-        batch: usize,
-        reuse: bool,
-    ) -> Result<Executor> {
+    pub fn new(weights: Weights, hardware_only: bool, batch: usize, reuse: bool) -> Result<Executor> {
         let t0 = Instant::now();
         let choice: AdapterChoice = super::device::choose_adapter(hardware_only)?;
         let al = choice.adapter.limits();
@@ -163,14 +150,8 @@ impl Executor {
             let mut buffers = HashMap::new();
             for (id, arr) in &host {
                 let name = plan.graph.tensor(*id).name.clone();
-                let b = storage_buffer(
-                    &ctx.device,
-                    &name,
-                    4 * arr.len() as u64,
-                    wgpu::BufferUsages::empty(),
-                );
-                ctx.queue
-                    .write_buffer(&b, 0, bytemuck::cast_slice(&arr.data));
+                let b = storage_buffer(&ctx.device, &name, 4 * arr.len() as u64, wgpu::BufferUsages::empty());
+                ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(&arr.data));
                 buffers.insert(name, b);
             }
             DeviceWeights { buffers }
@@ -190,13 +171,7 @@ impl Executor {
             host_weights: weights,
             dummy,
             prepared,
-            load: LoadTimes {
-                plan_s,
-                device_s,
-                pipelines_s,
-                weight_upload_s,
-                buffers_s,
-            },
+            load: LoadTimes { plan_s, device_s, pipelines_s, weight_upload_s, buffers_s },
             reuse,
             profile: false,
             last_stage_times: vec![],
@@ -223,9 +198,7 @@ impl Executor {
         };
         let plan = Plan::build(self.preset(), batch, limits, self.reuse)?;
         let n = needs(&plan);
-        if n.max_binding > self.ctx.limits.max_storage_buffer_binding_size
-            || n.max_buffer > self.ctx.limits.max_buffer_size
-        {
+        if n.max_binding > self.ctx.limits.max_storage_buffer_binding_size || n.max_buffer > self.ctx.limits.max_buffer_size {
             return Err(gpu_err(format!(
                 "batch {batch} needs a {}-byte binding (`{}`) and a {}-byte buffer (`{}`), beyond the device's limits",
                 n.max_binding, n.binding_tensor, n.max_buffer, n.buffer_tensor
@@ -234,13 +207,7 @@ impl Executor {
         // Free the old plan's buffers before allocating the new ones.
         self.prepared.buffers.clear();
         self.prepared.bind_groups.clear();
-        self.prepared = prepare(
-            &self.ctx,
-            &mut self.pipelines,
-            &self.weights,
-            &self.dummy,
-            plan,
-        )?;
+        self.prepared = prepare(&self.ctx, &mut self.pipelines, &self.weights, &self.dummy, plan)?;
         Ok(())
     }
 
@@ -250,27 +217,16 @@ impl Executor {
             let arr = input_array(inputs, name)?;
             let want = &p.plan.graph.tensor(*t).shape;
             if &arr.shape != want {
-                return Err(Error::tensor(
-                    name,
-                    format!("shape {:?}, the plan expects {:?}", arr.shape, want),
-                ));
+                return Err(Error::tensor(name, format!("shape {:?}, the plan expects {:?}", arr.shape, want)));
             }
-            self.ctx.queue.write_buffer(
-                &p.buffers[p.plan.buffer_of[*t]],
-                0,
-                bytemuck::cast_slice(&arr.data),
-            );
+            self.ctx.queue.write_buffer(&p.buffers[p.plan.buffer_of[*t]], 0, bytemuck::cast_slice(&arr.data));
         }
         Ok(())
     }
 
     fn record_step(&self, pass: &mut wgpu::ComputePass<'_>, step: usize) {
         let p = &self.prepared;
-        for (d, bg) in p.plan.steps[step]
-            .dispatches
-            .iter()
-            .zip(&p.bind_groups[step])
-        {
+        for (d, bg) in p.plan.steps[step].dispatches.iter().zip(&p.bind_groups[step]) {
             pass.set_pipeline(self.pipelines.get(d.kernel));
             pass.set_bind_group(0, bg, &[]);
             let [x, y, z] = d.workgroups;
@@ -281,11 +237,7 @@ impl Executor {
     /// One forward pass. `capture`: tensors to read back besides the logits (intermediates);
     /// when non-empty every step gets its own pass so that each tensor can be copied out right
     /// after its producer (before its pool buffer is reused).
-    pub fn run(
-        &mut self,
-        inputs: &Inputs,
-        capture: &[TensorId],
-    ) -> Result<(Array, BTreeMap<TensorId, Array>)> {
+    pub fn run(&mut self, inputs: &Inputs, capture: &[TensorId]) -> Result<(Array, BTreeMap<TensorId, Array>)> {
         self.ensure_batch(inputs.batch())?;
         self.ctx.take_error()?;
         self.write_inputs(inputs)?;
@@ -293,9 +245,7 @@ impl Executor {
         let device = &self.ctx.device;
         let g = &p.plan.graph;
         let mut staging: Vec<(TensorId, wgpu::Buffer)> = Vec::new();
-        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor {
-            label: Some("forward"),
-        });
+        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("forward") });
         let profile = self.profile && p.timestamps.is_some() && capture.is_empty();
         if capture.is_empty() {
             for (si, stage) in p.plan.stages.iter().enumerate() {
@@ -307,10 +257,8 @@ impl Executor {
                     }),
                     _ => None,
                 };
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(stage.section),
-                    timestamp_writes: tw,
-                });
+                let mut pass =
+                    enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(stage.section), timestamp_writes: tw });
                 for s in stage.steps.clone() {
                     self.record_step(&mut pass, s);
                 }
@@ -318,10 +266,8 @@ impl Executor {
         } else {
             for (si, step) in p.plan.steps.iter().enumerate() {
                 {
-                    let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                        label: Some(&step.label),
-                        timestamp_writes: None,
-                    });
+                    let mut pass =
+                        enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&step.label), timestamp_writes: None });
                     self.record_step(&mut pass, si);
                 }
                 let out = g.nodes[step.node].output;
@@ -335,13 +281,7 @@ impl Executor {
         }
         let out = g.output;
         let out_bytes = g.tensor(out).bytes() as u64;
-        enc.copy_buffer_to_buffer(
-            &p.buffers[p.plan.buffer_of[out]],
-            0,
-            &p.readback,
-            0,
-            out_bytes,
-        );
+        enc.copy_buffer_to_buffer(&p.buffers[p.plan.buffer_of[out]], 0, &p.readback, 0, out_bytes);
         if let (Some(ts), true) = (&p.timestamps, profile) {
             let n = 2 * p.plan.stages.len() as u32;
             enc.resolve_query_set(&ts.set, 0..n, &ts.resolve, 0);
@@ -350,17 +290,11 @@ impl Executor {
         self.ctx.scoped("recording the forward pass", || {
             self.ctx.queue.submit([enc.finish()]);
         })?;
-        let logits = Array::new(
-            &g.tensor(out).shape,
-            self.ctx.read_f32(&p.readback, out_bytes)?,
-        );
+        let logits = Array::new(&g.tensor(out).shape, self.ctx.read_f32(&p.readback, out_bytes)?);
         let mut inter = BTreeMap::new();
         for (t, sb) in &staging {
             let td = g.tensor(*t);
-            inter.insert(
-                *t,
-                Array::new(&td.shape, self.ctx.read_f32(sb, td.bytes() as u64)?),
-            );
+            inter.insert(*t, Array::new(&td.shape, self.ctx.read_f32(sb, td.bytes() as u64)?));
         }
         if let (Some(ts), true) = (&p.timestamps, profile) {
             let n = 2 * p.plan.stages.len();
@@ -383,35 +317,19 @@ impl Executor {
 
     /// Run step by step, handing each step's output to `f` right after it was computed
     /// (one submission per step; for debugging). `f` returns false to stop.
-    pub fn run_stepwise(
-        &mut self,
-        inputs: &Inputs,
-        mut f: impl FnMut(usize, Array) -> Result<bool>,
-    ) -> Result<()> {
+    pub fn run_stepwise(&mut self, inputs: &Inputs, mut f: impl FnMut(usize, Array) -> Result<bool>) -> Result<()> {
         self.ensure_batch(inputs.batch())?;
         self.ctx.take_error()?;
         self.write_inputs(inputs)?;
         let p = &self.prepared;
         let g = &p.plan.graph;
-        let largest = g
-            .nodes
-            .iter()
-            .map(|n| g.tensor(n.output).bytes())
-            .max()
-            .unwrap_or(4) as u64;
+        let largest = g.nodes.iter().map(|n| g.tensor(n.output).bytes()).max().unwrap_or(4) as u64;
         let staging = readback_buffer(&self.ctx.device, "stepwise readback", largest);
         for (si, step) in p.plan.steps.iter().enumerate() {
-            let mut enc = self
-                .ctx
-                .device
-                .create_command_encoder(&wgpu::CommandEncoderDescriptor {
-                    label: Some(&step.label),
-                });
+            let mut enc = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(&step.label) });
             {
-                let mut pass = enc.begin_compute_pass(&wgpu::ComputePassDescriptor {
-                    label: Some(&step.label),
-                    timestamp_writes: None,
-                });
+                let mut pass =
+                    enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&step.label), timestamp_writes: None });
                 self.record_step(&mut pass, si);
             }
             let out = g.nodes[step.node].output;
@@ -436,11 +354,7 @@ pub fn input_array<'a>(inputs: &'a Inputs, name: &str) -> Result<&'a Array> {
         VEC_FLOW => &inputs.vec_flow,
         ACTORS => &inputs.actors,
         OCCL_ACTORS => &inputs.occl_actors,
-        other => {
-            return Err(gpu_err(format!(
-                "the graph wants an input `{other}` that Inputs does not have"
-            )))
-        }
+        other => return Err(gpu_err(format!("the graph wants an input `{other}` that Inputs does not have"))),
     })
 }
 
@@ -458,17 +372,10 @@ pub(crate) fn prepare(
         for (i, b) in plan.buffers.iter().enumerate() {
             let first = plan.graph.tensor(b.tensors[0]).name.clone();
             buffers.push(match b.role {
-                Role::Weight => weights
-                    .buffers
-                    .get(&first)
-                    .cloned()
-                    .ok_or_else(|| gpu_err(format!("weight `{first}` was not uploaded")))?,
-                _ => storage_buffer(
-                    device,
-                    &format!("buffer {i} ({first})"),
-                    b.bytes,
-                    wgpu::BufferUsages::empty(),
-                ),
+                Role::Weight => {
+                    weights.buffers.get(&first).cloned().ok_or_else(|| gpu_err(format!("weight `{first}` was not uploaded")))?
+                }
+                _ => storage_buffer(device, &format!("buffer {i} ({first})"), b.bytes, wgpu::BufferUsages::empty()),
             });
         }
         // All dispatch parameters in one uniform buffer, 256 bytes apart.
@@ -485,11 +392,8 @@ pub(crate) fn prepare(
         for step in &plan.steps {
             let mut groups = Vec::with_capacity(step.dispatches.len());
             for d in &step.dispatches {
-                blob[di * PARAM_STRIDE as usize..][..64]
-                    .copy_from_slice(bytemuck::cast_slice(&d.params));
-                let layout = pipelines
-                    .get_or_create(device, d.kernel)
-                    .get_bind_group_layout(0);
+                blob[di * PARAM_STRIDE as usize..][..64].copy_from_slice(bytemuck::cast_slice(&d.params));
+                let layout = pipelines.get_or_create(device, d.kernel).get_bind_group_layout(0);
                 let res = |b: &super::plan::Binding| {
                     let buffer = match b.tensor {
                         Some(t) => &buffers[plan.buffer_of[t]],
@@ -510,16 +414,10 @@ pub(crate) fn prepare(
                             size: std::num::NonZeroU64::new(64),
                         }),
                     },
-                    wgpu::BindGroupEntry {
-                        binding: 1,
-                        resource: res(&d.output),
-                    },
+                    wgpu::BindGroupEntry { binding: 1, resource: res(&d.output) },
                 ];
                 for (k, b) in d.inputs.iter().enumerate() {
-                    entries.push(wgpu::BindGroupEntry {
-                        binding: 2 + k as u32,
-                        resource: res(b),
-                    });
+                    entries.push(wgpu::BindGroupEntry { binding: 2 + k as u32, resource: res(b) });
                 }
                 groups.push(device.create_bind_group(&wgpu::BindGroupDescriptor {
                     label: Some(&step.label),
@@ -553,13 +451,6 @@ pub(crate) fn prepare(
         } else {
             None
         };
-        Ok(Prepared {
-            plan,
-            buffers,
-            bind_groups,
-            readback,
-            timestamps,
-            _params: params,
-        })
+        Ok(Prepared { plan, buffers, bind_groups, readback, timestamps, _params: params })
     })?
 }

@@ -184,8 +184,7 @@ impl Kernel {
             Attention => 5,
             DeformAttention => 5,
             Add | MaskRows | Logits | GroupProject | FlowWarp => 2,
-            Window | Slice | ConcatPart | Repeat | StepMask | AnyValid | MaxPool | Patchify
-            | MergeGather | AddRefGrid => 1,
+            Window | Slice | ConcatPart | Repeat | StepMask | AnyValid | MaxPool | Patchify | MergeGather | AddRefGrid => 1,
         }
     }
 }
@@ -209,10 +208,7 @@ pub struct PipelineCache {
 
 impl PipelineCache {
     pub fn new() -> Self {
-        PipelineCache {
-            modules: HashMap::new(),
-            pipelines: HashMap::new(),
-        }
+        PipelineCache { modules: HashMap::new(), pipelines: HashMap::new() }
     }
 
     pub fn get_or_create(&mut self, device: &wgpu::Device, k: Kernel) -> &wgpu::ComputePipeline {

@@ -38,15 +38,8 @@ impl GpuExecutor {
     }
 
     /// Plan for `batch` at load; `reuse: false` gives every activation its own buffer (debugging).
-    pub fn with_options(
-        weights: Weights,
-        hardware_only: bool,
-        batch: usize,
-        reuse: bool,
-    ) -> Result<Self> {
-        Ok(GpuExecutor {
-            exec: execute::Executor::new(weights, hardware_only, batch, reuse)?,
-        })
+    pub fn with_options(weights: Weights, hardware_only: bool, batch: usize, reuse: bool) -> Result<Self> {
+        Ok(GpuExecutor { exec: execute::Executor::new(weights, hardware_only, batch, reuse)? })
     }
 
     /// Adapter name, backend and type.
@@ -56,33 +49,16 @@ impl GpuExecutor {
 
     pub fn run(&mut self, inputs: &Inputs, opts: RunOptions) -> Result<Outputs> {
         let g = &self.exec.prepared.plan.graph;
-        let capture: Vec<usize> = if opts.intermediates && g.batch == inputs.batch() {
-            inter_tensors(g)
-        } else {
-            vec![]
-        };
+        let capture: Vec<usize> = if opts.intermediates && g.batch == inputs.batch() { inter_tensors(g) } else { vec![] };
         if opts.intermediates && capture.is_empty() {
             self.exec.ensure_batch(inputs.batch())?;
             return self.run(inputs, opts);
         }
         let (logits, inter) = self.exec.run(inputs, &capture)?;
         let g = &self.exec.prepared.plan.graph;
-        let intermediates = inter
-            .into_iter()
-            .map(|(t, a)| {
-                (
-                    g.tensor(t)
-                        .inter
-                        .clone()
-                        .expect("captured tensors are intermediates"),
-                    a,
-                )
-            })
-            .collect();
-        Ok(Outputs {
-            logits,
-            intermediates,
-        })
+        let intermediates =
+            inter.into_iter().map(|(t, a)| (g.tensor(t).inter.clone().expect("captured tensors are intermediates"), a)).collect();
+        Ok(Outputs { logits, intermediates })
     }
 
     /// `--check`: the first step whose output differs from the CPU path (on this executor's own
@@ -114,7 +90,5 @@ impl GpuExecutor {
 
 /// The graph tensors that are MODEL.md section 14 intermediates.
 fn inter_tensors(g: &crate::model::Graph) -> Vec<usize> {
-    (0..g.tensors.len())
-        .filter(|&t| g.tensors[t].inter.is_some())
-        .collect()
+    (0..g.tensors.len()).filter(|&t| g.tensors[t].inter.is_some()).collect()
 }

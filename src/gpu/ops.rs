@@ -36,12 +36,7 @@ impl GpuOps {
         let ctx = GpuContext::new(choice, &needs)?;
         let dummy = storage_buffer(&ctx.device, "dummy", 16, wgpu::BufferUsages::empty());
         let direct_gemm = super::device::prefer_direct_gemm(&ctx.info);
-        Ok(GpuOps {
-            ctx,
-            direct_gemm,
-            pipelines: PipelineCache::new(),
-            dummy,
-        })
+        Ok(GpuOps { ctx, direct_gemm, pipelines: PipelineCache::new(), dummy })
     }
 
     pub fn describe(&self) -> String {
@@ -62,26 +57,14 @@ impl GpuOps {
     }
 
     /// Like [`Self::eval_op`] with a smaller binding limit, to exercise split dispatches.
-    pub fn eval_op_with_limits(
-        &mut self,
-        op: &Op,
-        inputs: &[&Array],
-        out_shape: &[usize],
-        limits: PlanLimits,
-    ) -> Result<Array> {
+    pub fn eval_op_with_limits(&mut self, op: &Op, inputs: &[&Array], out_shape: &[usize], limits: PlanLimits) -> Result<Array> {
         let out = inputs.len();
         let graph = single_op_graph(op, inputs, out_shape);
         let plan = Plan::from_graph(graph, limits, false)?;
-        let weights = DeviceWeights {
-            buffers: HashMap::new(),
-        };
+        let weights = DeviceWeights { buffers: HashMap::new() };
         let p = prepare(&self.ctx, &mut self.pipelines, &weights, &self.dummy, plan)?;
         for (i, a) in inputs.iter().enumerate() {
-            self.ctx.queue.write_buffer(
-                &p.buffers[p.plan.buffer_of[i]],
-                0,
-                bytemuck::cast_slice(&a.data),
-            );
+            self.ctx.queue.write_buffer(&p.buffers[p.plan.buffer_of[i]], 0, bytemuck::cast_slice(&a.data));
         }
         let mut enc = self.ctx.device.create_command_encoder(&Default::default());
         {
@@ -96,21 +79,12 @@ impl GpuOps {
         }
         let bytes = 4 * out_shape.iter().product::<usize>() as u64;
         enc.copy_buffer_to_buffer(&p.buffers[p.plan.buffer_of[out]], 0, &p.readback, 0, bytes);
-        self.ctx
-            .scoped("running one op", || self.ctx.queue.submit([enc.finish()]))?;
-        Ok(Array::new(
-            out_shape,
-            self.ctx.read_f32(&p.readback, bytes)?,
-        ))
+        self.ctx.scoped("running one op", || self.ctx.queue.submit([enc.finish()]))?;
+        Ok(Array::new(out_shape, self.ctx.read_f32(&p.readback, bytes)?))
     }
 
     /// Number of dispatches the plan makes for one op (to check that splitting happened).
-    pub fn dispatches_for(
-        op: &Op,
-        inputs: &[&Array],
-        out_shape: &[usize],
-        limits: PlanLimits,
-    ) -> Result<usize> {
+    pub fn dispatches_for(op: &Op, inputs: &[&Array], out_shape: &[usize], limits: PlanLimits) -> Result<usize> {
         let graph = single_op_graph(op, inputs, out_shape);
         Ok(Plan::from_graph(graph, limits, false)?.dispatch_count())
     }
@@ -119,32 +93,16 @@ impl GpuOps {
     /// zero outside, integer pixel centres; origin `[L,H,W,C]`, flow `[L,H,W,2]`.
     pub fn flow_warp(&mut self, origin: &Array, flow: &Array) -> Result<Array> {
         let s = &origin.shape;
-        if s.len() != 4 || flow.shape.len() != 4 || flow.shape[..3] != s[..3] || flow.shape[3] != 2
-        {
-            return Err(Error::tensor(
-                "flow",
-                format!(
-                    "shape {:?} does not fit origin {:?} (want [L,H,W,2])",
-                    flow.shape, s
-                ),
-            ));
+        if s.len() != 4 || flow.shape.len() != 4 || flow.shape[..3] != s[..3] || flow.shape[3] != 2 {
+            return Err(Error::tensor("flow", format!("shape {:?} does not fit origin {:?} (want [L,H,W,2])", flow.shape, s)));
         }
         let n = origin.len();
         let device = &self.ctx.device;
         let y = storage_buffer(device, "warped", 4 * n as u64, wgpu::BufferUsages::empty());
         let a = storage_buffer(device, "origin", 4 * n as u64, wgpu::BufferUsages::empty());
-        let b = storage_buffer(
-            device,
-            "flow",
-            4 * flow.len() as u64,
-            wgpu::BufferUsages::empty(),
-        );
-        self.ctx
-            .queue
-            .write_buffer(&a, 0, bytemuck::cast_slice(&origin.data));
-        self.ctx
-            .queue
-            .write_buffer(&b, 0, bytemuck::cast_slice(&flow.data));
+        let b = storage_buffer(device, "flow", 4 * flow.len() as u64, wgpu::BufferUsages::empty());
+        self.ctx.queue.write_buffer(&a, 0, bytemuck::cast_slice(&origin.data));
+        self.ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(&flow.data));
         let mut params = [0u32; 16];
         params[..4].copy_from_slice(&[n as u32, s[1] as u32, s[2] as u32, s[3] as u32]);
         let pbuf = device.create_buffer(&wgpu::BufferDescriptor {
@@ -153,31 +111,17 @@ impl GpuOps {
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        self.ctx
-            .queue
-            .write_buffer(&pbuf, 0, bytemuck::cast_slice(&params));
+        self.ctx.queue.write_buffer(&pbuf, 0, bytemuck::cast_slice(&params));
         let pipeline = self.pipelines.get_or_create(device, Kernel::FlowWarp);
         let layout = pipeline.get_bind_group_layout(0);
         let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("flow_warp"),
             layout: &layout,
             entries: &[
-                wgpu::BindGroupEntry {
-                    binding: 0,
-                    resource: pbuf.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 1,
-                    resource: y.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 2,
-                    resource: a.as_entire_binding(),
-                },
-                wgpu::BindGroupEntry {
-                    binding: 3,
-                    resource: b.as_entire_binding(),
-                },
+                wgpu::BindGroupEntry { binding: 0, resource: pbuf.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 1, resource: y.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 2, resource: a.as_entire_binding() },
+                wgpu::BindGroupEntry { binding: 3, resource: b.as_entire_binding() },
             ],
         });
         let read = device.create_buffer(&wgpu::BufferDescriptor {
@@ -195,8 +139,7 @@ impl GpuOps {
             pass.dispatch_workgroups(x, yy, z);
         }
         enc.copy_buffer_to_buffer(&y, 0, &read, 0, 4 * n as u64);
-        self.ctx
-            .scoped("flow warp", || self.ctx.queue.submit([enc.finish()]))?;
+        self.ctx.scoped("flow warp", || self.ctx.queue.submit([enc.finish()]))?;
         Ok(Array::new(s, self.ctx.read_f32(&read, 4 * n as u64)?))
     }
 }
@@ -206,19 +149,9 @@ fn single_op_graph(op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Graph {
     let mut tensors: Vec<TensorDef> = inputs
         .iter()
         .enumerate()
-        .map(|(i, a)| TensorDef {
-            name: format!("in{i}"),
-            shape: a.shape.clone(),
-            kind: TensorKind::Input,
-            inter: None,
-        })
+        .map(|(i, a)| TensorDef { name: format!("in{i}"), shape: a.shape.clone(), kind: TensorKind::Input, inter: None })
         .collect();
-    tensors.push(TensorDef {
-        name: "out".into(),
-        shape: out_shape.to_vec(),
-        kind: TensorKind::Activation,
-        inter: None,
-    });
+    tensors.push(TensorDef { name: "out".into(), shape: out_shape.to_vec(), kind: TensorKind::Activation, inter: None });
     let out = inputs.len();
     Graph {
         preset: Preset::Paper,

@@ -30,11 +30,7 @@ pub struct PlanLimits {
 impl PlanLimits {
     /// Mesa lavapipe's limits (128 MiB per binding, 256-byte offsets): used by `strajnet graph`
     /// when asked to plan without an adapter.
-    pub const SOFTWARE: PlanLimits = PlanLimits {
-        max_binding: 128 << 20,
-        offset_align: 256,
-        direct_gemm: true,
-    };
+    pub const SOFTWARE: PlanLimits = PlanLimits { max_binding: 128 << 20, offset_align: 256, direct_gemm: true };
 }
 
 /// A range of a tensor bound to one binding slot; `tensor: None` is the plan's dummy buffer
@@ -173,23 +169,11 @@ impl Plan {
         for (i, s) in steps.iter().enumerate() {
             match stages.last_mut() {
                 Some(st) if st.section == s.section => st.steps.end = i + 1,
-                _ => stages.push(Stage {
-                    section: s.section,
-                    steps: i..i + 1,
-                }),
+                _ => stages.push(Stage { section: s.section, steps: i..i + 1 }),
             }
         }
         let (buffers, buffer_of, no_reuse) = assign_buffers(&graph, reuse);
-        let plan = Plan {
-            graph,
-            steps,
-            stages,
-            buffers,
-            buffer_of,
-            reuse,
-            limits,
-            activation_bytes_no_reuse: no_reuse,
-        };
+        let plan = Plan { graph, steps, stages, buffers, buffer_of, reuse, limits, activation_bytes_no_reuse: no_reuse };
         plan.check_bindings()?;
         Ok(plan)
     }
@@ -199,10 +183,7 @@ impl Plan {
             for d in &s.dispatches {
                 for b in std::iter::once(&d.output).chain(&d.inputs) {
                     if b.size > self.limits.max_binding {
-                        let name = b
-                            .tensor
-                            .map(|t| self.graph.tensor(t).name.clone())
-                            .unwrap_or_default();
+                        let name = b.tensor.map(|t| self.graph.tensor(t).name.clone()).unwrap_or_default();
                         return Err(gpu_err(format!(
                             "step `{}` binds `{name}` with {} bytes, more than the adapter's \
                              max_storage_buffer_binding_size of {} bytes",
@@ -223,12 +204,7 @@ impl Plan {
             for d in &s.dispatches {
                 for b in std::iter::once(&d.output).chain(&d.inputs) {
                     if b.size > best.0 {
-                        best = (
-                            b.size,
-                            b.tensor
-                                .map(|t| self.graph.tensor(t).name.clone())
-                                .unwrap_or_default(),
-                        );
+                        best = (b.size, b.tensor.map(|t| self.graph.tensor(t).name.clone()).unwrap_or_default());
                     }
                 }
             }
@@ -241,15 +217,7 @@ impl Plan {
         self.buffers
             .iter()
             .max_by_key(|b| b.bytes)
-            .map(|b| {
-                (
-                    b.bytes,
-                    b.tensors
-                        .first()
-                        .map(|&t| self.graph.tensor(t).name.clone())
-                        .unwrap_or_default(),
-                )
-            })
+            .map(|b| (b.bytes, b.tensors.first().map(|&t| self.graph.tensor(t).name.clone()).unwrap_or_default()))
             .unwrap_or_default()
     }
 
@@ -259,21 +227,14 @@ impl Plan {
 
     /// The kernels the plan uses (one pipeline each).
     pub fn kernels(&self) -> Vec<Kernel> {
-        let mut k: Vec<Kernel> = self
-            .steps
-            .iter()
-            .flat_map(|s| s.dispatches.iter().map(|d| d.kernel))
-            .collect();
+        let mut k: Vec<Kernel> = self.steps.iter().flat_map(|s| s.dispatches.iter().map(|d| d.kernel)).collect();
         k.sort();
         k.dedup();
         k
     }
 
     pub fn memory(&self) -> Memory {
-        let mut m = Memory {
-            pool_no_reuse: self.activation_bytes_no_reuse,
-            ..Default::default()
-        };
+        let mut m = Memory { pool_no_reuse: self.activation_bytes_no_reuse, ..Default::default() };
         for b in &self.buffers {
             match b.role {
                 Role::Weight => m.weights += b.bytes,
@@ -325,43 +286,26 @@ fn assign_buffers(g: &Graph, reuse: bool) -> (Vec<BufferSpec>, Vec<usize>, u64) 
         match role {
             Some(role) => {
                 buffer_of[t] = buffers.len();
-                buffers.push(BufferSpec {
-                    role,
-                    bytes: td.bytes() as u64,
-                    tensors: vec![t],
-                });
+                buffers.push(BufferSpec { role, bytes: td.bytes() as u64, tensors: vec![t] });
             }
             None => pool_roots.push(t),
         }
     }
-    let no_reuse: u64 = pool_roots
-        .iter()
-        .map(|&t| g.tensors[t].bytes() as u64)
-        .sum();
+    let no_reuse: u64 = pool_roots.iter().map(|&t| g.tensors[t].bytes() as u64).sum();
 
     // Greedy by size: largest first, into the first pool buffer with no lifetime overlap.
     pool_roots.sort_by_key(|&t| (std::cmp::Reverse(g.tensors[t].bytes()), def[t]));
     let mut tenants: Vec<(usize, Vec<(usize, usize)>)> = Vec::new(); // (buffer index, intervals)
     for &t in &pool_roots {
         let iv = (def[t], last[t]);
-        let slot = if reuse {
-            tenants
-                .iter()
-                .position(|(_, ivs)| ivs.iter().all(|&(a, b)| iv.1 < a || b < iv.0))
-        } else {
-            None
-        };
+        let slot = if reuse { tenants.iter().position(|(_, ivs)| ivs.iter().all(|&(a, b)| iv.1 < a || b < iv.0)) } else { None };
         let bi = match slot {
             Some(s) => {
                 tenants[s].1.push(iv);
                 tenants[s].0
             }
             None => {
-                buffers.push(BufferSpec {
-                    role: Role::Pool,
-                    bytes: g.tensors[t].bytes() as u64,
-                    tensors: vec![],
-                });
+                buffers.push(BufferSpec { role: Role::Pool, bytes: g.tensors[t].bytes() as u64, tensors: vec![] });
                 tenants.push((buffers.len() - 1, vec![iv]));
                 buffers.len() - 1
             }
@@ -381,17 +325,9 @@ fn assign_buffers(g: &Graph, reuse: bool) -> (Vec<BufferSpec>, Vec<usize>, u64) 
 
 /// Split `units` leading items into chunks whose bindings (`per_unit` bytes each, in binding
 /// order) fit `limits`, with at most `max_units` per chunk. `names` label the bindings for errors.
-fn chunks(
-    units: usize,
-    per_unit: &[u64],
-    max_units: usize,
-    limits: PlanLimits,
-    label: &str,
-) -> Result<Vec<Range<usize>>> {
+fn chunks(units: usize, per_unit: &[u64], max_units: usize, limits: PlanLimits, label: &str) -> Result<Vec<Range<usize>>> {
     let widest = per_unit.iter().copied().max().unwrap_or(1).max(1);
-    let mut c = ((limits.max_binding / widest) as usize)
-        .min(max_units)
-        .min(units);
+    let mut c = ((limits.max_binding / widest) as usize).min(max_units).min(units);
     if c == 0 {
         return Err(gpu_err(format!(
             "step `{label}` needs {widest} bytes per item in one binding, more than the adapter's \
@@ -400,11 +336,7 @@ fn chunks(
         )));
     }
     if c < units {
-        while c > 0
-            && per_unit
-                .iter()
-                .any(|&b| (b * c as u64) % limits.offset_align != 0)
-        {
+        while c > 0 && per_unit.iter().any(|&b| (b * c as u64) % limits.offset_align != 0) {
             c -= 1;
         }
         if c == 0 {
@@ -415,33 +347,18 @@ fn chunks(
             )));
         }
     }
-    Ok((0..units)
-        .step_by(c)
-        .map(|s| s..(s + c).min(units))
-        .collect())
+    Ok((0..units).step_by(c).map(|s| s..(s + c).min(units)).collect())
 }
 
 fn whole(g: &Graph, t: TensorId) -> Binding {
-    Binding {
-        tensor: Some(t),
-        offset: 0,
-        size: g.tensor(t).bytes() as u64,
-    }
+    Binding { tensor: Some(t), offset: 0, size: g.tensor(t).bytes() as u64 }
 }
 
-const DUMMY: Binding = Binding {
-    tensor: None,
-    offset: 0,
-    size: 16,
-};
+const DUMMY: Binding = Binding { tensor: None, offset: 0, size: 16 };
 
 /// A part of tensor `t`: items `r` of `per_item` bytes each.
 fn part(t: TensorId, r: &Range<usize>, per_item: u64) -> Binding {
-    Binding {
-        tensor: Some(t),
-        offset: r.start as u64 * per_item,
-        size: r.len() as u64 * per_item,
-    }
+    Binding { tensor: Some(t), offset: r.start as u64 * per_item, size: r.len() as u64 * per_item }
 }
 
 /// The dispatches of node `i`.
@@ -454,16 +371,9 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
     let n_out = numel(&out_shape);
     let u = |x: usize| x as u32;
     let one = |kernel: Kernel, p: &[u32], inputs: Vec<Binding>, wg: [u32; 3]| {
-        vec![Dispatch {
-            kernel,
-            params: params(p),
-            output: whole(g, out),
-            inputs,
-            workgroups: wg,
-        }]
+        vec![Dispatch { kernel, params: params(p), output: whole(g, out), inputs, workgroups: wg }]
     };
-    let ew =
-        |kernel: Kernel, p: &[u32], inputs: Vec<Binding>| one(kernel, p, inputs, grid_1d(n_out));
+    let ew = |kernel: Kernel, p: &[u32], inputs: Vec<Binding>| one(kernel, p, inputs, grid_1d(n_out));
     // The GEMM variant: register-only on software adapters; on GPUs the tiled one, with vec4
     // loads when input and output channels are multiples of 4.
     let gemm_for = |cin: usize, n: usize| {
@@ -476,17 +386,11 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
         }
     };
     let err = |m: String| Err(gpu_err(format!("step `{}`: {m}", node.label)));
-    let split3 = |s: &[usize], axis: usize| -> (usize, usize, usize) {
-        (numel(&s[..axis]), s[axis], numel(&s[axis + 1..]))
-    };
+    let split3 = |s: &[usize], axis: usize| -> (usize, usize, usize) { (numel(&s[..axis]), s[axis], numel(&s[axis + 1..])) };
 
     Ok(match &node.op {
         Op::Reshape => vec![],
-        Op::Dense {
-            act,
-            bias,
-            residual,
-        } => {
+        Op::Dense { act, bias, residual } => {
             let xs = sh(0);
             let k = *xs.last().unwrap();
             let n = *out_shape.last().unwrap();
@@ -497,29 +401,10 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
             let mut v = vec![];
             for r in chunks(rows, &per, 65535 * 64, limits, &node.label)? {
                 let bias_b = if *bias { whole(g, inp(2)) } else { DUMMY };
-                let res_b = if *residual {
-                    part(inp(2 + *bias as usize), &r, per[2])
-                } else {
-                    DUMMY
-                };
+                let res_b = if *residual { part(inp(2 + *bias as usize), &r, per[2]) } else { DUMMY };
                 v.push(Dispatch {
                     kernel: gemm_for(k, n),
-                    params: params(&[
-                        u(r.len()),
-                        u(n),
-                        u(k),
-                        u(k),
-                        1,
-                        1,
-                        1,
-                        1,
-                        0,
-                        1,
-                        a,
-                        s.to_bits(),
-                        flags,
-                        0,
-                    ]),
+                    params: params(&[u(r.len()), u(n), u(k), u(k), 1, 1, 1, 1, 0, 1, a, s.to_bits(), flags, 0]),
                     output: part(out, &r, per[1]),
                     inputs: vec![part(inp(0), &r, per[0]), whole(g, inp(1)), bias_b, res_b],
                     workgroups: [u(n.div_ceil(64)), u(r.len().div_ceil(64)), 1],
@@ -540,37 +425,13 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
             let per = [4 * (h * w * c) as u64, 4 * (phases * h * w * co) as u64];
             let mut v = vec![];
             for r in chunks(l, &per, 65535 * 64 / (h * w).max(1), limits, &node.label)? {
-                let res_b = if *residual {
-                    part(inp(3), &r, per[1])
-                } else {
-                    DUMMY
-                };
+                let res_b = if *residual { part(inp(3), &r, per[1]) } else { DUMMY };
                 let m = r.len() * h * w;
                 v.push(Dispatch {
                     kernel: gemm_for(c, co),
-                    params: params(&[
-                        u(m),
-                        u(co),
-                        u(c),
-                        u(c),
-                        u(h),
-                        u(w),
-                        1,
-                        1,
-                        0,
-                        u(phases),
-                        a,
-                        s.to_bits(),
-                        flags,
-                        0,
-                    ]),
+                    params: params(&[u(m), u(co), u(c), u(c), u(h), u(w), 1, 1, 0, u(phases), a, s.to_bits(), flags, 0]),
                     output: part(out, &r, per[1]),
-                    inputs: vec![
-                        part(inp(0), &r, per[0]),
-                        whole(g, inp(1)),
-                        whole(g, inp(2)),
-                        res_b,
-                    ],
+                    inputs: vec![part(inp(0), &r, per[0]), whole(g, inp(1)), whole(g, inp(2)), res_b],
                     workgroups: [u(co.div_ceil(64)), u(m.div_ceil(64)), u(phases)],
                 });
             }
@@ -589,29 +450,9 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
                 let m = r.len() * h * w;
                 v.push(Dispatch {
                     kernel: gemm_for(c, co),
-                    params: params(&[
-                        u(m),
-                        u(co),
-                        u(4 * c),
-                        u(c),
-                        u(h),
-                        u(w),
-                        2,
-                        2,
-                        1,
-                        4,
-                        a,
-                        s.to_bits(),
-                        1,
-                        1,
-                    ]),
+                    params: params(&[u(m), u(co), u(4 * c), u(c), u(h), u(w), 2, 2, 1, 4, a, s.to_bits(), 1, 1]),
                     output: part(out, &r, per[1]),
-                    inputs: vec![
-                        part(inp(0), &r, per[0]),
-                        whole(g, inp(1)),
-                        whole(g, inp(2)),
-                        DUMMY,
-                    ],
+                    inputs: vec![part(inp(0), &r, per[0]), whole(g, inp(1)), whole(g, inp(2)), DUMMY],
                     workgroups: [u(co.div_ceil(64)), u(m.div_ceil(64)), 4],
                 });
             }
@@ -629,9 +470,7 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
             let l = numel(&xs[..nd - 3]);
             let co = *out_shape.last().unwrap();
             if c % groups != 0 || co % groups != 0 {
-                return err(format!(
-                    "{c} -> {co} channels do not split into {groups} groups"
-                ));
+                return err(format!("{c} -> {co} channels do not split into {groups} groups"));
             }
             let (a, s) = act_code(act);
             let per = [4 * (h * w * c) as u64, 4 * (h * w * co) as u64];
@@ -664,70 +503,42 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
                 Some(ax) => (out_shape[*ax], numel(&out_shape[ax + 1..])),
                 None => (1, n_out),
             };
-            ew(
-                Kernel::Add,
-                &[u(n_out), u(axis), u(inner)],
-                vec![whole(g, inp(0)), whole(g, inp(1))],
-            )
+            ew(Kernel::Add, &[u(n_out), u(axis), u(inner)], vec![whole(g, inp(0)), whole(g, inp(1))])
         }
         Op::Patchify { p } => {
             let s = sh(0);
-            ew(
-                Kernel::Patchify,
-                &[u(n_out), u(s[1]), u(s[2]), u(s[3]), u(*p)],
-                vec![whole(g, inp(0))],
-            )
+            ew(Kernel::Patchify, &[u(n_out), u(s[1]), u(s[2]), u(s[3]), u(*p)], vec![whole(g, inp(0))])
         }
         Op::Window { top, left, h, w } => {
             let s = sh(0);
             let nd = s.len();
             ew(
                 Kernel::Window,
-                &[
-                    u(n_out),
-                    u(s[nd - 3]),
-                    u(s[nd - 2]),
-                    u(s[nd - 1]),
-                    u(*h),
-                    u(*w),
-                    *top as i32 as u32,
-                    *left as i32 as u32,
-                ],
+                &[u(n_out), u(s[nd - 3]), u(s[nd - 2]), u(s[nd - 1]), u(*h), u(*w), *top as i32 as u32, *left as i32 as u32],
                 vec![whole(g, inp(0))],
             )
         }
-        Op::WindowAttention {
-            heads,
-            window,
-            shift,
-        } => {
+        Op::WindowAttention { heads, window, shift } => {
             let s = sh(0);
             let (b, side, c) = (s[0], s[1], out_shape[3]);
             let d = c / heads;
             if *window != 8 || d > 32 || side % 8 != 0 || s[2] != side {
-                return err(format!("window attention needs window 8, head dim <= 32 and a square map (got window {window}, d {d}, {side}x{})", s[2]));
+                return err(format!(
+                    "window attention needs window 8, head dim <= 32 and a square map (got window {window}, d {d}, {side}x{})",
+                    s[2]
+                ));
             }
             let nw = side / 8;
             one(
                 Kernel::WindowAttention,
-                &[
-                    u(side),
-                    u(c),
-                    u(*heads),
-                    u(*shift),
-                    (d as f32).powf(-0.5).to_bits(),
-                ],
+                &[u(side), u(c), u(*heads), u(*shift), (d as f32).powf(-0.5).to_bits()],
                 vec![whole(g, inp(0)), whole(g, inp(1))],
                 [u(nw * nw * heads), u(b), 1],
             )
         }
         Op::MergeGather => {
             let s = sh(0);
-            ew(
-                Kernel::MergeGather,
-                &[u(n_out), u(s[1]), u(s[3])],
-                vec![whole(g, inp(0))],
-            )
+            ew(Kernel::MergeGather, &[u(n_out), u(s[1]), u(s[3])], vec![whole(g, inp(0))])
         }
         Op::GroupProject { groups, act } => {
             let s = sh(0);
@@ -743,11 +554,7 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
         }
         Op::AddRefGrid => {
             let nd = out_shape.len();
-            ew(
-                Kernel::AddRefGrid,
-                &[u(n_out), u(out_shape[nd - 3]), u(out_shape[nd - 2])],
-                vec![whole(g, inp(0))],
-            )
+            ew(Kernel::AddRefGrid, &[u(n_out), u(out_shape[nd - 3]), u(out_shape[nd - 2])], vec![whole(g, inp(0))])
         }
         Op::DeformAttention { heads } => {
             let s = sh(0);
@@ -759,34 +566,18 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
             let total = b * heads * h * w;
             one(
                 Kernel::DeformAttention,
-                &[
-                    u(total),
-                    u(h),
-                    u(w),
-                    u(c),
-                    u(*heads),
-                    u(t),
-                    ((c / heads) as f32).powf(-0.5).to_bits(),
-                ],
+                &[u(total), u(h), u(w), u(c), u(*heads), u(t), ((c / heads) as f32).powf(-0.5).to_bits()],
                 (0..5).map(|k| whole(g, inp(k))).collect(),
                 grid_1d(total),
             )
         }
         Op::Repeat { n } => {
             let rest = numel(&sh(0)[1..]);
-            ew(
-                Kernel::Repeat,
-                &[u(n_out), u(rest), u(*n)],
-                vec![whole(g, inp(0))],
-            )
+            ew(Kernel::Repeat, &[u(n_out), u(rest), u(*n)], vec![whole(g, inp(0))])
         }
         Op::Slice { axis, start, len } => {
             let (_, a, inner) = split3(&sh(0), *axis);
-            ew(
-                Kernel::Slice,
-                &[u(n_out), u(a), u(*len), u(*start), u(inner)],
-                vec![whole(g, inp(0))],
-            )
+            ew(Kernel::Slice, &[u(n_out), u(a), u(*len), u(*start), u(inner)], vec![whole(g, inp(0))])
         }
         Op::Concat { axis } => {
             let (_, total, inner) = split3(&out_shape, *axis);
@@ -806,26 +597,12 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
             }
             v
         }
-        Op::StepMask => ew(
-            Kernel::StepMask,
-            &[u(n_out), u(*sh(0).last().unwrap())],
-            vec![whole(g, inp(0))],
-        ),
-        Op::AnyValid => ew(
-            Kernel::AnyValid,
-            &[u(n_out), u(*sh(0).last().unwrap())],
-            vec![whole(g, inp(0))],
-        ),
-        Op::MaskRows => ew(
-            Kernel::MaskRows,
-            &[u(n_out), u(*out_shape.last().unwrap())],
-            vec![whole(g, inp(0)), whole(g, inp(1))],
-        ),
-        Op::Attention {
-            heads,
-            head_dim,
-            query_mask,
-        } => {
+        Op::StepMask => ew(Kernel::StepMask, &[u(n_out), u(*sh(0).last().unwrap())], vec![whole(g, inp(0))]),
+        Op::AnyValid => ew(Kernel::AnyValid, &[u(n_out), u(*sh(0).last().unwrap())], vec![whole(g, inp(0))]),
+        Op::MaskRows => {
+            ew(Kernel::MaskRows, &[u(n_out), u(*out_shape.last().unwrap())], vec![whole(g, inp(0)), whole(g, inp(1))])
+        }
+        Op::Attention { heads, head_dim, query_mask } => {
             let qs = sh(0);
             let ks = sh(1);
             let nq = qs[qs.len() - 2];
@@ -854,20 +631,12 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
         }
         Op::MaxPool { axis } => {
             let (_, a, inner) = split3(&sh(0), *axis);
-            ew(
-                Kernel::MaxPool,
-                &[u(n_out), u(a), u(inner)],
-                vec![whole(g, inp(0))],
-            )
+            ew(Kernel::MaxPool, &[u(n_out), u(a), u(inner)], vec![whole(g, inp(0))])
         }
         Op::Logits => {
             let s = sh(0);
             let nd = s.len();
-            ew(
-                Kernel::Logits,
-                &[u(n_out), u(s[nd - 3] * s[nd - 2])],
-                vec![whole(g, inp(0)), whole(g, inp(1))],
-            )
+            ew(Kernel::Logits, &[u(n_out), u(s[nd - 3] * s[nd - 2])], vec![whole(g, inp(0)), whole(g, inp(1))])
         }
     })
 }
@@ -940,12 +709,7 @@ mod tests {
                 assert_eq!(p.buffers[p.buffer_of[g.output]].role, Role::Output);
                 // Reuse saves most of the activation memory; no reuse is one buffer per tensor.
                 let m = p.memory();
-                assert!(
-                    m.pool * 2 < m.pool_no_reuse,
-                    "{preset}: {} vs {}",
-                    m.pool,
-                    m.pool_no_reuse
-                );
+                assert!(m.pool * 2 < m.pool_no_reuse, "{preset}: {} vs {}", m.pool, m.pool_no_reuse);
                 let q = Plan::build(preset, batch, PlanLimits::SOFTWARE, false).unwrap();
                 assert_eq!(q.memory().pool, q.memory().pool_no_reuse);
             }
@@ -969,12 +733,7 @@ mod tests {
                         assert!(b.offset + b.size <= p.graph.tensor(t).bytes() as u64);
                     }
                 }
-                assert!(
-                    d.workgroups.iter().all(|&w| (1..=65535).contains(&w)),
-                    "{}: {:?}",
-                    s.label,
-                    d.workgroups
-                );
+                assert!(d.workgroups.iter().all(|&w| (1..=65535).contains(&w)), "{}: {:?}", s.label, d.workgroups);
             }
         }
         // The batch-2 decoder tensors exceed 128 MiB and must have been split.
@@ -989,31 +748,13 @@ mod kernel_choice {
 
     #[test]
     fn gemm_variant_follows_channels_and_adapter() {
-        let gpu = PlanLimits {
-            direct_gemm: false,
-            ..PlanLimits::SOFTWARE
-        };
+        let gpu = PlanLimits { direct_gemm: false, ..PlanLimits::SOFTWARE };
         let p = Plan::build(Preset::Paper, 1, gpu, true).unwrap();
-        let kernel = |label: &str| {
-            p.steps
-                .iter()
-                .find(|s| s.label == label)
-                .unwrap()
-                .dispatches[0]
-                .kernel
-        };
+        let kernel = |label: &str| p.steps.iter().find(|s| s.label == label).unwrap().dispatches[0].kernel;
         assert_eq!(kernel("decoder.up3"), Kernel::GemmVec4);
         assert_eq!(kernel("decoder.skip1"), Kernel::GemmVec4);
-        assert_eq!(
-            kernel("traj.encoder.node_embed"),
-            Kernel::Gemm,
-            "K = 5 is not a multiple of 4"
-        );
+        assert_eq!(kernel("traj.encoder.node_embed"), Kernel::Gemm, "K = 5 is not a multiple of 4");
         let p = Plan::build(Preset::Paper, 1, PlanLimits::SOFTWARE, true).unwrap();
-        assert!(p
-            .steps
-            .iter()
-            .flat_map(|s| &s.dispatches)
-            .all(|d| d.kernel != Kernel::Gemm && d.kernel != Kernel::GemmVec4));
+        assert!(p.steps.iter().flat_map(|s| &s.dispatches).all(|d| d.kernel != Kernel::Gemm && d.kernel != Kernel::GemmVec4));
     }
 }

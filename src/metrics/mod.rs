@@ -161,10 +161,7 @@ fn check(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize)
     ];
     for (name, data, len, probability) in grids {
         if data.len() != len {
-            return Err(Error::tensor(
-                name,
-                format!("{} values, expected {len} ({waypoints} waypoints of {h}x{w})", data.len()),
-            ));
+            return Err(Error::tensor(name, format!("{} values, expected {len} ({waypoints} waypoints of {h}x{w})", data.len())));
         }
         if let Some(i) = data.iter().position(|v| !v.is_finite() || (probability && !(0.0..=1.0).contains(v))) {
             let what = if probability { "not a probability in [0, 1]" } else { "not finite" };

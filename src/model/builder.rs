@@ -12,10 +12,7 @@ pub struct Builder {
 
 impl Builder {
     pub fn new(preset: Preset, batch: usize) -> Self {
-        Builder {
-            g: Graph { preset, batch, tensors: vec![], nodes: vec![], inputs: vec![], output: usize::MAX },
-            section: "",
-        }
+        Builder { g: Graph { preset, batch, tensors: vec![], nodes: vec![], inputs: vec![], output: usize::MAX }, section: "" }
     }
 
     pub fn batch(&self) -> usize {
@@ -91,7 +88,15 @@ impl Builder {
     }
 
     /// Dense with an already-declared (possibly transformed) kernel tensor.
-    pub fn dense_with(&mut self, prefix: &str, x: TensorId, w: TensorId, bias: bool, act: Act, residual: Option<TensorId>) -> TensorId {
+    pub fn dense_with(
+        &mut self,
+        prefix: &str,
+        x: TensorId,
+        w: TensorId,
+        bias: bool,
+        act: Act,
+        residual: Option<TensorId>,
+    ) -> TensorId {
         let k = self.shape(w)[0];
         let n = self.shape(w)[1];
         let xs = self.shape(x).to_vec();

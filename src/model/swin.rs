@@ -16,12 +16,7 @@ pub fn block(b: &mut Builder, prefix: &str, x: TensorId, heads: usize, shift: us
     let rpe = b.weight(&format!("{prefix}.attn.rpe_table"));
     let mut s = b.shape(qkv).to_vec();
     *s.last_mut().unwrap() = c;
-    let o = b.node(
-        &format!("{prefix}.attn"),
-        Op::WindowAttention { heads, window: dims::WINDOW, shift },
-        &[qkv, rpe],
-        s,
-    );
+    let o = b.node(&format!("{prefix}.attn"), Op::WindowAttention { heads, window: dims::WINDOW, shift }, &[qkv, rpe], s);
     let x1 = b.dense(&format!("{prefix}.attn.proj"), o, true, Act::None, Some(x));
     let u2 = b.layer_norm(&format!("{prefix}.norm2"), x1, EPS, Act::None);
     let h = b.dense(&format!("{prefix}.mlp.fc1"), u2, true, Act::Gelu, None);

@@ -14,14 +14,7 @@ pub struct Traj {
 }
 
 /// Masked MHA (section 1) with tensorflow-addons' weights `prefix.{query,key,value,out}`.
-pub fn mha(
-    b: &mut Builder,
-    prefix: &str,
-    x: TensorId,
-    y: TensorId,
-    qmask: Option<TensorId>,
-    kmask: TensorId,
-) -> TensorId {
+pub fn mha(b: &mut Builder, prefix: &str, x: TensorId, y: TensorId, qmask: Option<TensorId>, kmask: TensorId) -> TensorId {
     let wq = b.weight_as(&format!("{prefix}.query.weight"), Transform::MhaIn);
     let wk = b.weight_as(&format!("{prefix}.key.weight"), Transform::MhaIn);
     let wv = b.weight_as(&format!("{prefix}.value.weight"), Transform::MhaIn);

@@ -95,7 +95,14 @@ pub fn render_waypoint(view: &SceneView, k: usize, scene: Option<&metrics::Scene
         &panels::occupancy(&map, SIDE, p_obs, p_occ),
     );
     let epe = if scene.is_some() { format!("EPE {}  ", fmt(value(Metric::FlowEpe))) } else { String::new() };
-    panel(&mut img, 0, 1, "PREDICTED FLOW", &format!("{epe}FULL BRIGHTNESS: {scale:.1} CELLS"), &panels::flow(&map, SIDE, p_flow, scale));
+    panel(
+        &mut img,
+        0,
+        1,
+        "PREDICTED FLOW",
+        &format!("{epe}FULL BRIGHTNESS: {scale:.1} CELLS"),
+        &panels::flow(&map, SIDE, p_flow, scale),
+    );
 
     if let Some(t) = &view.truth {
         let (t_obs, t_occ, t_flow) = (grid(t.observed_occupancy, k, n), grid(t.occluded_occupancy, k, n), grid(t.flow, k, 2 * n));

@@ -268,9 +268,8 @@ impl AgentBoxes {
         let now = cfg.num_past_steps;
         let ends: Vec<usize> = (1..=cfg.num_waypoints).map(|k| now + k * wp).collect();
         let starts: Vec<usize> = ends.iter().map(|e| e - wp).collect();
-        let per_step = |steps: &[usize], who: Who| -> Vec<u8> {
-            steps.iter().flat_map(|&s| self.occupancy(cfg, ty, &[s], who)).collect()
-        };
+        let per_step =
+            |steps: &[usize], who: Who| -> Vec<u8> { steps.iter().flat_map(|&s| self.occupancy(cfg, ty, &[s], who)).collect() };
         WaypointGrids {
             observed_occupancy: per_step(&ends, Who::Observed),
             occluded_occupancy: per_step(&ends, Who::Occluded),

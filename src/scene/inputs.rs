@@ -127,11 +127,8 @@ pub fn actors(w: &Womd, sdc: &SdcFrame) -> (Vec<f32>, Vec<f32>) {
     // Distances of the selected agents that have a valid history step. As in the reference,
     // the sorted positions index `selected` itself, so an agent without any valid step would
     // shift the others (it cannot happen with WOMD's padding).
-    let dist: Vec<f32> = selected
-        .iter()
-        .filter(|&&a| has_valid(a))
-        .map(|&a| norm(&traj[a][last_valid(a).unwrap_or(0)]))
-        .collect();
+    let dist: Vec<f32> =
+        selected.iter().filter(|&&a| has_valid(a)).map(|&a| norm(&traj[a][last_valid(a).unwrap_or(0)])).collect();
     let mut out = vec![0f32; dims::ACTORS * H * F];
     for (row, &d) in argsort(&dist).iter().take(dims::ACTORS).enumerate() {
         let a = selected[d];

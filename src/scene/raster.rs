@@ -72,10 +72,10 @@ fn style(t: i64) -> Option<([u8; 3], Dash, f32)> {
 /// The authors' `light_state_map` colours by traffic-light state (other states have none).
 fn light_color(state: i64) -> Option<[u8; 3]> {
     Some(match state {
-        0 => [0, 0, 0],          // 'k', unknown
-        1 | 4 | 7 => [255, 0, 0], // 'r', stop
+        0 => [0, 0, 0],             // 'k', unknown
+        1 | 4 | 7 => [255, 0, 0],   // 'r', stop
         2 | 5 | 8 => [191, 191, 0], // 'y', caution
-        3 | 6 => [0, 128, 0],    // 'g' = (0, 0.5, 0), go
+        3 | 6 => [0, 128, 0],       // 'g' = (0, 0.5, 0), go
         _ => return None,
     })
 }
@@ -228,7 +228,6 @@ impl Mask {
         let e = (b.0 + ux * eb, b.1 + uy * eb);
         self.polygon(&[(s.0 + nx, s.1 + ny), (e.0 + nx, e.1 + ny), (e.0 - nx, e.1 - ny), (s.0 - nx, s.1 - ny)]);
     }
-
 
     /// The round join at `v` between segments with unit directions `d1`, `d2`: the pie wedge
     /// on the outer side.
@@ -504,7 +503,8 @@ pub fn map_image(w: &Womd, sdc: &SdcFrame) -> Vec<u8> {
                 // pixels; the marker raster puts its centre mid-pixel. The 1 pt marker edge is
                 // left out: the authors' raster agrees better without it (99.63 % of pixels
                 // against 99.54 % with it), unlike the patches below, whose edge is needed.
-                let centres: Vec<(f32, f32)> = pts.iter().map(|p| ((p.0 + 0.5).floor() + 0.5, (p.1 + 0.5).floor() + 0.5)).collect();
+                let centres: Vec<(f32, f32)> =
+                    pts.iter().map(|p| ((p.0 + 0.5).floor() + 0.5, (p.1 + 0.5).floor() + 0.5)).collect();
                 mask_a.clear();
                 for &c in &centres {
                     mask_a.polygon(&marker_circle(c, lw / 4.0));

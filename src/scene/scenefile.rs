@@ -79,10 +79,7 @@ impl SceneFileWriter {
             let mut shape = vec![b];
             shape.extend_from_slice(&item_shape);
             let end = offset + item_bytes * b as u64;
-            header.insert(
-                name.into(),
-                serde_json::json!({ "dtype": dtype, "shape": shape, "data_offsets": [offset, end] }),
-            );
+            header.insert(name.into(), serde_json::json!({ "dtype": dtype, "shape": shape, "data_offsets": [offset, end] }));
             slots.insert(name, Slot { dtype, item_shape, item_bytes, start: offset });
             offset = end;
         }
@@ -110,7 +107,13 @@ impl SceneFileWriter {
         if bytes.len() as u64 != slot.item_bytes {
             return Err(Error::tensor(
                 name,
-                format!("{} bytes for one scene, expected {} ({} {:?})", bytes.len(), slot.item_bytes, slot.dtype, slot.item_shape),
+                format!(
+                    "{} bytes for one scene, expected {} ({} {:?})",
+                    bytes.len(),
+                    slot.item_bytes,
+                    slot.dtype,
+                    slot.item_shape
+                ),
             ));
         }
         let at = slot.start + slot.item_bytes * self.next as u64;

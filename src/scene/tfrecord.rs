@@ -164,11 +164,7 @@ impl<R: Read> RecordReader<R> {
         match self.fill(&mut footer) {
             Ok(4) => {}
             Ok(n) => {
-                return Some(Err(self.err(TfRecordErrorKind::Truncated {
-                    what: "payload checksum",
-                    expected: 4,
-                    got: n as u64,
-                })))
+                return Some(Err(self.err(TfRecordErrorKind::Truncated { what: "payload checksum", expected: 4, got: n as u64 })))
             }
             Err(e) => return Some(Err(e)),
         }
@@ -216,8 +212,7 @@ pub fn maybe_gunzip<R: BufRead + 'static>(mut inner: R) -> std::io::Result<Box<d
 /// Open a TFRecord file (plain or gzip) for streaming.
 pub fn open(path: &Path) -> crate::error::Result<RecordReader<Box<dyn Read>>> {
     let file = std::fs::File::open(path).map_err(|e| crate::error::Error::io(path.display(), e))?;
-    let reader = maybe_gunzip(BufReader::with_capacity(1 << 16, file))
-        .map_err(|e| crate::error::Error::io(path.display(), e))?;
+    let reader = maybe_gunzip(BufReader::with_capacity(1 << 16, file)).map_err(|e| crate::error::Error::io(path.display(), e))?;
     Ok(RecordReader::new(reader, path.display().to_string()))
 }
 

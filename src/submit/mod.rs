@@ -89,7 +89,11 @@ pub fn scenario_prediction(
         if a.len() != len {
             return Err(Error::other(
                 format!("scenario {scenario_id}"),
-                format!("{what} has {} values, expected {len} (8 waypoints x 256 x 256{})", a.len(), if what == "flow" { " x 2" } else { "" }),
+                format!(
+                    "{what} has {} values, expected {len} (8 waypoints x 256 x 256{})",
+                    a.len(),
+                    if what == "flow" { " x 2" } else { "" }
+                ),
             ));
         }
     }
@@ -109,8 +113,10 @@ pub fn scenario_prediction(
     let waypoints = (0..dims::WAYPOINTS)
         .into_par_iter()
         .map(|k| {
-            let obs = pack::quantize_occupancy(&observed[k * CELLS..][..CELLS]).map_err(|b| bad("observed occupancy", k, 1, b))?;
-            let occ = pack::quantize_occupancy(&occluded[k * CELLS..][..CELLS]).map_err(|b| bad("occluded occupancy", k, 1, b))?;
+            let obs =
+                pack::quantize_occupancy(&observed[k * CELLS..][..CELLS]).map_err(|b| bad("observed occupancy", k, 1, b))?;
+            let occ =
+                pack::quantize_occupancy(&occluded[k * CELLS..][..CELLS]).map_err(|b| bad("occluded occupancy", k, 1, b))?;
             let fl = pack::quantize_flow(&flow[2 * k * CELLS..][..2 * CELLS]).map_err(|b| bad("flow", k, 2, b))?;
             Ok(proto::Waypoint {
                 observed_vehicles_occupancy: Some(pack::zlib(&obs)),

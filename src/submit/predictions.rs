@@ -95,7 +95,10 @@ impl Predictions {
         } else {
             let get = |n: &str| {
                 shapes.get(n).ok_or_else(|| {
-                    Error::tensor(n, format!("missing from {origin} (and no `{LOGITS}` either: is this a `strajnet run` output?)"))
+                    Error::tensor(
+                        n,
+                        format!("missing from {origin} (and no `{LOGITS}` either: is this a `strajnet run` output?)"),
+                    )
                 })
             };
             let (o, c, f) = (get(OBSERVED)?, get(OCCLUDED)?, get(FLOW)?);
@@ -136,7 +139,8 @@ impl Predictions {
                 let mut buf = vec![0u8; len];
                 let io = |e| Error::io(&self.origin, e);
                 file.seek(SeekFrom::Start(s.start + (b * len) as u64)).map_err(io)?;
-                file.read_exact(&mut buf).map_err(|e| Error::format(&self.origin, format!("`{name}` item {b}: {e} (truncated file?)")))?;
+                file.read_exact(&mut buf)
+                    .map_err(|e| Error::format(&self.origin, format!("`{name}` item {b}: {e} (truncated file?)")))?;
                 Ok(to_f32(s.dtype, &buf).expect("float dtype"))
             }
         }
@@ -149,7 +153,11 @@ impl Predictions {
             let n = dims::OUT * dims::OUT * dims::LOGITS;
             let logits = Array::new(&[1, dims::OUT, dims::OUT, dims::LOGITS], self.item(LOGITS, b, n)?);
             let o = Outputs { logits, intermediates: Default::default() };
-            return Ok(Scenario { observed: o.observed_occupancy().data, occluded: o.occluded_occupancy().data, flow: o.flow().data });
+            return Ok(Scenario {
+                observed: o.observed_occupancy().data,
+                occluded: o.occluded_occupancy().data,
+                flow: o.flow().data,
+            });
         }
         Ok(Scenario {
             observed: self.item(OBSERVED, b, per)?,

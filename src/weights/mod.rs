@@ -58,12 +58,7 @@ pub fn check_fit(file: &TensorFile, preset: Preset) -> Fit {
             }
         }
     }
-    let unused = file
-        .tensors
-        .keys()
-        .filter(|n| manifest::find(n).is_none_or(|s| !s.in_preset(preset)))
-        .cloned()
-        .collect();
+    let unused = file.tensors.keys().filter(|n| manifest::find(n).is_none_or(|s| !s.in_preset(preset))).cloned().collect();
     Fit { preset, problems, unused }
 }
 

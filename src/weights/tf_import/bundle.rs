@@ -70,11 +70,7 @@ fn entry_shape(key: &str, shape: Option<&TensorShapeProto>) -> std::result::Resu
     if shape.unknown_rank {
         return Err(format!("`{key}`: shape of unknown rank"));
     }
-    shape
-        .dim
-        .iter()
-        .map(|d| usize::try_from(d.size).map_err(|_| format!("`{key}`: negative dimension {}", d.size)))
-        .collect()
+    shape.dim.iter().map(|d| usize::try_from(d.size).map_err(|_| format!("`{key}`: negative dimension {}", d.size))).collect()
 }
 
 impl Bundle {
@@ -90,9 +86,10 @@ impl Bundle {
         let mut problems = Vec::new();
         for (key, value) in table::read_table(&bytes, &origin)? {
             if key.is_empty() {
-                header = Some(BundleHeaderProto::decode(&value[..]).map_err(|e| {
-                    Error::format(&origin, format!("the bundle header does not decode: {e}"))
-                })?);
+                header = Some(
+                    BundleHeaderProto::decode(&value[..])
+                        .map_err(|e| Error::format(&origin, format!("the bundle header does not decode: {e}")))?,
+                );
                 continue;
             }
             let key = match String::from_utf8(key) {
@@ -120,8 +117,7 @@ impl Bundle {
                     continue;
                 }
             };
-            let (Ok(shard), Ok(offset), Ok(size)) =
-                (usize::try_from(e.shard_id), u64::try_from(e.offset), u64::try_from(e.size))
+            let (Ok(shard), Ok(offset), Ok(size)) = (usize::try_from(e.shard_id), u64::try_from(e.offset), u64::try_from(e.size))
             else {
                 problems.push(format!("`{key}`: negative shard, offset or size in its entry"));
                 continue;
@@ -137,11 +133,13 @@ impl Bundle {
             };
             entries.insert(key, entry);
         }
-        let header = header.ok_or_else(|| {
-            Error::format(&origin, "no bundle header (empty key): not a TensorFlow checkpoint index")
-        })?;
+        let header =
+            header.ok_or_else(|| Error::format(&origin, "no bundle header (empty key): not a TensorFlow checkpoint index"))?;
         if header.endianness != 0 {
-            return Err(Error::format(&origin, "the checkpoint was written big-endian; only little-endian bundles are supported"));
+            return Err(Error::format(
+                &origin,
+                "the checkpoint was written big-endian; only little-endian bundles are supported",
+            ));
         }
         let num_shards = usize::try_from(header.num_shards)
             .ok()
@@ -196,11 +194,14 @@ impl Bundle {
             let path = self.shard_path(shard);
             match std::fs::metadata(&path) {
                 Err(e) => problems.push((shard, format!("data shard {} is missing or unreadable ({e})", path.display()))),
-                Ok(m) if m.len() < end => problems.push((shard, format!(
-                    "data shard {} is too short: {} bytes, but `{key}` ends at byte {end} (truncated copy?)",
-                    path.display(),
-                    m.len()
-                ))),
+                Ok(m) if m.len() < end => problems.push((
+                    shard,
+                    format!(
+                        "data shard {} is too short: {} bytes, but `{key}` ends at byte {end} (truncated copy?)",
+                        path.display(),
+                        m.len()
+                    ),
+                )),
                 Ok(_) => {}
             }
         }

@@ -40,9 +40,13 @@ pub const VARIABLE_SUFFIX: &str = "/.ATTRIBUTES/VARIABLE_VALUE";
 enum Role {
     Weight(&'static WeightSpec),
     /// `.../attn/relative_position_index` of the Swin block of engine stage `stage`.
-    RelativeIndex { stage: String },
+    RelativeIndex {
+        stage: String,
+    },
     /// `.../attn_mask` of the shifted Swin block of engine stage `stage`.
-    ShiftMask { stage: String },
+    ShiftMask {
+        stage: String,
+    },
     /// The object graph, optimizer state: not part of a model's weights.
     Ignored,
     /// Anything else (reported as a warning: the missing-weight checks catch real mismatches).
@@ -178,7 +182,10 @@ impl Checkpoint {
         for spec in manifest::for_preset(chosen) {
             let key = checkpoint_key(spec);
             let Some(found) = present.get(spec.name.as_str()) else {
-                problems.push(format!("`{key}` (engine `{}`): missing from the checkpoint (expected shape {:?})", spec.name, spec.shape));
+                problems.push(format!(
+                    "`{key}` (engine `{}`): missing from the checkpoint (expected shape {:?})",
+                    spec.name, spec.shape
+                ));
                 continue;
             };
             let e = &bundle.entries[*found];
@@ -200,8 +207,7 @@ impl Checkpoint {
         weights.sort_by(|a, b| a.spec.name.cmp(&b.spec.name));
 
         let mut bad_shards = BTreeSet::new();
-        let needed: Vec<&str> =
-            weights.iter().map(|w| w.key.as_str()).chain(constants.iter().map(|c| c.key.as_str())).collect();
+        let needed: Vec<&str> = weights.iter().map(|w| w.key.as_str()).chain(constants.iter().map(|c| c.key.as_str())).collect();
         for (shard, p) in bundle.check_shards(needed) {
             bad_shards.insert(shard);
             problems.push(p);
@@ -328,9 +334,7 @@ impl Checkpoint {
                     ));
                 }
                 let expected = constants::shift_mask(side);
-                if let Some((i, (s, x))) =
-                    stored.iter().zip(expected.iter()).enumerate().find(|(_, (s, x))| **s != **x as f64)
-                {
+                if let Some((i, (s, x))) = stored.iter().zip(expected.iter()).enumerate().find(|(_, (s, x))| **s != **x as f64) {
                     let per = 64 * 64;
                     return Err(format!(
                         "`{}` ({stage}): shift mask differs from MODEL.md section 5 in window {}, tokens ({}, {}): stored {s}, expected {x}: {other}",

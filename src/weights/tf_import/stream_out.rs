@@ -93,10 +93,8 @@ impl StreamWriter {
 
     /// The next tensor's bytes; names must come in the order given to [`create`](Self::create).
     pub fn write(&mut self, name: &str, bytes: &[u8]) -> Result<()> {
-        let (want, len) = self
-            .expected
-            .get(self.next)
-            .ok_or_else(|| Error::tensor(name, "written after the last tensor of the header"))?;
+        let (want, len) =
+            self.expected.get(self.next).ok_or_else(|| Error::tensor(name, "written after the last tensor of the header"))?;
         if want != name || *len != bytes.len() {
             return Err(Error::tensor(
                 name,

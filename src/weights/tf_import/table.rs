@@ -82,9 +82,11 @@ impl<'a> Cursor<'a> {
         Ok(v)
     }
     fn take(&mut self, n: usize) -> Result<&'a [u8]> {
-        let end = self.pos.checked_add(n).filter(|&e| e <= self.bytes.len()).ok_or_else(|| {
-            self.err(format!("needs {n} more bytes, only {} left", self.bytes.len() - self.pos))
-        })?;
+        let end = self
+            .pos
+            .checked_add(n)
+            .filter(|&e| e <= self.bytes.len())
+            .ok_or_else(|| self.err(format!("needs {n} more bytes, only {} left", self.bytes.len() - self.pos)))?;
         let s = &self.bytes[self.pos..end];
         self.pos = end;
         Ok(s)
@@ -289,9 +291,8 @@ mod tests {
 
     #[test]
     fn write_then_read() {
-        let entries: Vec<(Vec<u8>, Vec<u8>)> = (0..500)
-            .map(|i| (format!("layer/{i:04}/kernel").into_bytes(), vec![i as u8; i % 37]))
-            .collect();
+        let entries: Vec<(Vec<u8>, Vec<u8>)> =
+            (0..500).map(|i| (format!("layer/{i:04}/kernel").into_bytes(), vec![i as u8; i % 37])).collect();
         let file = write_table(&entries);
         assert_eq!(read_table(&file, "t").unwrap(), entries);
         // Truncation and a flipped byte are errors, not panics.
