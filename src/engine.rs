@@ -1,165 +1,288 @@
-//! The public API: load weights once, run many times on either backend.
+//! The engine: a [`Model`] loaded once and shared, and the [`Session`]s that run it.
+//!
+//! ```no_run
+//! use strajnet::{Inputs, Model, ModelOptions, Weights, Preset};
+//! # fn main() -> strajnet::Result<()> {
+//! let model = Model::load(Weights::deterministic(Preset::Paper, 1), &ModelOptions::default())?;
+//! let mut session = model.session()?;
+//! let outputs = session.run(&Inputs::open("scene.safetensors")?)?;
+//! println!("{:?}", outputs.logits.shape);
+//! # Ok(()) }
+//! ```
 
 use crate::config::Preset;
+use crate::cpu::{CpuModel, PreparedWeights};
 use crate::error::{Error, Result};
+use crate::exec::{Capture, ExecModel, ExecSession, StageTime, StepError};
 use crate::io::{Inputs, Outputs};
+use crate::model::Graph;
+use crate::options::{Backend, ModelOptions, Precision, RunOptions};
+use crate::tensors::Array;
 use crate::weights::Weights;
-use std::str::FromStr;
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 
-/// Which executor runs the model graph.
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
-pub enum Backend {
-    /// The CPU reference path.
-    Cpu,
-    /// The WGSL path on a wgpu adapter (a software adapter only when no hardware one exists).
-    Gpu,
-    /// A hardware GPU when there is one, else the CPU (never a software adapter).
-    Auto,
+/// A loaded model: validated, prepared weights for one preset on one backend (on the GPU also
+/// the device, the compiled pipelines and the uploaded weights). Immutable, `Send + Sync` and
+/// cheap to clone (a reference count): share one model between threads and give each thread
+/// its own [`Session`].
+#[derive(Clone)]
+pub struct Model {
+    inner: Arc<ModelInner>,
 }
 
-impl FromStr for Backend {
-    type Err = Error;
-    fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "cpu" => Ok(Backend::Cpu),
-            "gpu" => Ok(Backend::Gpu),
-            "auto" => Ok(Backend::Auto),
-            o => Err(Error::Config(format!("unknown backend `{o}` (expected cpu, gpu or auto)"))),
-        }
-    }
-}
-
-/// Options for a run.
-#[derive(Clone, Copy, Debug, Default)]
-pub struct RunOptions {
-    /// Also return the `inter.*` tensors of MODEL.md section 14 (full size).
-    pub intermediates: bool,
-}
-
-enum Executor {
-    Cpu(crate::cpu::CpuExecutor),
-    Gpu(Box<crate::gpu::GpuExecutor>),
-}
-
-/// How a GPU executor is planned (ignored by the CPU path).
-#[derive(Clone, Copy, Debug)]
-pub struct GpuOptions {
-    /// The batch size planned at load (another size is planned on its first run).
-    pub batch: usize,
-    /// Assign intermediate buffers by liveness (off: one buffer per tensor, for debugging).
-    pub buffer_reuse: bool,
-}
-
-impl Default for GpuOptions {
-    fn default() -> Self {
-        GpuOptions { batch: 1, buffer_reuse: true }
-    }
-}
-
-/// A loaded model: weights validated and prepared for one backend.
-pub struct Engine {
+struct ModelInner {
     preset: Preset,
-    exec: Executor,
+    origin: String,
+    parameters: usize,
+    options: ModelOptions,
+    prepared: Arc<PreparedWeights>,
+    exec: Box<dyn ExecModel>,
+    /// The model graph per batch size (built on first use; nodes are cheap, weights are not in it).
+    graphs: Mutex<HashMap<usize, Arc<Graph>>>,
+    #[cfg(feature = "gpu")]
+    load_times: Option<crate::gpu::LoadTimes>,
 }
 
-impl Engine {
-    /// Prepare `weights` for `backend`. With `Auto`, a hardware GPU is used when one exists.
-    pub fn new(weights: Weights, backend: Backend) -> Result<Engine> {
-        Self::with_gpu_options(weights, backend, GpuOptions::default())
+impl std::fmt::Debug for Model {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Model").field("preset", &self.inner.preset).field("backend", &self.describe()).finish()
     }
+}
 
-    /// As [`Engine::new`], with the GPU plan's batch size and buffer reuse chosen.
-    pub fn with_gpu_options(weights: Weights, backend: Backend, gpu: GpuOptions) -> Result<Engine> {
+impl Model {
+    /// Prepare `weights` (already validated for their preset) on the backend `options` choose.
+    /// With [`Backend::Auto`], a hardware GPU is used when there is one, the CPU otherwise.
+    pub fn load(weights: Weights, options: &ModelOptions) -> Result<Model> {
         let preset = weights.preset;
-        let on_gpu = |weights, hardware_only| -> Result<Executor> {
-            Ok(Executor::Gpu(Box::new(crate::gpu::GpuExecutor::with_options(
-                weights,
-                hardware_only,
-                gpu.batch,
-                gpu.buffer_reuse,
-            )?)))
+        let graph1 = Arc::new(crate::model::build(preset, 1));
+        let prepared = Arc::new(PreparedWeights::new(&graph1, &weights));
+        let cpu = |prepared: &Arc<PreparedWeights>| -> Result<Box<dyn ExecModel>> {
+            Ok(Box::new(CpuModel::new(prepared.clone(), options.threads)?))
         };
-        let exec = match backend {
-            Backend::Cpu => Executor::Cpu(crate::cpu::CpuExecutor::new(weights)),
-            Backend::Gpu => on_gpu(weights, false)?,
-            Backend::Auto => match crate::gpu::hardware_adapter_available() {
-                true => on_gpu(weights, true)?,
-                false => Executor::Cpu(crate::cpu::CpuExecutor::new(weights)),
-            },
+        if options.precision != Precision::F32 {
+            return Err(Error::Config(format!("precision {:?} is not supported yet (only f32)", options.precision)));
+        }
+        #[cfg(feature = "gpu")]
+        let (exec, load_times): (Box<dyn ExecModel>, _) = {
+            let gpu = |hardware_only: bool| -> Result<(Box<dyn ExecModel>, Option<crate::gpu::LoadTimes>)> {
+                let opts = crate::gpu::execute::GpuOptions {
+                    adapter: options.adapter.clone(),
+                    gemm: options.gemm,
+                    buffer_reuse: options.buffer_reuse,
+                    hardware_only,
+                };
+                let m = crate::gpu::execute::GpuModel::new(&prepared, Some(graph1.clone()), &opts)?;
+                let t = m.shared.load;
+                Ok((Box::new(m), Some(t)))
+            };
+            match options.backend {
+                Backend::Cpu => (cpu(&prepared)?, None),
+                Backend::Gpu => gpu(false)?,
+                Backend::Auto if crate::gpu::device::auto_adapter_available(&options.adapter) => gpu(true)?,
+                Backend::Auto => (cpu(&prepared)?, None),
+            }
         };
-        Ok(Engine { preset, exec })
+        #[cfg(not(feature = "gpu"))]
+        let exec = match options.backend {
+            Backend::Gpu => return Err(Error::Config("this build of strajnet has no GPU backend (cargo feature `gpu`)".into())),
+            Backend::Cpu | Backend::Auto => cpu(&prepared)?,
+        };
+        let mut graphs = HashMap::new();
+        graphs.insert(1, graph1);
+        Ok(Model {
+            inner: Arc::new(ModelInner {
+                preset,
+                origin: weights.origin.clone(),
+                parameters: weights.parameter_count(),
+                options: options.clone(),
+                prepared,
+                exec,
+                graphs: Mutex::new(graphs),
+                #[cfg(feature = "gpu")]
+                load_times,
+            }),
+        })
     }
 
+    /// The preset the weights are for.
     pub fn preset(&self) -> Preset {
-        self.preset
+        self.inner.preset
     }
 
-    /// `cpu` or a description of the GPU adapter (name, backend, type).
+    /// Where the weights came from (a path, `deterministic weights, seed 1`, ...).
+    pub fn weights_origin(&self) -> &str {
+        &self.inner.origin
+    }
+
+    /// The number of trainable parameters.
+    pub fn parameter_count(&self) -> usize {
+        self.inner.parameters
+    }
+
+    /// The options the model was loaded with.
+    pub fn options(&self) -> &ModelOptions {
+        &self.inner.options
+    }
+
+    /// `cpu (N threads)` or the GPU adapter (name, API, type, driver).
     pub fn describe(&self) -> String {
-        match &self.exec {
-            Executor::Cpu(c) => c.describe(),
-            Executor::Gpu(g) => g.describe(),
-        }
+        self.inner.exec.describe()
     }
 
+    /// Whether the model runs on a GPU.
     pub fn is_gpu(&self) -> bool {
-        matches!(self.exec, Executor::Gpu(_))
+        self.inner.exec.is_gpu()
     }
 
-    /// Check that `inputs` fit this engine's preset.
-    pub fn check_inputs(&self, inputs: &Inputs) -> Result<()> {
-        if inputs.grid() != self.preset.grid() {
-            return Err(Error::tensor(
-                crate::io::OGM,
-                format!(
-                    "grid {0}x{0} does not fit preset `{1}`, which needs {2}x{2}",
-                    inputs.grid(),
-                    self.preset,
-                    self.preset.grid()
-                ),
-            ));
-        }
-        Ok(())
+    /// The one-time costs of loading on a GPU (`None` on the CPU).
+    #[cfg(feature = "gpu")]
+    pub fn load_times(&self) -> Option<crate::gpu::LoadTimes> {
+        self.inner.load_times
     }
 
+    /// A new session: the activation storage and plans of one stream of runs. Dropping it frees
+    /// them.
+    pub fn session(&self) -> Result<Session> {
+        Ok(Session { model: self.clone(), exec: self.inner.exec.session()?, stage_times: vec![] })
+    }
+
+    /// The model graph at batch size `batch`.
+    pub(crate) fn graph(&self, batch: usize) -> Arc<Graph> {
+        let mut graphs = self.inner.graphs.lock().unwrap_or_else(|e| e.into_inner());
+        graphs.entry(batch).or_insert_with(|| Arc::new(crate::model::build(self.inner.preset, batch))).clone()
+    }
+
+    /// A bare backend session (for the testing helpers that run parts of the graph).
+    pub(crate) fn exec_session(&self) -> Result<Box<dyn ExecSession>> {
+        self.inner.exec.session()
+    }
+
+    /// The inputs of `graph` (the model graph at the inputs' batch size) in graph order, checked.
+    pub(crate) fn feeds<'a>(&self, inputs: &'a Inputs) -> Result<(Arc<Graph>, Vec<&'a Array>)> {
+        let graph = self.graph(checked_batch(inputs)?);
+        let feeds = validate_inputs(&graph, self.inner.preset, inputs)?;
+        Ok((graph, feeds))
+    }
+
+    /// Bytes of activation storage a session allocates for batch size `batch` on this model's
+    /// backend (with `intermediates`: when they are returned too). Known before any run.
+    pub fn activation_bytes(&self, batch: usize, intermediates: bool) -> Result<u64> {
+        check_batch(batch)?;
+        let capture = if intermediates { Capture::Intermediates } else { Capture::None };
+        self.inner.exec.session()?.activation_bytes(&self.graph(batch), capture)
+    }
+
+    /// Compare every step of this model's backend with the CPU reference path on `inputs`
+    /// (each backend on its own values, from the same weights) and return all steps in order.
+    /// On the CPU backend this compares the CPU path with itself.
+    pub fn compare_with_cpu(&self, inputs: &Inputs) -> Result<Vec<StepError>> {
+        let (graph, feeds) = self.feeds(inputs)?;
+        let reference = CpuModel::new(self.inner.prepared.clone(), self.inner.options.threads)?;
+        let mut test = self.inner.exec.session()?;
+        let mut cpu = reference.session()?;
+        crate::exec::compare_steps(test.as_mut(), cpu.as_mut(), &graph, &feeds)
+    }
+}
+
+/// One stream of runs on a [`Model`]: owns the activation storage, a small cache of plans keyed
+/// by batch size and by what is captured, and the last run's stage times. A session is `Send`
+/// (move it to another thread) but runs one pass at a time (`&mut self`).
+pub struct Session {
+    model: Model,
+    exec: Box<dyn ExecSession>,
+    stage_times: Vec<StageTime>,
+}
+
+impl std::fmt::Debug for Session {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Session").field("model", &self.model).finish()
+    }
+}
+
+impl Session {
+    /// The model this session runs.
+    pub fn model(&self) -> &Model {
+        &self.model
+    }
+
+    /// One forward pass; the batch size is the inputs' leading dimension.
     pub fn run(&mut self, inputs: &Inputs) -> Result<Outputs> {
-        self.run_with(inputs, RunOptions::default())
+        self.run_with(inputs, &RunOptions::default())
     }
 
-    pub fn run_with(&mut self, inputs: &Inputs, opts: RunOptions) -> Result<Outputs> {
-        self.check_inputs(inputs)?;
-        match &mut self.exec {
-            Executor::Cpu(c) => c.run(inputs, opts),
-            Executor::Gpu(g) => g.run(inputs, opts),
+    /// One forward pass with options (intermediates, stage timing).
+    pub fn run_with(&mut self, inputs: &Inputs, opts: &RunOptions) -> Result<Outputs> {
+        let (graph, feeds) = self.model.feeds(inputs)?;
+        let capture = if opts.intermediates { Capture::Intermediates } else { Capture::None };
+        let out = self.exec.run(&graph, &feeds, capture, opts.profile)?;
+        if opts.profile {
+            self.stage_times = out.stages;
         }
+        let intermediates = out
+            .captured
+            .into_iter()
+            .map(|(t, a)| (graph.tensor(t).inter.clone().expect("captured tensors are intermediates"), a))
+            .collect();
+        Ok(Outputs { logits: out.output, intermediates })
     }
 
-    /// Per-stage `(stage, time, FLOPs)` of the last run: wall time per stage on the CPU, GPU
-    /// time from timestamp queries on the GPU (after [`Engine::profile`]; empty where the
-    /// adapter has no timestamps).
-    pub fn stage_timings(&self) -> Vec<(String, std::time::Duration, u64)> {
-        match &self.exec {
-            Executor::Cpu(c) => c.last_timings.clone(),
-            Executor::Gpu(g) => g
-                .stage_times()
-                .iter()
-                .map(|s| (s.section.to_string(), std::time::Duration::from_secs_f64(s.seconds), s.flops))
-                .collect(),
-        }
+    /// Per-stage times of the last profiled run ([`RunOptions::profile`]); empty before one, or
+    /// where the GPU adapter has no timestamp queries.
+    pub fn stage_times(&self) -> &[StageTime] {
+        &self.stage_times
     }
+}
 
-    /// Record per-stage GPU timestamps on the following runs (the CPU path always times stages).
-    pub fn profile(&mut self, on: bool) {
-        if let Executor::Gpu(g) = &mut self.exec {
-            g.set_profiling(on);
-        }
+fn check_batch(batch: usize) -> Result<()> {
+    if batch == 0 {
+        return Err(Error::input(crate::io::OGM, "batch size 0"));
     }
+    Ok(())
+}
 
-    /// The GPU executor, when this engine runs on one (for timings and debug checks).
-    pub fn gpu(&mut self) -> Option<&mut crate::gpu::GpuExecutor> {
-        match &mut self.exec {
-            Executor::Gpu(g) => Some(g),
-            Executor::Cpu(_) => None,
-        }
+/// The batch size of `inputs`, after checking that `input.ogm` has the rank to say it.
+fn checked_batch(inputs: &Inputs) -> Result<usize> {
+    let s = &inputs.ogm.shape;
+    if s.len() != 4 {
+        return Err(Error::input(crate::io::OGM, format!("shape {s:?}, expected [B,G,G,{}]", crate::config::dims::STEPS)));
     }
+    check_batch(s[0])?;
+    Ok(s[0])
+}
+
+/// Check `inputs` against the graph's declared inputs (shape, finiteness) and return them in
+/// the graph's input order. Every error names the tensor.
+fn validate_inputs<'a>(graph: &Graph, preset: Preset, inputs: &'a Inputs) -> Result<Vec<&'a Array>> {
+    let grid = inputs.ogm.shape[1];
+    if grid != preset.grid() || inputs.ogm.shape[2] != grid {
+        return Err(Error::input(
+            crate::io::OGM,
+            format!(
+                "grid {}x{} does not fit preset `{preset}`, which needs {2}x{2}",
+                inputs.ogm.shape[1],
+                inputs.ogm.shape[2],
+                preset.grid()
+            ),
+        ));
+    }
+    let mut feeds = Vec::with_capacity(graph.inputs.len());
+    for (name, t) in &graph.inputs {
+        let arr = inputs.by_name(name).ok_or_else(|| Error::input(name, "missing"))?;
+        let want = &graph.tensor(*t).shape;
+        if &arr.shape != want {
+            let problem = if arr.shape.len() == want.len() && arr.shape.first() != want.first() {
+                format!("batch size {} differs from `{}`'s {}", arr.shape[0], crate::io::OGM, want[0])
+            } else {
+                format!("shape {:?}, expected {want:?}", arr.shape)
+            };
+            return Err(Error::input(name, problem));
+        }
+        if arr.data.len() != arr.shape.iter().product::<usize>() {
+            return Err(Error::input(name, format!("{} values for shape {:?}", arr.data.len(), arr.shape)));
+        }
+        crate::tensors::check_finite(name, arr).map_err(Error::as_input)?;
+        feeds.push(arr);
+    }
+    Ok(feeds)
 }

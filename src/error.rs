@@ -1,55 +1,157 @@
-//! The library's typed errors. Only `cli` turns them into messages and exit codes.
+//! The library's typed errors. A caller can tell every kind apart by matching on [`Error`]; only
+//! the command-line tool turns them into messages and exit codes.
 
 use std::fmt;
 
 /// Every fallible library call returns this.
+///
+/// The variants are the kinds of failure a caller may want to handle differently: a file that
+/// cannot be read ([`Error::Io`]) or is not what it claims to be ([`Error::Format`]), bad model
+/// inputs ([`Error::Input`]) or weights ([`Error::Weight`], [`Error::Weights`]), an inconsistent
+/// configuration, and the GPU failures (no adapter, limits, out of memory, device loss, shader
+/// or validation errors).
+///
+/// ```
+/// use strajnet::{Error, Inputs};
+/// match Inputs::open("/nonexistent/scene.safetensors") {
+///     Err(Error::Io { path, .. }) => assert_eq!(path, "/nonexistent/scene.safetensors"),
+///     other => panic!("expected an I/O error, got {other:?}"),
+/// }
+/// ```
 #[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
 pub enum Error {
     /// Reading or writing a file failed.
-    #[error("{path}: {source}")]
-    Io { path: String, source: std::io::Error },
-    /// A file is not what it claims to be (not safetensors, truncated, bad gzip, ...).
-    #[error("{origin}: {detail}")]
-    Format { origin: String, detail: String },
-    /// One named tensor is wrong (missing, wrong shape, wrong dtype, non-finite values, ...).
-    #[error("tensor `{name}`: {problem}")]
-    Tensor { name: String, problem: String },
+    #[error("{path}: {cause}")]
+    Io {
+        /// The file (or directory) concerned.
+        path: String,
+        /// What the operating system said.
+        cause: std::io::Error,
+    },
+    /// A file or record is not what it claims to be (not safetensors, truncated, bad gzip, a
+    /// corrupt TFRecord record, a protobuf that does not decode, ...).
+    #[error("{origin}{}: {detail}", record.map(|r| format!(": record {r}")).unwrap_or_default())]
+    Format {
+        /// The file (or stream) concerned.
+        origin: String,
+        /// The index of the offending record within it, where the file is a sequence of records.
+        record: Option<u64>,
+        /// What is wrong.
+        detail: String,
+    },
+    /// One model input tensor is wrong (missing, wrong shape or dtype, non-finite values, ...).
+    #[error("input `{tensor}`: {problem}")]
+    Input {
+        /// The `input.*` name of the tensor.
+        tensor: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// One weight tensor is wrong.
+    #[error("weight `{tensor}`: {problem}")]
+    Weight {
+        /// The weights.tsv name of the tensor.
+        tensor: String,
+        /// What is wrong with it.
+        problem: String,
+    },
     /// Several problems with a weights file, reported together.
     #[error("{0}")]
     Weights(WeightProblems),
-    /// The preset / batch configuration is inconsistent.
+    /// Another named tensor of a file is wrong (predictions, ground truth, golden files, ...).
+    #[error("tensor `{name}`: {problem}")]
+    Tensor {
+        /// The tensor's name in its file.
+        name: String,
+        /// What is wrong with it.
+        problem: String,
+    },
+    /// The preset, batch or options are inconsistent or unsupported.
     #[error("configuration: {0}")]
     Config(String),
-    /// The GPU backend failed (no adapter, limits, device loss, out of memory, ...).
+    /// No GPU adapter fits the request.
     #[error("gpu: {0}")]
-    Gpu(String),
-    /// Any other module's error with its context (scene pipeline, metrics, import, submit).
+    NoAdapter(String),
+    /// The adapter's limits are too small for the plan (binding or buffer size, storage buffers,
+    /// workgroup memory, features).
+    #[error("gpu: {0}")]
+    DeviceLimits(String),
+    /// The device ran out of memory.
+    #[error("gpu: {0}")]
+    OutOfMemory(String),
+    /// The device was lost (driver reset, removal, ...); the model must be loaded again.
+    #[error("gpu: {0}")]
+    DeviceLost(String),
+    /// A shader failed to compile or a GPU command failed validation (a bug, not bad input).
+    #[error("gpu: {0}")]
+    Validation(String),
+    /// Any other failure of the scene, metrics, import or submission pipelines, with its context.
     #[error("{context}: {message}")]
-    Other { context: String, message: String },
+    Other {
+        /// What was being done or read.
+        context: String,
+        /// What went wrong.
+        message: String,
+    },
 }
 
+/// `Result` with [`Error`] as the default error type.
 pub type Result<T, E = Error> = std::result::Result<T, E>;
 
 impl Error {
-    pub fn io(path: impl fmt::Display, source: std::io::Error) -> Self {
-        Error::Io { path: path.to_string(), source }
+    /// An I/O error on `path`.
+    pub fn io(path: impl fmt::Display, cause: std::io::Error) -> Self {
+        Error::Io { path: path.to_string(), cause }
     }
+    /// `origin` (a file or stream) is malformed.
     pub fn format(origin: impl fmt::Display, detail: impl fmt::Display) -> Self {
-        Error::Format { origin: origin.to_string(), detail: detail.to_string() }
+        Error::Format { origin: origin.to_string(), record: None, detail: detail.to_string() }
     }
+    /// Record `record` of `origin` is malformed.
+    pub fn record(origin: impl fmt::Display, record: u64, detail: impl fmt::Display) -> Self {
+        Error::Format { origin: origin.to_string(), record: Some(record), detail: detail.to_string() }
+    }
+    /// A named tensor of a file is wrong.
     pub fn tensor(name: impl fmt::Display, problem: impl fmt::Display) -> Self {
         Error::Tensor { name: name.to_string(), problem: problem.to_string() }
     }
+    /// A model input is wrong.
+    pub fn input(tensor: impl fmt::Display, problem: impl fmt::Display) -> Self {
+        Error::Input { tensor: tensor.to_string(), problem: problem.to_string() }
+    }
+    /// A weight is wrong.
+    pub fn weight(tensor: impl fmt::Display, problem: impl fmt::Display) -> Self {
+        Error::Weight { tensor: tensor.to_string(), problem: problem.to_string() }
+    }
+    /// A failure of a pipeline stage, with its context.
     pub fn other(context: impl fmt::Display, message: impl fmt::Display) -> Self {
         Error::Other { context: context.to_string(), message: message.to_string() }
+    }
+    /// The same error with a [`Error::Tensor`] re-tagged as a model input problem.
+    pub(crate) fn as_input(self) -> Self {
+        match self {
+            Error::Tensor { name, problem } => Error::Input { tensor: name, problem },
+            e => e,
+        }
+    }
+    /// The same error with a [`Error::Tensor`] re-tagged as a weight problem.
+    pub(crate) fn as_weight(self) -> Self {
+        match self {
+            Error::Tensor { name, problem } => Error::Weight { tensor: name, problem },
+            e => e,
+        }
     }
 }
 
 /// All problems found while validating a weights file against a preset.
 #[derive(Debug, Default, Clone)]
 pub struct WeightProblems {
+    /// The weights file.
     pub origin: String,
+    /// The preset it was validated against.
     pub preset: String,
+    /// One line per problem (missing tensor, wrong shape, unsupported dtype, ...).
     pub problems: Vec<String>,
 }
 

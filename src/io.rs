@@ -52,6 +52,10 @@ impl Inputs {
     /// Read and check the `input.*` tensors of a file (other tensors are ignored). The grid size
     /// must be that of a preset; whether it fits the chosen preset is checked by the engine.
     pub fn from_file(file: &TensorFile) -> Result<Inputs> {
+        Self::read_file(file).map_err(Error::as_input)
+    }
+
+    fn read_file(file: &TensorFile) -> Result<Inputs> {
         let float = [DType::F32, DType::F16];
         // ogm: U8 / BOOL / F32, [B,G,G,11,2]
         let raw = file.get(OGM)?;
@@ -118,7 +122,7 @@ impl Inputs {
     pub fn concat(items: &[Inputs]) -> Result<Inputs> {
         let g = items[0].grid();
         if let Some(bad) = items.iter().find(|x| x.grid() != g) {
-            return Err(Error::tensor(OGM, format!("cannot batch grids {g} and {}", bad.grid())));
+            return Err(Error::input(OGM, format!("cannot batch grids {g} and {}", bad.grid())));
         }
         let cat = |f: &dyn Fn(&Inputs) -> &Array| {
             let mut shape = f(&items[0]).shape.clone();

@@ -160,7 +160,12 @@ fn input_errors_name_the_tensor() {
 #[test]
 fn wrong_grid_size_for_the_preset() {
     let c = case(2); // a 256 grid
-    let mut e = strajnet::Engine::new(Weights::deterministic(Preset::Challenge, 1), strajnet::Backend::Cpu).unwrap();
+    let model = strajnet::Model::load(
+        Weights::deterministic(Preset::Challenge, 1),
+        &strajnet::ModelOptions { backend: strajnet::Backend::Cpu, ..Default::default() },
+    )
+    .unwrap();
+    let mut e = model.session().unwrap();
     let err = e.run(&c.inputs).unwrap_err().to_string();
     assert!(err.contains("input.ogm") && err.contains("challenge"), "{err}");
     // A grid that fits no preset at all.

@@ -2,14 +2,13 @@
 
 mod common;
 use common::*;
-use strajnet::compare::compare_files;
-use strajnet::engine::RunOptions;
 use strajnet::tensors::TensorFile;
-use strajnet::{Backend, Engine, Inputs};
+use strajnet::testing::compare_files;
+use strajnet::{Backend, Inputs, RunOptions};
 
 fn run_case(i: usize) {
     let c = case(i);
-    let mut e = Engine::new(weights(&c), Backend::Cpu).unwrap();
+    let mut e = session(weights(&c), Backend::Cpu);
     let t = std::time::Instant::now();
     let o = e.run(&c.inputs).unwrap();
     let cmp = logits_error(&o, &c);
@@ -59,8 +58,8 @@ fn case_5_paper_busy() {
 fn case_1_intermediates() {
     let c = case(1);
     let inter = TensorFile::open(golden("inter/case-1-inter.safetensors.gz")).unwrap();
-    let mut e = Engine::new(weights(&c), Backend::Cpu).unwrap();
-    let o = e.run_with(&c.inputs, RunOptions { intermediates: true }).unwrap();
+    let mut e = session(weights(&c), Backend::Cpu);
+    let o = e.run_with(&c.inputs, &RunOptions { intermediates: true, ..Default::default() }).unwrap();
     let ours = outputs_file(&o);
     let cmp = compare_files(&ours, &inter).unwrap();
     assert_eq!(cmp.len(), inter.tensors.len(), "every golden intermediate has a counterpart");
@@ -79,13 +78,13 @@ fn case_1_intermediates() {
 fn batch_of_two_equals_two_single_runs() {
     let (c1, c5) = (case(1), case(5));
     // Case 5 uses weights seed 4; run both scenes with case 1's weights.
-    let mut e = Engine::new(weights(&c1), Backend::Cpu).unwrap();
+    let mut e = session(weights(&c1), Backend::Cpu);
     let both = Inputs::concat(&[c1.inputs.clone(), c5.inputs.clone()]).unwrap();
     let ob = e.run(&both).unwrap();
     for (i, c) in [&c1, &c5].into_iter().enumerate() {
         let single = e.run(&c.inputs).unwrap();
         let item = ob.logits.item(i);
-        let cmp = strajnet::compare::errors("logits", &item, &single.logits.item(0)).unwrap();
+        let cmp = strajnet::testing::errors("logits", &item, &single.logits.item(0)).unwrap();
         println!("batch item {i}: rel L2 {:.3e} max abs {:.3e}", cmp.rel_l2, cmp.max_abs);
         assert!(cmp.rel_l2 < 1e-6 && cmp.max_abs < 1e-4, "batch item {i} differs from its single run");
     }

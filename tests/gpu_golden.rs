@@ -3,10 +3,8 @@
 //! inputs. Runs on any wgpu adapter; in CI that is Mesa's lavapipe (WGPU_BACKEND=vulkan).
 //! Without an adapter these tests fail with a message saying how to get one.
 
-use strajnet::engine::RunOptions;
-use strajnet::gpu::GpuExecutor;
 use strajnet::tensors::{Array, TensorFile};
-use strajnet::{Inputs, Preset};
+use strajnet::{Backend, Inputs, Model, ModelOptions, Preset, RunOptions, Session};
 
 const REL_L2: f64 = 1e-5;
 const MAX_ABS: f64 = 1e-3;
@@ -23,9 +21,10 @@ fn preset_and_seed(f: &TensorFile) -> (Preset, u64) {
     (preset, seed)
 }
 
-fn executor(preset: Preset, seed: u64, batch: usize) -> GpuExecutor {
+fn executor(preset: Preset, seed: u64) -> Session {
     let w = strajnet::weights::Weights::deterministic(preset, seed);
-    GpuExecutor::with_options(w, false, batch, true).unwrap_or_else(|e| {
+    let opts = ModelOptions { backend: Backend::Gpu, ..Default::default() };
+    Model::load(w, &opts).and_then(|m| m.session()).unwrap_or_else(|e| {
         panic!(
             "no usable GPU adapter for the GPU tests: {e}\n\
              Install Mesa's Vulkan driver (apt-get install mesa-vulkan-drivers) and run with WGPU_BACKEND=vulkan."
@@ -33,8 +32,11 @@ fn executor(preset: Preset, seed: u64, batch: usize) -> GpuExecutor {
     })
 }
 
-// (relative L2, max abs) of `got` against `want`, shared with the --check mode.
-use strajnet::gpu::check::errors;
+/// (relative L2, max abs) of `got` against `want`, as `strajnet compare` and `--check` compute them.
+fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
+    let (rel, max_abs, _) = strajnet::testing::error_stats(got, want);
+    (rel, max_abs)
+}
 
 /// The golden logits and the same window of `logits` (full, or the `crop` of the metadata).
 fn expected_and_got(f: &TensorFile, logits: &Array) -> (Vec<f32>, Vec<f32>) {
@@ -54,12 +56,12 @@ fn expected_and_got(f: &TensorFile, logits: &Array) -> (Vec<f32>, Vec<f32>) {
 }
 
 /// Run `case` on `exec`, check it against the golden logits and return the full logits.
-fn check_case(exec: &mut GpuExecutor, case: usize) -> Array {
+fn check_case(exec: &mut Session, case: usize) -> Array {
     let f = golden(case);
     let inputs = Inputs::from_file(&f).unwrap();
     let t = std::time::Instant::now();
-    let out = exec.run(&inputs, RunOptions::default()).unwrap();
-    assert_golden(&f, case, &out.logits, t.elapsed().as_secs_f64(), &exec.describe());
+    let out = exec.run(&inputs).unwrap();
+    assert_golden(&f, case, &out.logits, t.elapsed().as_secs_f64(), &exec.model().describe());
     out.logits
 }
 
@@ -76,18 +78,18 @@ fn assert_golden(f: &TensorFile, case: usize, logits: &Array, secs: f64, device:
 
 /// Case 1 with `RunOptions { intermediates: true }`: the logits and all 27 MODEL.md section 14
 /// intermediates against the golden ones (full or cropped, compared by `strajnet::compare`).
-fn check_case_1_with_intermediates(exec: &mut GpuExecutor) -> Array {
+fn check_case_1_with_intermediates(exec: &mut Session) -> Array {
     let f = golden(1);
     let inputs = Inputs::from_file(&f).unwrap();
     let t = std::time::Instant::now();
-    let out = exec.run(&inputs, RunOptions { intermediates: true }).unwrap();
-    assert_golden(&f, 1, &out.logits, t.elapsed().as_secs_f64(), &exec.describe());
+    let out = exec.run_with(&inputs, &RunOptions { intermediates: true, ..Default::default() }).unwrap();
+    assert_golden(&f, 1, &out.logits, t.elapsed().as_secs_f64(), &exec.model().describe());
     let p = format!("{}/tests/golden/inter/case-1-inter.safetensors.gz", env!("CARGO_MANIFEST_DIR"));
     let inter = TensorFile::open(&p).unwrap();
     let mut w = strajnet::tensors::TensorWriter::new();
     out.write_into(&mut w);
     let ours = TensorFile::from_bytes(&w.to_bytes().unwrap(), "gpu outputs").unwrap();
-    let cmp = strajnet::compare::compare_files(&ours, &inter).unwrap();
+    let cmp = strajnet::testing::compare_files(&ours, &inter).unwrap();
     assert_eq!(cmp.len(), inter.tensors.len(), "every golden intermediate has a GPU counterpart");
     for x in &cmp {
         println!("  {:40} rel L2 {:.3e}  max abs {:.3e}", x.name, x.rel_l2, x.max_abs);
@@ -102,7 +104,7 @@ fn check_case_1_with_intermediates(exec: &mut GpuExecutor) -> Array {
 /// both inputs must give the two batch-1 results.
 #[test]
 fn paper_cases_replay_and_batch2() {
-    let mut exec = executor(Preset::Paper, 1, 1);
+    let mut exec = executor(Preset::Paper, 1);
     let one = check_case_1_with_intermediates(&mut exec);
     let two = check_case(&mut exec, 2);
     assert_ne!(one.data, two.data, "two different scenes gave identical logits");
@@ -110,11 +112,10 @@ fn paper_cases_replay_and_batch2() {
     let (f1, f2) = (golden(1), golden(2));
     let both = Inputs::concat(&[Inputs::from_file(&f1).unwrap(), Inputs::from_file(&f2).unwrap()]).unwrap();
     let t = std::time::Instant::now();
-    let out = exec.run(&both, RunOptions::default()).unwrap();
+    let out = exec.run(&both).unwrap();
     let secs = t.elapsed().as_secs_f64();
     assert_eq!(out.logits.shape[0], 2);
-    let split = exec.plan().steps.iter().filter(|s| s.dispatches.len() > 1 && s.op != "concat").count();
-    println!("batch 2: {secs:.1} s, {split} steps split across bindings");
+    println!("batch 2: {secs:.1} s");
     for (i, single) in [one, two].iter().enumerate() {
         let item = out.logits.item(i);
         let (rel, mx) = errors(&item.data, &single.data);
@@ -127,7 +128,7 @@ fn paper_cases_replay_and_batch2() {
 fn other_golden_cases() {
     for case in [3, 4, 5] {
         let (preset, seed) = preset_and_seed(&golden(case));
-        let mut exec = executor(preset, seed, 1);
+        let mut exec = executor(preset, seed);
         check_case(&mut exec, case);
     }
 }

@@ -1,14 +1,14 @@
-//! Every GPU kernel family against the CPU primitive (`strajnet::cpu::eval_op`) on random inputs
+//! Every GPU kernel family against the CPU primitive (`strajnet::testing::cpu_eval_op`) on random inputs
 //! with a fresh seed per run (printed; set `GPU_TEST_SEED` to replay), odd sizes, batch > 1,
 //! all-masked attention rows, FG-MSA offsets that leave the grid, and split (chunked) dispatches.
 //! Also: every shader file validates with naga, and the flow-warp kernel matches a CPU loop.
 
-use strajnet::cpu::eval_op;
 use strajnet::gpu::kernels::Family;
 use strajnet::gpu::ops::GpuOps;
 use strajnet::gpu::plan::PlanLimits;
 use strajnet::model::{Act, Op};
 use strajnet::tensors::Array;
+use strajnet::testing::cpu_eval_op;
 
 struct Rng(u64);
 impl Rng {
@@ -65,7 +65,7 @@ fn check(g: &mut GpuOps, name: &str, op: Op, inputs: &[&Array], out_shape: &[usi
 }
 
 fn check_limits(g: &mut GpuOps, name: &str, op: Op, inputs: &[&Array], out_shape: &[usize], limits: Option<PlanLimits>) {
-    let want = eval_op(&op, inputs, out_shape);
+    let want = cpu_eval_op(&op, inputs, out_shape).unwrap_or_else(|e| panic!("{name}: CPU: {e}"));
     let got = match limits {
         Some(l) => g.eval_op_with_limits(&op, inputs, out_shape, l),
         None => g.eval_op(&op, inputs, out_shape),
@@ -172,7 +172,7 @@ fn elementwise_family() {
         }
     }
     check(&mut g, "step mask", Op::StepMask, &[&f], &[2, 5, 11]);
-    let m = eval_op(&Op::StepMask, &[&f], &[2, 5, 11]);
+    let m = cpu_eval_op(&Op::StepMask, &[&f], &[2, 5, 11]).unwrap();
     check(&mut g, "any valid", Op::AnyValid, &[&m], &[2, 5]);
     let x = r.normal(&[2, 5, 7], 1.0);
     check(&mut g, "mask rows", Op::MaskRows, &[&x, &r.mask(&[2, 5], 0.5)], &[2, 5, 7]);
@@ -255,7 +255,7 @@ fn deform_attention_family() {
     );
     let (q, k, v) = (r.normal(&[2, 5, 6, 14], 1.0), r.normal(&[2, 5, 6, 14], 1.0), r.normal(&[2, 5, 6, 14], 1.0));
     let off = r.normal(&[2, 2, 5, 6, 2], 20.0);
-    let pos = eval_op(&Op::AddRefGrid, &[&off], &[2, 2, 5, 6, 2]);
+    let pos = cpu_eval_op(&Op::AddRefGrid, &[&off], &[2, 2, 5, 6, 2]).unwrap();
     let rpe = r.normal(&[961, 2], 1.0);
     check(
         &mut g,
@@ -267,7 +267,7 @@ fn deform_attention_family() {
     // The paper's shape: 16x16 tokens, 8 heads of 48, |off| < 8.
     let (q, k, v) = (r.normal(&[1, 16, 16, 384], 1.0), r.normal(&[1, 16, 16, 384], 1.0), r.normal(&[1, 16, 16, 384], 1.0));
     let off = r.normal(&[1, 8, 16, 16, 2], 8.0);
-    let pos = eval_op(&Op::AddRefGrid, &[&off], &[1, 8, 16, 16, 2]);
+    let pos = cpu_eval_op(&Op::AddRefGrid, &[&off], &[1, 8, 16, 16, 2]).unwrap();
     let rpe = r.normal(&[961, 8], 1.0);
     check(&mut g, "deform attention 16x16x384", Op::DeformAttention { heads: 8 }, &[&q, &k, &v, &pos, &rpe], &[1, 16, 16, 384]);
 }
@@ -337,7 +337,7 @@ fn conv_family_with(direct: bool) {
     let t = std::time::Instant::now();
     let got = g.eval_op(&op, &[&x, &ph, &b], &[1, 128, 128, 48]).unwrap();
     let secs = t.elapsed().as_secs_f64();
-    let want = eval_op(&op, &[&x, &ph, &b], &[1, 128, 128, 48]);
+    let want = cpu_eval_op(&op, &[&x, &ph, &b], &[1, 128, 128, 48]).unwrap();
     let (rel, _) = rel_l2(&got, &want);
     let gflop = 2.0 * 128.0 * 128.0 * 48.0 * 4.0 * 96.0 / 1e9;
     println!(
@@ -359,7 +359,7 @@ fn split_with(direct: bool) {
     let mut r = Rng(seed());
     let mut g = gpu();
     g.direct_gemm = direct;
-    let align = g.ctx.limits.min_storage_buffer_offset_alignment as u64;
+    let align = g.ctx().limits.min_storage_buffer_offset_alignment as u64;
     let small = PlanLimits { max_binding: 64 * 1024, offset_align: align, direct_gemm: g.direct_gemm };
     let x = r.normal(&[6, 8, 8, 16], 1.0);
     let ph = r.normal(&[2, 2, 2, 2, 16, 32], 0.3);

@@ -6,7 +6,56 @@ use strajnet::config::resolve_preset;
 use strajnet::io::Inputs;
 use strajnet::tensors::TensorFile;
 use strajnet::weights::Weights;
-use strajnet::Preset;
+use strajnet::{AdapterOptions, Backend, GemmVariant, ModelOptions, Preset};
+
+/// How the model is loaded: adapter, kernels, threads (shared by `run`, `bench`, `eval`).
+/// The environment variables `WGPU_BACKEND`, `WGPU_ADAPTER_NAME` and `STRAJNET_GPU_GEMM` are
+/// read here (and only here) as defaults of the matching flags.
+#[derive(clap::Args, Clone, Debug)]
+pub struct EngineArgs {
+    /// GPU: the graphics APIs to look for adapters on, comma-separated (vulkan, metal, dx12, gl)
+    /// [default: $WGPU_BACKEND, else vulkan,metal,dx12]
+    #[arg(long, value_name = "LIST")]
+    pub gpu_api: Option<String>,
+    /// GPU: use only adapters whose name contains this (case-insensitive) [default:
+    /// $WGPU_ADAPTER_NAME]. Naming an API or an adapter also lets `--backend auto` use a
+    /// software adapter.
+    #[arg(long, value_name = "NAME")]
+    pub adapter: Option<String>,
+    /// GPU matrix-product kernel: auto (tiled on GPUs, register-only on software adapters),
+    /// tiled or direct [default: $STRAJNET_GPU_GEMM, else auto]
+    #[arg(long)]
+    pub gemm: Option<GemmVariant>,
+    /// GPU: give every intermediate tensor its own buffer (debugging; much more memory)
+    #[arg(long)]
+    pub no_buffer_reuse: bool,
+    /// CPU threads [default: one per core]
+    #[arg(long)]
+    pub threads: Option<usize>,
+}
+
+impl EngineArgs {
+    /// The model options these flags (and the environment) ask for, on `backend`.
+    pub fn options(&self, backend: Backend) -> Result<ModelOptions> {
+        let env = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+        let gemm = match (&self.gemm, env("STRAJNET_GPU_GEMM")) {
+            (Some(g), _) => *g,
+            (None, Some(v)) => v.parse().context("STRAJNET_GPU_GEMM")?,
+            (None, None) => GemmVariant::Auto,
+        };
+        Ok(ModelOptions {
+            backend,
+            adapter: AdapterOptions {
+                backends: self.gpu_api.clone().or_else(|| env("WGPU_BACKEND")),
+                name: self.adapter.clone().or_else(|| env("WGPU_ADAPTER_NAME")),
+            },
+            gemm,
+            buffer_reuse: !self.no_buffer_reuse,
+            threads: self.threads,
+            ..Default::default()
+        })
+    }
+}
 
 /// The example scene shipped in the repository (the inputs of golden case 1), embedded so that
 /// `strajnet run` works from any directory.

@@ -3,8 +3,8 @@
 use super::ToleranceExceeded;
 use anyhow::Result;
 use std::path::PathBuf;
-use strajnet::compare::compare_files;
 use strajnet::tensors::TensorFile;
+use strajnet::testing::compare_files;
 
 #[derive(clap::Args)]
 pub struct Args {

@@ -19,7 +19,7 @@ use strajnet::metrics::{self, Aggregate, Prediction, Truth};
 use strajnet::scene::{self, tfrecord};
 use strajnet::submit::{self, SubmissionHeader, SubmissionWriter};
 use strajnet::weights::Weights;
-use strajnet::{Backend, Engine};
+use strajnet::{Backend, Model, ModelOptions};
 
 /// Run the model over every record of the given TFRecord files (plain or gzip) and print the
 /// seven Waymo occupancy-flow metrics (vehicles), overall and per waypoint: each scene's values
@@ -141,7 +141,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let preset = weights.preset;
     let parameters = weights.parameter_count();
-    let mut engine = Engine::new(weights, backend)?;
+    let model = Model::load(weights, &ModelOptions { backend, ..Default::default() })?;
+    let mut engine = model.session()?;
     let run_info = RunInfo {
         records: args.records.iter().map(|p| p.display().to_string()).collect(),
         limit: args.limit,
@@ -157,7 +158,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} records  {per_sec}  ETA {eta}  {msg}")
             .expect("valid template"),
     );
-    eprintln!("evaluating {mine} of {total} record(s) on {} (preset {preset})", engine.describe());
+    eprintln!("evaluating {mine} of {total} record(s) on {} (preset {preset})", model.describe());
 
     let submission = match &args.submit {
         Some(dir) => {
@@ -172,7 +173,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         None => None,
     };
 
-    let builders = args.scene_threads.unwrap_or(if engine.is_gpu() {
+    let builders = args.scene_threads.unwrap_or(if model.is_gpu() {
         std::thread::available_parallelism().map_or(1, |c| c.get().saturating_sub(1)).clamp(1, 8)
     } else {
         1 // the CPU model already uses every core

@@ -1,12 +1,11 @@
 //! `strajnet run`: one forward pass (or `--repeat N` timed passes) on an input file.
 
-use super::common::{load_inputs, load_weights, stats_ms};
+use super::common::{load_inputs, load_weights, stats_ms, EngineArgs};
 use anyhow::{Context, Result};
 use std::path::PathBuf;
 use std::time::Instant;
-use strajnet::engine::{GpuOptions, RunOptions};
 use strajnet::tensors::TensorWriter;
-use strajnet::{Backend, Engine, Preset};
+use strajnet::{Backend, Model, Preset, RunOptions};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -24,10 +23,12 @@ pub struct Args {
     /// Where to write the outputs.
     #[arg(long, short, default_value = "out/output.safetensors")]
     output: PathBuf,
-    /// cpu, gpu (a software adapter only if no hardware one exists) or auto (hardware GPU if
-    /// present, else CPU).
+    /// cpu, gpu (a software adapter only if no hardware one exists) or auto (a hardware GPU if
+    /// present, else the CPU)
     #[arg(long, default_value = "auto")]
-    backend: String,
+    backend: Backend,
+    #[command(flatten)]
+    engine: EngineArgs,
     /// paper or challenge; overrides the weights file's `strajnet.preset` metadata. Without
     /// either, the input's grid decides (256: paper, 512: challenge).
     #[arg(long)]
@@ -38,86 +39,85 @@ pub struct Args {
     /// Time N runs after one warm-up run and print median / min / max (and per-stage times).
     #[arg(long, default_value_t = 1)]
     repeat: usize,
-    /// GPU debug mode: run the plan step by step, compare every step with the CPU path and
-    /// report the first whose relative L2 error exceeds --check-tol (with its MODEL.md label).
+    /// GPU debug mode: run the model on the GPU and on the CPU path keeping every step's
+    /// output, compare them step by step and report the first whose relative L2 error exceeds
+    /// --check-tol (with its MODEL.md label).
     #[arg(long)]
     check: bool,
     /// Relative L2 tolerance of --check.
     #[arg(long, default_value_t = 1e-5)]
     check_tol: f64,
-    /// GPU: give every intermediate tensor its own buffer (debugging; much more memory).
-    #[arg(long)]
-    no_buffer_reuse: bool,
 }
 
 pub fn run(a: Args) -> Result<()> {
-    let backend: Backend = a.backend.parse()?;
     let (inputs, file, origin) = load_inputs(a.input.as_deref())?;
     let weights = load_weights(a.weights.as_ref(), a.preset, a.seed, Some(inputs.grid()))?;
     let preset = weights.preset;
     let wdesc = weights.origin.clone();
     let t_load = Instant::now();
-    let gpu_opts = GpuOptions { batch: inputs.batch(), buffer_reuse: !a.no_buffer_reuse };
-    let mut engine = Engine::with_gpu_options(weights, backend, gpu_opts)?;
-    engine.check_inputs(&inputs)?;
+    let model = Model::load(weights, &a.engine.options(a.backend)?)?;
     eprintln!(
         "strajnet: preset {preset}, batch {}, weights: {wdesc}, input: {origin}, backend: {} (prepared in {:.0} ms)",
         inputs.batch(),
-        engine.describe(),
+        model.describe(),
         t_load.elapsed().as_secs_f64() * 1e3
     );
-    if let Some(g) = engine.gpu() {
-        let l = g.load_times();
+    if let Some(l) = model.load_times() {
         eprintln!(
-            "one-time GPU costs: device {:.0} ms, plan {:.0} ms, pipeline creation {:.0} ms, weight upload {:.0} ms, buffers {:.0} ms",
+            "one-time GPU costs: device {:.0} ms, plan {:.0} ms, pipeline creation {:.0} ms, weight upload {:.0} ms",
             l.device_s * 1e3,
             l.plan_s * 1e3,
             l.pipelines_s * 1e3,
             l.weight_upload_s * 1e3,
-            l.buffers_s * 1e3
         );
     }
     if a.check {
-        let g =
-            engine.gpu().ok_or_else(|| anyhow::anyhow!("--check compares the GPU path with the CPU path: use --backend gpu"))?;
-        eprintln!("checking every step of the plan against the CPU path (tolerance {:e}) ...", a.check_tol);
-        return match g.check(&inputs, a.check_tol)? {
+        anyhow::ensure!(model.is_gpu(), "--check compares the GPU path with the CPU path: use --backend gpu");
+        eprintln!("checking every step against the CPU path (tolerance {:e}) ...", a.check_tol);
+        let steps = model.compare_with_cpu(&inputs)?;
+        return match steps.iter().find(|s| s.rel_l2 > a.check_tol) {
             None => {
-                println!("check passed: every step within relative L2 {:e} of the CPU path", a.check_tol);
+                let worst = steps.iter().max_by(|x, y| x.rel_l2.total_cmp(&y.rel_l2));
+                println!(
+                    "check passed: all {} steps within relative L2 {:e} of the CPU path{}",
+                    steps.len(),
+                    a.check_tol,
+                    worst.map(|w| format!(" (worst: {w})")).unwrap_or_default()
+                );
                 Ok(())
             }
             Some(d) => Err(super::ToleranceExceeded(format!("first diverging step: {d}")).into()),
         };
     }
-    let opts = RunOptions { intermediates: a.dump_intermediates };
+    let mut session = model.session()?;
     let repeat = a.repeat.max(1);
+    let opts = RunOptions { intermediates: a.dump_intermediates, profile: repeat > 1 };
     let mut times = Vec::with_capacity(repeat);
     let mut outputs = None;
     if repeat > 1 {
-        engine.profile(true);
         let t = Instant::now();
-        engine.run_with(&inputs, opts)?;
+        session.run_with(&inputs, &opts)?;
         eprintln!("warm-up run: {:.1} ms", t.elapsed().as_secs_f64() * 1e3);
     }
     for _ in 0..repeat {
         let t = Instant::now();
-        outputs = Some(engine.run_with(&inputs, opts)?);
+        outputs = Some(session.run_with(&inputs, &opts)?);
         times.push(t.elapsed());
     }
     let outputs = outputs.expect("at least one run");
     let (med, min, max) = stats_ms(&times);
     if repeat > 1 {
-        println!("latency over {repeat} runs: median {med:.1} ms, min {min:.1} ms, max {max:.1} ms ({})", engine.describe());
-        let stages = engine.stage_timings();
+        println!("latency over {repeat} runs: median {med:.1} ms, min {min:.1} ms, max {max:.1} ms ({})", model.describe());
+        let stages = session.stage_times();
         if !stages.is_empty() {
             println!("{:28} {:>10} {:>10} {:>9}", "stage (last run)", "ms", "GFLOP", "GFLOP/s");
-            for (s, d, f) in stages {
-                let ms = d.as_secs_f64() * 1e3;
-                println!("{s:28} {ms:10.1} {:10.2} {:9.1}", f as f64 / 1e9, f as f64 / 1e6 / ms.max(1e-9));
+            for s in stages {
+                let ms = s.seconds * 1e3;
+                println!("{:28} {ms:10.1} {:10.2} {:9.1}", s.stage, s.flops as f64 / 1e9, s.flops as f64 / 1e6 / ms.max(1e-9));
             }
         }
     } else {
-        println!("forward pass: {med:.1} ms ({})", engine.describe());
+        println!("forward pass: {med:.1} ms ({})", model.describe());
     }
     let mut w = TensorWriter::new();
     outputs.write_into(&mut w);

@@ -4,7 +4,6 @@
 
 use super::act::{bilinear_zero_border, exp};
 use super::matmul::{matmul_strided, Parallelism};
-use super::pool;
 use rayon::prelude::*;
 
 /// Numerically stable softmax in place.
@@ -63,7 +62,7 @@ fn region(r: usize, s: usize, w: usize, shift: usize) -> usize {
 }
 
 /// Window attention on `qkv [B,S,S,3C]` with `rpe [225,heads]`; output `[B,S,S,C]`, unshifted.
-pub fn window_attention(qkv: &[f32], shape: &[usize], rpe: &[f32], heads: usize, win: usize, shift: usize) -> Vec<f32> {
+pub fn window_attention(qkv: &[f32], shape: &[usize], rpe: &[f32], heads: usize, win: usize, shift: usize, y: &mut [f32]) {
     let (b, s, c3) = (shape[0], shape[1], shape[3]);
     let c = c3 / 3;
     let d = c / heads;
@@ -81,7 +80,6 @@ pub fn window_attention(qkv: &[f32], shape: &[usize], rpe: &[f32], heads: usize,
         }
     }
     let scale = (d as f32).powf(-0.5);
-    let mut y = pool::zeroed(b * s * s * c);
     // Token i of window (wr, wc) of the shifted map is original token ((8wr+y+s)%S, (8wc+x+s)%S).
     let orig = |bi: usize, wr: usize, wc: usize, i: usize| {
         let r = (wr * win + i / win + shift) % s;
@@ -142,7 +140,6 @@ pub fn window_attention(qkv: &[f32], shape: &[usize], rpe: &[f32], heads: usize,
             y[t * c..(t + 1) * c].copy_from_slice(&out[i * c..(i + 1) * c]);
         }
     }
-    y
 }
 
 /// Masked MHA core over groups: `q [G,N,h*d]`, `k, v [G,M,h*d]`, masks `[G,N]` / `[G,M]`.
@@ -159,11 +156,11 @@ pub fn masked_attention(
     m: usize,
     heads: usize,
     d: usize,
-) -> Vec<f32> {
+    out: &mut [f32],
+) {
     let hd = heads * d;
     let scale = 1.0 / (d as f32).sqrt();
-    let mut out = vec![0.0; groups * n * hd];
-    out.par_chunks_mut(n * hd).enumerate().for_each(|(g, og)| {
+    out[..groups * n * hd].par_chunks_mut(n * hd).enumerate().for_each(|(g, og)| {
         let qg: Vec<f32> = q[g * n * hd..(g + 1) * n * hd].iter().map(|x| x * scale).collect();
         let (kg, vg) = (&k[g * m * hd..(g + 1) * m * hd], &v[g * m * hd..(g + 1) * m * hd]);
         let km = &kmask[g * m..(g + 1) * m];
@@ -187,11 +184,11 @@ pub fn masked_attention(
             );
         }
     });
-    out
 }
 
 /// FG-MSA attention: `q, k, v [B,H,W,C]`, `pos [B,g,H,W,2]`, `rpe [31*31, g]`.
-pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32], shape: &[usize], heads: usize) -> Vec<f32> {
+#[allow(clippy::too_many_arguments)]
+pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32], shape: &[usize], heads: usize, y: &mut [f32]) {
     let (b, h, w, c) = (shape[0], shape[1], shape[2], shape[3]);
     let d = c / heads;
     let t = h * w;
@@ -216,12 +213,10 @@ pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32
         })
         .collect();
     per_head.sort_by_key(|x| x.0);
-    let mut y = vec![0.0; b * t * c];
     for (bg, out) in per_head {
         let (bi, g) = (bg / heads, bg % heads);
         for i in 0..t {
             y[(bi * t + i) * c + g * d..][..d].copy_from_slice(&out[i * d..(i + 1) * d]);
         }
     }
-    y
 }

@@ -11,14 +11,14 @@
 use super::act;
 use super::dense::epilogue;
 use super::matmul::{matmul, matmul_strided, Parallelism};
-use super::pool;
+use super::workspace::{Scratch, Workspace};
 use crate::model::Act;
 use rayon::prelude::*;
 
 /// Zero-pad one image `[H,W,C]` by one pixel on every side, plus slack for the dropped columns.
-fn pad_image(x: &[f32], h: usize, w: usize, c: usize) -> Vec<f32> {
+fn pad_image<'w>(x: &[f32], h: usize, w: usize, c: usize, ws: &'w Workspace) -> Scratch<'w> {
     let wp = w + 2;
-    let mut p = pool::zeroed(((h + 2) * wp + 2) * c);
+    let mut p = ws.take(((h + 2) * wp + 2) * c);
     for r in 0..h {
         let dst = ((r + 1) * wp + 1) * c;
         p[dst..dst + w * c].copy_from_slice(&x[r * w * c..(r + 1) * w * c]);
@@ -74,16 +74,16 @@ fn scatter(acc: &[f32], h: usize, w: usize, co: usize, bias: &[f32], out: &mut [
 }
 
 /// Nearest Up2 + 3x3 conv on `x [N,H,W,Cin]` with phase kernels `[2,2,2,2,Cin,Cout]`.
-pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usize, a: Act) -> Vec<f32> {
+#[allow(clippy::too_many_arguments)]
+pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usize, a: Act, out: &mut [f32], ws: &Workspace) {
     let k = shape.len();
     let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
     let n: usize = shape[..k - 3].iter().product();
     let (ho, wo) = (2 * h, 2 * w);
     let per = ci * co;
-    let mut out = pool::zeroed(n * ho * wo * co);
-    out.par_chunks_mut(ho * wo * co).enumerate().for_each(|(img, oimg)| {
-        let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci);
-        let mut acc = pool::zeroed(h * (w + 2) * co);
+    out[..n * ho * wo * co].par_chunks_mut(ho * wo * co).enumerate().for_each(|(img, oimg)| {
+        let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
+        let mut acc = ws.take(h * (w + 2) * co);
         for pr in 0..2 {
             for pc in 0..2 {
                 // Phase (pr, pc) reads rows r-1+pr+ti, columns c-1+pc+tj, ti, tj in {0, 1}.
@@ -100,18 +100,26 @@ pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usiz
                 scatter(&acc, h, w, co, bias, oimg, |r, c| (2 * r + pr) * wo + 2 * c + pc);
             }
         }
-        pool::recycle(xp);
-        pool::recycle(acc);
         act::apply_slice(a, oimg);
     });
-    out
 }
 
 /// 3x3 conv with very few output channels (the 2-channel heads), where a product with `co`
 /// columns cannot fill the matrix kernel: one product computes every pixel's contribution to
 /// every tap, `Y[p, t*co + o] = xp[p] · W[t][:, o]` (9*co columns, the same FLOPs), then each
 /// output sums its 9 taps from the neighbouring pixels' rows of `Y`.
-fn conv3x3_narrow(xp: &[f32], h: usize, w: usize, ci: usize, wt: &[f32], bias: &[f32], co: usize, out: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+fn conv3x3_narrow(
+    xp: &[f32],
+    h: usize,
+    w: usize,
+    ci: usize,
+    wt: &[f32],
+    bias: &[f32],
+    co: usize,
+    out: &mut [f32],
+    ws: &Workspace,
+) {
     let wp = w + 2;
     let m = (h + 2) * wp;
     let n = 9 * co;
@@ -124,7 +132,7 @@ fn conv3x3_narrow(xp: &[f32], h: usize, w: usize, ci: usize, wt: &[f32], bias: &
             }
         }
     }
-    let mut y = pool::zeroed(m * n);
+    let mut y = ws.take(m * n);
     matmul(m, n, ci, xp, ci, &wt_t, n, &mut y, n, false, Parallelism::None);
     for r in 0..h {
         for c in 0..w {
@@ -138,38 +146,34 @@ fn conv3x3_narrow(xp: &[f32], h: usize, w: usize, ci: usize, wt: &[f32], bias: &
             }
         }
     }
-    pool::recycle(y);
 }
 
 /// 3x3 `same` conv on `x [N,H,W,Cin]` with `W [9*Cin,Cout]`.
-pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, a: Act) -> Vec<f32> {
+#[allow(clippy::too_many_arguments)]
+pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, a: Act, out: &mut [f32], ws: &Workspace) {
     let k = shape.len();
     let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
     let n: usize = shape[..k - 3].iter().product();
     let per = ci * co;
-    let mut out = pool::zeroed(n * h * w * co);
+    let out = &mut out[..n * h * w * co];
     if narrow(co) {
         out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
-            let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci);
-            conv3x3_narrow(&xp, h, w, ci, wt, bias, co, oimg);
-            pool::recycle(xp);
+            let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
+            conv3x3_narrow(&xp, h, w, ci, wt, bias, co, oimg, ws);
             act::apply_slice(a, oimg);
         });
-        return out;
+        return;
     }
     out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
-        let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci);
+        let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
         let rows: Vec<KernelRow> = (0..3)
             .map(|i| KernelRow { dr: i as isize - 1, dc: -1, taps: 3, w: &wt[i * 3 * per..][..3 * per], ldw: co })
             .collect();
-        let mut acc = pool::zeroed(h * (w + 2) * co);
+        let mut acc = ws.take(h * (w + 2) * co);
         conv_products(&xp, h, w, ci, co, &rows, &mut acc, narrow(co));
         scatter(&acc, h, w, co, bias, oimg, |r, c| r * w + c);
-        pool::recycle(xp);
-        pool::recycle(acc);
         act::apply_slice(a, oimg);
     });
-    out
 }
 
 /// TimeConv on a repeated input: `y[b,t] = act(x[b]·Keff[t] + bias) (+ r[b,t])`.
@@ -181,30 +185,38 @@ pub fn time_conv(
     co: usize,
     a: Act,
     residual: Option<&[f32]>,
-) -> Vec<f32> {
+    out: &mut [f32],
+) {
     let (b, h, w, ci) = (shape[0], shape[1], shape[2], shape[3]);
     let px = h * w;
     let steps = keff.len() / (ci * co);
-    let mut out = pool::zeroed(b * steps * px * co);
-    out.par_chunks_mut(px * co).enumerate().for_each(|(bt, o)| {
+    out[..b * steps * px * co].par_chunks_mut(px * co).enumerate().for_each(|(bt, o)| {
         let (bi, t) = (bt / steps, bt % steps);
         matmul(px, co, ci, &x[bi * px * ci..], ci, &keff[t * ci * co..], co, o, co, false, Parallelism::None);
         epilogue(o, co, Some(bias), a, residual.map(|r| &r[bt * px * co..(bt + 1) * px * co]));
     });
-    out
 }
 
 /// Grouped 3x3 `same` conv: `x [B,H,W,Cin]`, `W [9*Cin/g, Cout]`. Group `g`'s products read
 /// input channels `g*Cin/g..` (row stride Cin) and write output columns `g*Cout/g..`.
-pub fn grouped_conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, groups: usize) -> Vec<f32> {
+#[allow(clippy::too_many_arguments)]
+pub fn grouped_conv3x3(
+    x: &[f32],
+    shape: &[usize],
+    wt: &[f32],
+    bias: &[f32],
+    co: usize,
+    groups: usize,
+    out: &mut [f32],
+    ws: &Workspace,
+) {
     let (b, h, w, ci) = (shape[0], shape[1], shape[2], shape[3]);
     let (cig, cog) = (ci / groups, co / groups);
     let wp = w + 2;
     let m = h * wp;
-    let mut out = vec![0.0; b * h * w * co];
-    out.par_chunks_mut(h * w * co).enumerate().for_each(|(bi, oimg)| {
-        let xp = pad_image(&x[bi * h * w * ci..(bi + 1) * h * w * ci], h, w, ci);
-        let mut acc = vec![0.0; m * co];
+    out[..b * h * w * co].par_chunks_mut(h * w * co).enumerate().for_each(|(bi, oimg)| {
+        let xp = pad_image(&x[bi * h * w * ci..(bi + 1) * h * w * ci], h, w, ci, ws);
+        let mut acc = ws.take(m * co);
         for g in 0..groups {
             for t in 0..9 {
                 let (dr, dc) = (t / 3, t % 3);
@@ -216,15 +228,14 @@ pub fn grouped_conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co:
         }
         scatter(&acc, h, w, co, bias, oimg, |r, c| r * w + c);
     });
-    out
 }
 
 /// Per group: `act(x[.., g*c..(g+1)*c] · P)`; `x [B,H,W,g*c] -> [B,g,H,W,o]`.
-pub fn group_project(x: &[f32], shape: &[usize], p: &[f32], groups: usize, o: usize, a: Act) -> Vec<f32> {
+#[allow(clippy::too_many_arguments)]
+pub fn group_project(x: &[f32], shape: &[usize], p: &[f32], groups: usize, o: usize, a: Act, out: &mut [f32]) {
     let (b, h, w, cg) = (shape[0], shape[1], shape[2], shape[3]);
     let c = cg / groups;
     let px = h * w;
-    let mut out = vec![0.0; b * groups * px * o];
     for bi in 0..b {
         for g in 0..groups {
             for pi in 0..px {
@@ -236,5 +247,4 @@ pub fn group_project(x: &[f32], shape: &[usize], p: &[f32], groups: usize, o: us
             }
         }
     }
-    out
 }

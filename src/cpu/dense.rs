@@ -2,17 +2,15 @@
 
 use super::act;
 use super::matmul::{all_threads, matmul};
-use super::pool;
 use crate::model::Act;
 use rayon::prelude::*;
 
-/// `y = act(x·W + b) (+ r)` over every leading row of `x [rows, k]`.
-pub fn dense(x: &[f32], w: &[f32], k: usize, n: usize, bias: Option<&[f32]>, act: Act, residual: Option<&[f32]>) -> Vec<f32> {
+/// `y = act(x·W + b) (+ r)` over every leading row of `x [rows, k]`, into `y [rows, n]`.
+#[allow(clippy::too_many_arguments)]
+pub fn dense(x: &[f32], w: &[f32], k: usize, n: usize, bias: Option<&[f32]>, act: Act, residual: Option<&[f32]>, y: &mut [f32]) {
     let rows = x.len() / k;
-    let mut y = pool::zeroed(rows * n);
-    matmul(rows, n, k, x, k, w, n, &mut y, n, false, all_threads());
-    epilogue(&mut y, n, bias, act, residual);
-    y
+    matmul(rows, n, k, x, k, w, n, y, n, false, all_threads());
+    epilogue(y, n, bias, act, residual);
 }
 
 /// Bias, activation, residual on rows of width `n`.
@@ -64,12 +62,10 @@ fn layer_norm_rows(x: &[f32], y: &mut [f32], c: usize, gamma: &[f32], beta: &[f3
     }
 }
 
-/// LayerNorm over rows of width `c` (population variance), then `act`.
-pub fn layer_norm(x: &[f32], c: usize, gamma: &[f32], beta: &[f32], eps: f32, act: Act) -> Vec<f32> {
-    let mut y = pool::zeroed(x.len());
+/// LayerNorm over rows of width `c` (population variance), then `act`, into `y`.
+pub fn layer_norm(x: &[f32], c: usize, gamma: &[f32], beta: &[f32], eps: f32, act: Act, y: &mut [f32]) {
     y.par_chunks_mut(c * 64).zip(x.par_chunks(c * 64)).for_each(|(yo, xi)| {
         layer_norm_rows(xi, yo, c, gamma, beta, eps);
         act::apply_slice(act, yo);
     });
-    y
 }

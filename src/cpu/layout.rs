@@ -1,7 +1,6 @@
 //! Data-movement and small elementwise ops: add with broadcast, slices, concatenation, spatial
-//! windows, patchify, patch-merging gather, repeat, masks, max pooling, logits assembly.
-
-use super::pool;
+//! windows, patchify, patch-merging gather, repeat, masks, max pooling, logits assembly. Each
+//! writes every element of its output `out`.
 
 /// `(outer, mid, inner)` of `shape` around `axis`.
 pub fn split_at_axis(shape: &[usize], axis: usize) -> (usize, usize, usize) {
@@ -9,59 +8,54 @@ pub fn split_at_axis(shape: &[usize], axis: usize) -> (usize, usize, usize) {
 }
 
 /// `a + b`, `b` missing axis `broadcast` of `a`'s shape (or equal).
-pub fn add(a: &[f32], a_shape: &[usize], b: &[f32], broadcast: Option<usize>) -> Vec<f32> {
+pub fn add(a: &[f32], a_shape: &[usize], b: &[f32], broadcast: Option<usize>, out: &mut [f32]) {
     match broadcast {
         None => {
-            let mut out = pool::zeroed(a.len());
             for ((o, &x), &y) in out.iter_mut().zip(a).zip(b) {
                 *o = x + y;
             }
-            out
         }
         Some(ax) => {
             let (outer, mid, inner) = split_at_axis(a_shape, ax);
-            let mut out = pool::zeroed(a.len());
-            out.copy_from_slice(a);
             for o in 0..outer {
+                let bo = &b[o * inner..(o + 1) * inner];
                 for m in 0..mid {
-                    let dst = &mut out[(o * mid + m) * inner..][..inner];
-                    for (d, &s) in dst.iter_mut().zip(&b[o * inner..(o + 1) * inner]) {
-                        *d += s;
+                    let at = (o * mid + m) * inner;
+                    for ((d, &x), &y) in out[at..at + inner].iter_mut().zip(&a[at..at + inner]).zip(bo) {
+                        *d = x + y;
                     }
                 }
             }
-            out
         }
     }
 }
 
-pub fn slice(x: &[f32], shape: &[usize], axis: usize, start: usize, len: usize) -> Vec<f32> {
+pub fn slice(x: &[f32], shape: &[usize], axis: usize, start: usize, len: usize, out: &mut [f32]) {
     let (outer, mid, inner) = split_at_axis(shape, axis);
-    let mut out = Vec::with_capacity(outer * len * inner);
     for o in 0..outer {
-        out.extend_from_slice(&x[(o * mid + start) * inner..(o * mid + start + len) * inner]);
+        out[o * len * inner..(o + 1) * len * inner]
+            .copy_from_slice(&x[(o * mid + start) * inner..(o * mid + start + len) * inner]);
     }
-    out
 }
 
-pub fn concat(parts: &[(&[f32], &[usize])], axis: usize) -> Vec<f32> {
+pub fn concat(parts: &[(&[f32], &[usize])], axis: usize, out: &mut [f32]) {
     let (outer, _, inner) = split_at_axis(parts[0].1, axis);
-    let mut out = Vec::new();
+    let mut at = 0;
     for o in 0..outer {
         for (x, s) in parts {
             let n = s[axis] * inner;
-            out.extend_from_slice(&x[o * n..(o + 1) * n]);
+            out[at..at + n].copy_from_slice(&x[o * n..(o + 1) * n]);
+            at += n;
         }
     }
-    out
 }
 
 /// `y[n,r,c] = x[n,r+top,c+left]` (zero outside) over `[..,H,W,C]`.
-pub fn window(x: &[f32], shape: &[usize], top: isize, left: isize, h: usize, w: usize) -> Vec<f32> {
+pub fn window(x: &[f32], shape: &[usize], top: isize, left: isize, h: usize, w: usize, out: &mut [f32]) {
     let k = shape.len();
     let (hi, wi, c) = (shape[k - 3], shape[k - 2], shape[k - 1]);
     let n: usize = shape[..k - 3].iter().product();
-    let mut out = pool::zeroed(n * h * w * c);
+    out.fill(0.0);
     for img in 0..n {
         for r in 0..h {
             let sr = r as isize + top;
@@ -79,14 +73,12 @@ pub fn window(x: &[f32], shape: &[usize], top: isize, left: isize, h: usize, w: 
             }
         }
     }
-    out
 }
 
 /// `[B,H,W,C] -> [B,H/p,W/p,p*p*C]`, features ordered `(i, j, c)`.
-pub fn patchify(x: &[f32], shape: &[usize], p: usize) -> Vec<f32> {
+pub fn patchify(x: &[f32], shape: &[usize], p: usize, out: &mut [f32]) {
     let (b, h, w, c) = (shape[0], shape[1], shape[2], shape[3]);
     let (ho, wo) = (h / p, w / p);
-    let mut out = pool::zeroed(b * h * w * c);
     for bi in 0..b {
         for r in 0..ho {
             for col in 0..wo {
@@ -98,14 +90,12 @@ pub fn patchify(x: &[f32], shape: &[usize], p: usize) -> Vec<f32> {
             }
         }
     }
-    out
 }
 
 /// Patch-merging gather `[B,S,S,C] -> [B,S/2,S/2,4C]`: (0,0), (1,0), (0,1), (1,1).
-pub fn merge_gather(x: &[f32], shape: &[usize]) -> Vec<f32> {
+pub fn merge_gather(x: &[f32], shape: &[usize], out: &mut [f32]) {
     let (b, s, c) = (shape[0], shape[1], shape[3]);
     let h = s / 2;
-    let mut out = pool::zeroed(x.len());
     for bi in 0..b {
         for r in 0..h {
             for col in 0..h {
@@ -117,39 +107,43 @@ pub fn merge_gather(x: &[f32], shape: &[usize]) -> Vec<f32> {
             }
         }
     }
-    out
 }
 
 /// `[B, rest] -> [B, n, rest]`.
-pub fn repeat(x: &[f32], batch: usize, n: usize) -> Vec<f32> {
+pub fn repeat(x: &[f32], batch: usize, n: usize, out: &mut [f32]) {
     let per = x.len() / batch;
-    let mut out = Vec::with_capacity(x.len() * n);
-    for b in 0..batch {
-        for _ in 0..n {
-            out.extend_from_slice(&x[b * per..(b + 1) * per]);
-        }
+    for (i, dst) in out.chunks_mut(per).enumerate() {
+        let b = i / n;
+        dst.copy_from_slice(&x[b * per..(b + 1) * per]);
     }
-    out
 }
 
 /// `x[...,0] != 0` over features of width `f`.
-pub fn step_mask(x: &[f32], f: usize) -> Vec<f32> {
-    x.chunks(f).map(|r| if r[0] != 0.0 { 1.0 } else { 0.0 }).collect()
+pub fn step_mask(x: &[f32], f: usize, out: &mut [f32]) {
+    for (o, r) in out.iter_mut().zip(x.chunks(f)) {
+        *o = if r[0] != 0.0 { 1.0 } else { 0.0 };
+    }
 }
 
 /// OR over rows of width `t` of a 0/1 mask.
-pub fn any_valid(m: &[f32], t: usize) -> Vec<f32> {
-    m.chunks(t).map(|r| if r.iter().any(|&v| v != 0.0) { 1.0 } else { 0.0 }).collect()
+pub fn any_valid(m: &[f32], t: usize, out: &mut [f32]) {
+    for (o, r) in out.iter_mut().zip(m.chunks(t)) {
+        *o = if r.iter().any(|&v| v != 0.0) { 1.0 } else { 0.0 };
+    }
 }
 
 /// Rows of width `d` times a per-row mask.
-pub fn mask_rows(x: &[f32], m: &[f32], d: usize) -> Vec<f32> {
-    x.chunks(d).zip(m).flat_map(|(r, &mm)| r.iter().map(move |&v| v * mm)).collect()
+pub fn mask_rows(x: &[f32], m: &[f32], d: usize, out: &mut [f32]) {
+    for ((o, r), &mm) in out.chunks_mut(d).zip(x.chunks(d)).zip(m) {
+        for (a, &v) in o.iter_mut().zip(r) {
+            *a = v * mm;
+        }
+    }
 }
 
-pub fn max_pool(x: &[f32], shape: &[usize], axis: usize) -> Vec<f32> {
+pub fn max_pool(x: &[f32], shape: &[usize], axis: usize, out: &mut [f32]) {
     let (outer, mid, inner) = split_at_axis(shape, axis);
-    let mut out = vec![f32::NEG_INFINITY; outer * inner];
+    out.fill(f32::NEG_INFINITY);
     for o in 0..outer {
         for m in 0..mid {
             for i in 0..inner {
@@ -161,26 +155,22 @@ pub fn max_pool(x: &[f32], shape: &[usize], axis: usize) -> Vec<f32> {
             }
         }
     }
-    out
 }
 
 /// `pos = off + (c, r)` over `[B,g,H,W,2]`.
-pub fn add_ref_grid(off: &[f32], shape: &[usize]) -> Vec<f32> {
+pub fn add_ref_grid(off: &[f32], shape: &[usize], out: &mut [f32]) {
     let (h, w) = (shape[2], shape[3]);
-    let mut out = off.to_vec();
-    for (p, v) in out.chunks_mut(2).enumerate() {
+    for (p, (v, o)) in out.chunks_mut(2).zip(off.chunks(2)).enumerate() {
         let (r, c) = ((p / w) % h, p % w);
-        v[0] += c as f32;
-        v[1] += r as f32;
+        v[0] = o[0] + c as f32;
+        v[1] = o[1] + r as f32;
     }
-    out
 }
 
 /// `occ, flow [B,8,H,W,2] -> [B,H,W,32]`, channel `4k + c`.
-pub fn logits(occ: &[f32], flow: &[f32], shape: &[usize]) -> Vec<f32> {
+pub fn logits(occ: &[f32], flow: &[f32], shape: &[usize], out: &mut [f32]) {
     let (b, k, h, w) = (shape[0], shape[1], shape[2], shape[3]);
     let px = h * w;
-    let mut out = pool::zeroed(b * px * 4 * k);
     for bi in 0..b {
         for t in 0..k {
             for p in 0..px {
@@ -193,5 +183,4 @@ pub fn logits(occ: &[f32], flow: &[f32], shape: &[usize]) -> Vec<f32> {
             }
         }
     }
-    out
 }

@@ -1,5 +1,11 @@
 //! The CPU reference executor: one small function per op family ([`eval_op`] dispatches), run
 //! node by node over the model graph. It is the oracle the GPU path is tested against.
+//!
+//! A [`CpuSession`] plans each graph it runs once: activations are assigned to slots by
+//! liveness ([`crate::alloc`], the same assignment the GPU plan uses), each slot one buffer
+//! allocated when the plan is made, so a session's activation memory is known before its first
+//! run and does not grow with the number of runs. Kernel scratch comes from the session's
+//! [`workspace::Workspace`].
 
 pub mod act;
 pub mod attention;
@@ -7,219 +13,306 @@ pub mod conv;
 pub mod dense;
 pub mod layout;
 pub mod matmul;
-pub mod pool;
+pub(crate) mod workspace;
 
-use crate::config::Preset;
-use crate::engine::RunOptions;
-use crate::error::Result;
-use crate::io::{Inputs, Outputs};
-use crate::model::{self, Graph, Op, TensorKind};
+use crate::alloc::{self, Liveness, Slots};
+use crate::error::{Error, Result};
+use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
+use crate::model::{Graph, Op, TensorId, TensorKind};
 use crate::tensors::Array;
-use crate::weights::Weights;
-use std::collections::{BTreeMap, HashMap};
-use std::time::{Duration, Instant};
+use std::collections::HashMap;
+use std::sync::Arc;
+use std::time::Instant;
+use workspace::Workspace;
 
-/// Evaluate one op on its inputs (in the node's input order); `out_shape` is the node's output.
-pub fn eval_op(op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Array {
+/// A tensor's data and shape, as an op reads it.
+#[derive(Clone, Copy, Debug)]
+pub struct View<'a> {
+    pub data: &'a [f32],
+    pub shape: &'a [usize],
+}
+
+impl<'a> From<&'a Array> for View<'a> {
+    fn from(a: &'a Array) -> Self {
+        View { data: &a.data, shape: &a.shape }
+    }
+}
+
+/// Evaluate one op on its inputs (in the node's input order) into `out`, which holds exactly the
+/// node's output (`out_shape`); every element of `out` is written.
+pub(crate) fn eval_op(op: &Op, inputs: &[View], out: &mut [f32], ws: &Workspace) {
     let x = inputs[0];
-    let xs = &x.shape[..];
-    let last = |a: &Array| *a.shape.last().unwrap();
-    let data = match op {
+    let xs = x.shape;
+    let last = |a: View| *a.shape.last().unwrap();
+    match op {
         Op::Dense { act, bias, residual } => {
             let w = inputs[1];
             let mut i = 2;
             let b = bias.then(|| {
                 i += 1;
-                &inputs[2].data[..]
+                inputs[2].data
             });
-            let r = residual.then(|| &inputs[i].data[..]);
-            dense::dense(&x.data, &w.data, w.shape[0], w.shape[1], b, *act, r)
+            let r = residual.then(|| inputs[i].data);
+            dense::dense(x.data, w.data, w.shape[0], w.shape[1], b, *act, r, out)
         }
-        Op::LayerNorm { eps, act } => dense::layer_norm(&x.data, last(x), &inputs[1].data, &inputs[2].data, *eps, *act),
-        Op::Add { broadcast } => layout::add(&x.data, xs, &inputs[1].data, *broadcast),
-        Op::Patchify { p } => layout::patchify(&x.data, xs, *p),
-        Op::Window { top, left, h, w } => layout::window(&x.data, xs, *top, *left, *h, *w),
+        Op::LayerNorm { eps, act } => dense::layer_norm(x.data, last(x), inputs[1].data, inputs[2].data, *eps, *act, out),
+        Op::Add { broadcast } => layout::add(x.data, xs, inputs[1].data, *broadcast, out),
+        Op::Patchify { p } => layout::patchify(x.data, xs, *p, out),
+        Op::Window { top, left, h, w } => layout::window(x.data, xs, *top, *left, *h, *w, out),
         Op::WindowAttention { heads, window, shift } => {
-            attention::window_attention(&x.data, xs, &inputs[1].data, *heads, *window, *shift)
+            attention::window_attention(x.data, xs, inputs[1].data, *heads, *window, *shift, out)
         }
-        Op::MergeGather => layout::merge_gather(&x.data, xs),
+        Op::MergeGather => layout::merge_gather(x.data, xs, out),
         Op::GroupedConv3x3 { groups } => {
-            conv::grouped_conv3x3(&x.data, xs, &inputs[1].data, &inputs[2].data, last(inputs[1]), *groups)
+            conv::grouped_conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *groups, out, ws)
         }
-        Op::GroupProject { groups, act } => conv::group_project(&x.data, xs, &inputs[1].data, *groups, inputs[1].shape[1], *act),
-        Op::AddRefGrid => layout::add_ref_grid(&x.data, xs),
+        Op::GroupProject { groups, act } => {
+            conv::group_project(x.data, xs, inputs[1].data, *groups, inputs[1].shape[1], *act, out)
+        }
+        Op::AddRefGrid => layout::add_ref_grid(x.data, xs, out),
         Op::DeformAttention { heads } => {
-            attention::deform_attention(&x.data, &inputs[1].data, &inputs[2].data, &inputs[3].data, &inputs[4].data, xs, *heads)
+            attention::deform_attention(x.data, inputs[1].data, inputs[2].data, inputs[3].data, inputs[4].data, xs, *heads, out)
         }
-        Op::Repeat { n } => layout::repeat(&x.data, xs[0], *n),
-        Op::Slice { axis, start, len } => layout::slice(&x.data, xs, *axis, *start, *len),
+        Op::Repeat { n } => layout::repeat(x.data, xs[0], *n, out),
+        Op::Slice { axis, start, len } => layout::slice(x.data, xs, *axis, *start, *len, out),
         Op::Concat { axis } => {
-            let parts: Vec<(&[f32], &[usize])> = inputs.iter().map(|a| (&a.data[..], &a.shape[..])).collect();
-            layout::concat(&parts, *axis)
+            let parts: Vec<(&[f32], &[usize])> = inputs.iter().map(|a| (a.data, a.shape)).collect();
+            layout::concat(&parts, *axis, out)
         }
-        Op::Reshape => {
-            let mut v = pool::zeroed(x.len());
-            v.copy_from_slice(&x.data);
-            v
-        }
-        Op::StepMask => layout::step_mask(&x.data, last(x)),
-        Op::AnyValid => layout::any_valid(&x.data, last(x)),
-        Op::MaskRows => layout::mask_rows(&x.data, &inputs[1].data, last(x)),
+        Op::Reshape => out.copy_from_slice(x.data),
+        Op::StepMask => layout::step_mask(x.data, last(x), out),
+        Op::AnyValid => layout::any_valid(x.data, last(x), out),
+        Op::MaskRows => layout::mask_rows(x.data, inputs[1].data, last(x), out),
         Op::Attention { heads, head_dim, query_mask } => {
             let (q, k, v) = (inputs[0], inputs[1], inputs[2]);
-            let (qm, km) = if *query_mask { (Some(&inputs[3].data[..]), inputs[4]) } else { (None, inputs[3]) };
+            let (qm, km) = if *query_mask { (Some(inputs[3].data), inputs[4]) } else { (None, inputs[3]) };
             let n = q.shape[q.shape.len() - 2];
             let m = k.shape[k.shape.len() - 2];
-            let groups = q.len() / (n * heads * head_dim);
-            attention::masked_attention(&q.data, &k.data, &v.data, qm, &km.data, groups, n, m, *heads, *head_dim)
+            let groups = q.data.len() / (n * heads * head_dim);
+            attention::masked_attention(q.data, k.data, v.data, qm, km.data, groups, n, m, *heads, *head_dim, out)
         }
-        Op::MaxPool { axis } => layout::max_pool(&x.data, xs, *axis),
-        Op::UpConv3x3 { act } => conv::up_conv3x3(&x.data, xs, &inputs[1].data, &inputs[2].data, last(inputs[1]), *act),
-        Op::Conv3x3 { act } => conv::conv3x3(&x.data, xs, &inputs[1].data, &inputs[2].data, last(inputs[1]), *act),
+        Op::MaxPool { axis } => layout::max_pool(x.data, xs, *axis, out),
+        Op::UpConv3x3 { act } => conv::up_conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *act, out, ws),
+        Op::Conv3x3 { act } => conv::conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *act, out, ws),
         Op::TimeConv { act, residual } => conv::time_conv(
-            &x.data,
+            x.data,
             xs,
-            &inputs[1].data,
-            &inputs[2].data,
+            inputs[1].data,
+            inputs[2].data,
             last(inputs[1]),
             *act,
-            residual.then(|| &inputs[3].data[..]),
+            residual.then(|| inputs[3].data),
+            out,
         ),
-        Op::Logits => layout::logits(&x.data, &inputs[1].data, xs),
-    };
-    Array::new(out_shape, data)
+        Op::Logits => layout::logits(x.data, inputs[1].data, xs, out),
+    }
 }
 
-/// The model graph and its prepared weights for one preset; graphs are built per batch size.
-pub struct CpuExecutor {
-    weights: Weights,
-    graphs: HashMap<usize, (Graph, HashMap<usize, Array>)>,
-    /// Wall time per MODEL.md section of the last run (for `bench` / `--repeat`).
-    pub last_timings: Vec<(String, Duration, u64)>,
+/// Weights after their transforms (MODEL.md section 13 layouts turned into the ops' layouts),
+/// by graph tensor name; prepared once per model and shared by both backends.
+#[derive(Debug, Default)]
+pub(crate) struct PreparedWeights {
+    pub by_name: HashMap<String, Array>,
 }
 
-impl CpuExecutor {
-    pub fn new(weights: Weights) -> Self {
-        CpuExecutor { weights, graphs: HashMap::new(), last_timings: vec![] }
+impl PreparedWeights {
+    /// The transformed weights of `graph` (any batch size: weights do not depend on it).
+    pub fn new(graph: &Graph, weights: &crate::weights::Weights) -> Self {
+        let by_name = crate::model::prepare::weights(graph, weights)
+            .into_iter()
+            .map(|(id, a)| (graph.tensor(id).name.clone(), a))
+            .collect();
+        PreparedWeights { by_name }
     }
 
-    pub fn preset(&self) -> Preset {
-        self.weights.preset
+    pub fn get(&self, name: &str) -> Result<&Array> {
+        self.by_name.get(name).ok_or_else(|| Error::weight(name, "is not among the model's prepared weights"))
+    }
+}
+
+/// The CPU backend's shared part: prepared weights and, optionally, its own thread pool.
+pub(crate) struct CpuModel {
+    weights: Arc<PreparedWeights>,
+    pool: Option<Arc<rayon::ThreadPool>>,
+}
+
+impl CpuModel {
+    /// `threads`: the size of the model's own thread pool (`None`: rayon's global pool, one
+    /// thread per core).
+    pub fn new(weights: Arc<PreparedWeights>, threads: Option<usize>) -> Result<CpuModel> {
+        let pool = match threads {
+            None => None,
+            Some(0) => return Err(Error::Config("the CPU backend needs at least one thread".into())),
+            Some(n) => Some(Arc::new(
+                rayon::ThreadPoolBuilder::new()
+                    .num_threads(n)
+                    .thread_name(|i| format!("strajnet-cpu-{i}"))
+                    .build()
+                    .map_err(|e| Error::Config(format!("cannot start {n} CPU threads: {e}")))?,
+            )),
+        };
+        Ok(CpuModel { weights, pool })
     }
 
-    pub fn describe(&self) -> String {
-        format!("cpu ({} threads)", rayon::current_num_threads())
+    fn threads(&self) -> usize {
+        self.pool.as_ref().map_or_else(rayon::current_num_threads, |p| p.current_num_threads())
+    }
+}
+
+impl ExecModel for CpuModel {
+    fn describe(&self) -> String {
+        format!("cpu ({} threads)", self.threads())
     }
 
-    fn prepare(&mut self, batch: usize) {
-        if !self.graphs.contains_key(&batch) {
-            let g = model::build(self.weights.preset, batch);
-            let w = model::prepare::weights(&g, &self.weights).into_iter().collect();
-            self.graphs.insert(batch, (g, w));
-        }
+    fn is_gpu(&self) -> bool {
+        false
     }
 
-    /// The graph for `batch` (built on first use).
-    pub fn graph(&mut self, batch: usize) -> &Graph {
-        self.prepare(batch);
-        &self.graphs[&batch].0
+    fn session(&self) -> Result<Box<dyn ExecSession>> {
+        Ok(Box::new(CpuSession {
+            weights: self.weights.clone(),
+            pool: self.pool.clone(),
+            plans: PlanCache::new(4),
+            workspace: Workspace::new(),
+        }))
     }
+}
 
-    pub fn run(&mut self, inputs: &Inputs, opts: RunOptions) -> Result<Outputs> {
-        let mut all = BTreeMap::new();
-        let logits = self.run_graph(inputs, |t, a| {
-            if let Some(name) = &t.inter {
-                if opts.intermediates {
-                    all.insert(name.clone(), a.clone());
+/// Where a tensor's data lives during a run.
+#[derive(Clone, Copy, Debug)]
+enum Home {
+    /// The feed of graph input `i`.
+    Feed(usize),
+    /// A prepared weight (index into the plan's weight list).
+    Weight(usize),
+    /// An activation slot.
+    Slot(usize),
+}
+
+/// A graph planned for the CPU: where every tensor lives, and the slot buffers.
+struct CpuPlan {
+    homes: Vec<Home>,
+    weights: Arc<PreparedWeights>,
+    weight_names: Vec<String>,
+    buffers: Vec<Vec<f32>>,
+    capture: Vec<TensorId>,
+}
+
+impl CpuPlan {
+    fn new(graph: &Graph, weights: &Arc<PreparedWeights>, capture: Capture) -> Result<CpuPlan> {
+        let keep = capture.tensors(graph);
+        let live = Liveness::of(graph, &keep);
+        let slots = plan_slots(graph, &live);
+        let mut weight_names = Vec::new();
+        let mut homes = Vec::with_capacity(graph.tensors.len());
+        for (t, td) in graph.tensors.iter().enumerate() {
+            let root = live.root[t];
+            homes.push(match &graph.tensors[root].kind {
+                TensorKind::Input => Home::Feed(
+                    graph.inputs.iter().position(|(_, id)| *id == root).expect("graph inputs are listed in Graph::inputs"),
+                ),
+                TensorKind::Weight { .. } => {
+                    weights.get(&td.name)?;
+                    weight_names.push(td.name.clone());
+                    Home::Weight(weight_names.len() - 1)
                 }
-            }
-        })?;
-        Ok(Outputs { logits, intermediates: all })
+                TensorKind::Activation => Home::Slot(slots.slot_of[t].expect("every activation has a slot")),
+            });
+        }
+        let buffers = slots.size.iter().map(|&n| vec![0.0f32; n as usize]).collect();
+        Ok(CpuPlan { homes, weights: weights.clone(), weight_names, buffers, capture: keep })
+    }
+}
+
+/// Every activation of `graph` in a slot, sized in f32 values.
+fn plan_slots(graph: &Graph, live: &Liveness) -> Slots {
+    alloc::assign(graph, live, |_| true, |t| graph.tensors[t].numel() as u64, true)
+}
+
+/// One stream of CPU runs: plans (with their activation buffers) and kernel scratch.
+pub(crate) struct CpuSession {
+    weights: Arc<PreparedWeights>,
+    pool: Option<Arc<rayon::ThreadPool>>,
+    plans: PlanCache<CpuPlan>,
+    workspace: Workspace,
+}
+
+impl ExecSession for CpuSession {
+    fn run(&mut self, graph: &Arc<Graph>, feeds: &[&Array], capture: Capture, profile: bool) -> Result<RunOutput> {
+        let weights = self.weights.clone();
+        let plan = self.plans.get_or_try_insert(graph, capture, || CpuPlan::new(graph, &weights, capture))?;
+        let ws = &self.workspace;
+        match &self.pool {
+            Some(pool) => pool.install(|| run_plan(plan, graph, feeds, ws, profile)),
+            None => run_plan(plan, graph, feeds, ws, profile),
+        }
     }
 
-    /// Run every node; `observe` sees each produced tensor (for intermediates and `--check`).
-    pub fn run_graph(&mut self, inputs: &Inputs, mut observe: impl FnMut(&model::TensorDef, &Array)) -> Result<Array> {
-        let batch = inputs.batch();
-        self.prepare(batch);
-        let (g, weights) = &self.graphs[&batch];
-        let mut values: Vec<Option<Array>> = vec![None; g.tensors.len()];
-        for (name, id) in &g.inputs {
-            let a = inputs.by_name(name).unwrap_or_else(|| unreachable!("unknown graph input {name}"));
-            let mut v = pool::zeroed(a.len());
-            v.copy_from_slice(&a.data);
-            values[*id] = Some(Array::new(&a.shape, v));
+    fn activation_bytes(&self, graph: &Graph, capture: Capture) -> Result<u64> {
+        Ok(activation_bytes(graph, capture))
+    }
+}
+
+/// Bytes of CPU activation storage for `graph` with `capture` (what a session allocates).
+pub(crate) fn activation_bytes(graph: &Graph, capture: Capture) -> u64 {
+    let live = Liveness::of(graph, &capture.tensors(graph));
+    4 * plan_slots(graph, &live).total()
+}
+
+fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace, profile: bool) -> Result<RunOutput> {
+    let weights = plan.weights.clone();
+    let weight_arrays: Vec<&Array> = plan.weight_names.iter().map(|n| weights.get(n)).collect::<Result<_>>()?;
+    let mut node_seconds = vec![0f64; graph.nodes.len()];
+    for (i, node) in graph.nodes.iter().enumerate() {
+        let start = Instant::now();
+        let out_t = node.output;
+        if node.op == Op::Reshape {
+            continue; // the output shares its input's storage
         }
-        // Free each activation after its last consumer.
-        let mut last_use = vec![usize::MAX; g.tensors.len()];
-        for (i, n) in g.nodes.iter().enumerate() {
-            for &t in &n.inputs {
-                last_use[t] = i;
-            }
-        }
-        let mut timings: Vec<(String, Duration, u64)> = vec![];
-        let mut per_family: BTreeMap<&'static str, (Duration, u64)> = BTreeMap::new();
-        for (i, node) in g.nodes.iter().enumerate() {
-            let start = Instant::now();
-            let ins: Vec<&Array> = node
-                .inputs
-                .iter()
-                .map(|&t| match &g.tensors[t].kind {
-                    TensorKind::Weight { .. } => &weights[&t],
-                    _ => values[t].as_ref().expect("graph order: input computed before use"),
-                })
-                .collect();
-            let out = eval_op(&node.op, &ins, &g.tensors[node.output].shape);
-            observe(&g.tensors[node.output], &out);
-            values[node.output] = Some(out);
-            for &t in &node.inputs {
-                if last_use[t] == i && !matches!(g.tensors[t].kind, TensorKind::Weight { .. }) {
-                    if let Some(a) = values[t].take() {
-                        pool::recycle(a.data);
+        let Home::Slot(os) = plan.homes[out_t] else { unreachable!("node outputs are activations") };
+        let mut out_buf = std::mem::take(&mut plan.buffers[os]);
+        {
+            let data = |t: TensorId| -> &[f32] {
+                let n = graph.tensors[t].numel();
+                match plan.homes[t] {
+                    Home::Feed(f) => &feeds[f].data[..n],
+                    Home::Weight(w) => &weight_arrays[w].data[..n],
+                    Home::Slot(s) => {
+                        debug_assert!(s != os, "an op's input and output never share a slot");
+                        &plan.buffers[s][..n]
                     }
                 }
-            }
-            let stage = stage_of(&node.label);
-            let (el, fl) = (start.elapsed(), g.flops(node));
-            let f = per_family.entry(node.op.family()).or_default();
-            f.0 += el;
-            f.1 += fl;
-            match timings.last_mut() {
-                Some((s, d, f)) if *s == stage => {
-                    *d += el;
-                    *f += fl;
-                }
-                _ => timings.push((stage, el, fl)),
-            }
+            };
+            let ins: Vec<View> = node.inputs.iter().map(|&t| View { data: data(t), shape: &graph.tensors[t].shape }).collect();
+            eval_op(&node.op, &ins, &mut out_buf[..graph.tensors[out_t].numel()], ws);
         }
-        self.last_timings = timings;
-        if std::env::var_os("STRAJNET_PROFILE").is_some() {
-            for (fam, (d, fl)) in &per_family {
-                let ms = d.as_secs_f64() * 1e3;
-                eprintln!(
-                    "profile {fam:18} {ms:9.1} ms {:9.2} GFLOP {:7.1} GFLOP/s",
-                    *fl as f64 / 1e9,
-                    *fl as f64 / 1e6 / ms.max(1e-9)
-                );
-            }
-        }
-        Ok(values[g.output].take().expect("logits computed"))
+        plan.buffers[os] = out_buf;
+        node_seconds[i] = start.elapsed().as_secs_f64();
     }
-}
-
-/// The stage a node label belongs to, for per-stage timings (`encoder.stage1`, `decoder.up2`, ...).
-pub fn stage_of(label: &str) -> String {
-    let parts: Vec<&str> = label.split('.').collect();
-    match parts.as_slice() {
-        ["encoder", "patch_embed", ..]
-        | ["encoder", "flow_norm", ..]
-        | ["encoder", "embed", ..]
-        | ["encoder", "embed_norm", ..] => "encoder.patch_embed".into(),
-        ["encoder", "skip", ..] => "encoder.skips".into(),
-        [a, b, ..] if *a == "encoder" || *a == "decoder" => format!("{a}.{b}"),
-        ["cross", "query", ..] => "queries".into(),
-        ["cross", ..] => "cross".into(),
-        ["traj", ..] => "traj".into(),
-        [a, ..] => a.to_string(),
-        [] => String::new(),
-    }
+    let read = |t: TensorId| -> Array {
+        let td = &graph.tensors[t];
+        let data = match plan.homes[t] {
+            Home::Feed(f) => feeds[f].data.clone(),
+            Home::Weight(w) => weight_arrays[w].data.clone(),
+            Home::Slot(s) => plan.buffers[s][..td.numel()].to_vec(),
+        };
+        Array::new(&td.shape, data)
+    };
+    let stages = if profile {
+        graph
+            .stages()
+            .into_iter()
+            .map(|s| StageTime {
+                section: s.section,
+                nodes: s.nodes.len(),
+                seconds: node_seconds[s.nodes.clone()].iter().sum(),
+                flops: graph.nodes[s.nodes.clone()].iter().map(|n| graph.flops(n)).sum(),
+                stage: s.name,
+            })
+            .collect()
+    } else {
+        vec![]
+    };
+    let captured = plan.capture.iter().map(|&t| (t, read(t))).collect();
+    Ok(RunOutput { output: read(graph.output), captured, stages })
 }

@@ -1,22 +1,26 @@
 //! The device context: adapter choice, the limits a plan needs, and errors that would otherwise
-//! be panics (uncaptured validation errors, out-of-memory, device loss) turned into
-//! [`crate::error::Error::Gpu`].
+//! be panics (uncaptured validation errors, out-of-memory, device loss) turned into typed
+//! [`crate::error::Error`]s.
 //!
-//! Adapter choice: every adapter the instance sees (`WGPU_BACKEND` restricts the backends,
-//! `WGPU_ADAPTER_NAME` keeps only adapters whose name contains it, case-insensitively), ranked
-//! discrete > integrated > virtual > other > software (CPU). A software adapter (Mesa lavapipe,
-//! SwiftShader, WARP) is chosen only when no hardware one is left and the caller allows it.
+//! Adapter choice: every adapter the instance sees ([`AdapterOptions::backends`] restricts the
+//! backends, by default Vulkan, Metal and DX12; [`AdapterOptions::name`] keeps only adapters whose
+//! name contains it, case-insensitively), ranked discrete > integrated > virtual > other >
+//! software (CPU). A software adapter (Mesa lavapipe, SwiftShader, WARP) is chosen only when no
+//! hardware one is left and the caller allows it, or when the options name one.
 
 use crate::error::{Error, Result};
+use crate::options::{AdapterOptions, GemmVariant};
 use std::sync::{Arc, Mutex};
 
-fn gpu_err(msg: impl Into<String>) -> Error {
-    Error::Gpu(msg.into())
-}
-
-/// The instance, with backends from `WGPU_BACKEND` when set.
-fn instance() -> wgpu::Instance {
-    wgpu::Instance::new(wgpu::InstanceDescriptor::new_without_display_handle_from_env())
+/// The instance for `opts`' backends. GL is left out unless asked for: probing it through EGL
+/// prints warnings on headless machines and it offers nothing the kernels need.
+fn instance(opts: &AdapterOptions) -> wgpu::Instance {
+    let mut desc = wgpu::InstanceDescriptor::new_without_display_handle();
+    desc.backends = match &opts.backends {
+        Some(list) => wgpu::Backends::from_comma_list(list),
+        None => wgpu::Backends::PRIMARY,
+    };
+    wgpu::Instance::new(desc)
 }
 
 pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
@@ -25,12 +29,12 @@ pub fn is_software(info: &wgpu::AdapterInfo) -> bool {
 }
 
 /// Whether plans for this adapter use the register-only GEMM (`gemm_direct`) rather than the
-/// workgroup-tiled one: yes on software adapters, unless `STRAJNET_GPU_GEMM=tiled|direct` says.
-pub fn prefer_direct_gemm(info: &wgpu::AdapterInfo) -> bool {
-    match std::env::var("STRAJNET_GPU_GEMM").as_deref() {
-        Ok("tiled") => false,
-        Ok("direct") => true,
-        _ => is_software(info),
+/// workgroup-tiled one: with [`GemmVariant::Auto`], yes on software adapters only.
+pub fn prefer_direct_gemm(info: &wgpu::AdapterInfo, gemm: GemmVariant) -> bool {
+    match gemm {
+        GemmVariant::Tiled => false,
+        GemmVariant::Direct => true,
+        GemmVariant::Auto => is_software(info),
     }
 }
 
@@ -46,10 +50,10 @@ fn rank(info: &wgpu::AdapterInfo) -> u32 {
     }
 }
 
-/// The adapters visible under the environment's overrides, best first.
-fn candidates(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
+/// The adapters `opts` allows, best first.
+fn candidates(instance: &wgpu::Instance, opts: &AdapterOptions) -> Vec<wgpu::Adapter> {
     let mut all = pollster::block_on(instance.enumerate_adapters(wgpu::Backends::all()));
-    if let Ok(want) = std::env::var("WGPU_ADAPTER_NAME") {
+    if let Some(want) = &opts.name {
         let want = want.to_lowercase();
         all.retain(|a| a.get_info().name.to_lowercase().contains(&want));
     }
@@ -57,9 +61,16 @@ fn candidates(instance: &wgpu::Instance) -> Vec<wgpu::Adapter> {
     all
 }
 
-/// Whether a hardware (non-software) adapter exists (for `--backend auto`).
-pub fn hardware_adapter_available() -> bool {
-    candidates(&instance()).iter().any(|a| !is_software(&a.get_info()))
+/// Whether an adapter `opts` allows would be used by `Backend::Auto`: a hardware one, or any
+/// when the options restrict the adapters (naming backends or an adapter is a choice).
+pub fn auto_adapter_available(opts: &AdapterOptions) -> bool {
+    let explicit = opts.backends.is_some() || opts.name.is_some();
+    candidates(&instance(opts), opts).iter().any(|a| explicit || !is_software(&a.get_info()))
+}
+
+/// Every adapter `opts` allows, described (for `strajnet bench --list-adapters`).
+pub fn list_adapters(opts: &AdapterOptions) -> Vec<String> {
+    candidates(&instance(opts), opts).iter().map(|a| describe_adapter(&a.get_info())).collect()
 }
 
 /// One line: name, backend and type of an adapter.
@@ -74,21 +85,33 @@ pub struct AdapterChoice {
     pub info: wgpu::AdapterInfo,
 }
 
-pub fn choose_adapter(hardware_only: bool) -> Result<AdapterChoice> {
-    let instance = instance();
-    let all = candidates(&instance);
-    let filtered = std::env::var("WGPU_ADAPTER_NAME").is_ok() || std::env::var("WGPU_BACKEND").is_ok();
+/// The best adapter `opts` allows; with `hardware_only`, software adapters are skipped unless the
+/// options restrict the adapters.
+pub fn choose_adapter(opts: &AdapterOptions, hardware_only: bool) -> Result<AdapterChoice> {
+    let instance = instance(opts);
+    let all = candidates(&instance, opts);
+    let filtered = opts.backends.is_some() || opts.name.is_some();
+    let hardware_only = hardware_only && !filtered;
     let adapter = all.into_iter().find(|a| !(hardware_only && is_software(&a.get_info())));
     match adapter {
         Some(adapter) => {
             let info = adapter.get_info();
             Ok(AdapterChoice { adapter, info })
         }
-        None if hardware_only => Err(gpu_err("no hardware GPU adapter found (software adapters are not used here)")),
-        None => Err(gpu_err(format!(
+        None if hardware_only => {
+            Err(Error::NoAdapter("no hardware GPU adapter found (software adapters are not used here)".into()))
+        }
+        None => Err(Error::NoAdapter(format!(
             "no GPU adapter found{}; install a Vulkan driver (e.g. `apt-get install mesa-vulkan-drivers` \
-             for the lavapipe software adapter) and set WGPU_BACKEND=vulkan",
-            if filtered { " matching WGPU_BACKEND / WGPU_ADAPTER_NAME" } else { "" }
+             for the lavapipe software adapter)",
+            match (&opts.backends, &opts.name) {
+                (None, None) => String::new(),
+                (b, n) => format!(
+                    " matching{}{}",
+                    b.as_ref().map(|b| format!(" backends `{b}`")).unwrap_or_default(),
+                    n.as_ref().map(|n| format!(" name `{n}`")).unwrap_or_default()
+                ),
+            }
         ))),
     }
 }
@@ -112,7 +135,7 @@ pub struct GpuContext {
     pub queue: wgpu::Queue,
     pub limits: wgpu::Limits,
     pub timestamps: bool,
-    uncaptured: Arc<Mutex<Option<String>>>,
+    uncaptured: Arc<Mutex<Option<Error>>>,
     lost: Arc<Mutex<Option<String>>>,
 }
 
@@ -123,13 +146,13 @@ impl GpuContext {
         let have = adapter.limits();
         let name = &info.name;
         if needs.max_binding > have.max_storage_buffer_binding_size {
-            return Err(gpu_err(format!(
+            return Err(Error::DeviceLimits(format!(
                 "adapter `{name}` allows storage bindings of {} bytes, but tensor `{}` needs {} bytes in one binding",
                 have.max_storage_buffer_binding_size, needs.binding_tensor, needs.max_binding
             )));
         }
         if needs.max_buffer > have.max_buffer_size {
-            return Err(gpu_err(format!(
+            return Err(Error::DeviceLimits(format!(
                 "adapter `{name}` allows buffers of {} bytes, but the buffer holding `{}` needs {} bytes",
                 have.max_buffer_size, needs.buffer_tensor, needs.max_buffer
             )));
@@ -137,7 +160,7 @@ impl GpuContext {
         if needs.storage_buffers_per_stage > have.max_storage_buffers_per_shader_stage
             || needs.workgroup_storage > have.max_compute_workgroup_storage_size
         {
-            return Err(gpu_err(format!(
+            return Err(Error::DeviceLimits(format!(
                 "adapter `{name}` offers {} storage buffers per stage and {} bytes of workgroup memory; the kernels need {} and {}",
                 have.max_storage_buffers_per_shader_stage,
                 have.max_compute_workgroup_storage_size,
@@ -167,21 +190,24 @@ impl GpuContext {
             memory_hints: wgpu::MemoryHints::Performance,
             ..Default::default()
         }))
-        .map_err(|e| gpu_err(format!("adapter `{name}` refused a device: {e}")))?;
+        .map_err(|e| Error::DeviceLimits(format!("adapter `{name}` refused a device: {e}")))?;
 
         let uncaptured = Arc::new(Mutex::new(None));
         let lost = Arc::new(Mutex::new(None));
         {
             let slot = uncaptured.clone();
             device.on_uncaptured_error(Arc::new(move |e: wgpu::Error| {
-                let mut s = slot.lock().unwrap();
+                let mut s = slot.lock().unwrap_or_else(|p| p.into_inner());
                 if s.is_none() {
-                    *s = Some(e.to_string());
+                    *s = Some(match e {
+                        wgpu::Error::OutOfMemory { .. } => Error::OutOfMemory(e.to_string()),
+                        _ => Error::Validation(e.to_string()),
+                    });
                 }
             }));
             let slot = lost.clone();
             device.set_device_lost_callback(move |reason, msg| {
-                *slot.lock().unwrap() = Some(format!("device lost ({reason:?}): {msg}"));
+                *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("device lost ({reason:?}): {msg}"));
             });
         }
         Ok(GpuContext { adapter, info, device, queue, limits, timestamps, uncaptured, lost })
@@ -193,11 +219,11 @@ impl GpuContext {
 
     /// Any error the device reported asynchronously (device loss, uncaptured errors).
     pub fn take_error(&self) -> Result<()> {
-        if let Some(m) = self.lost.lock().unwrap().clone() {
-            return Err(gpu_err(m));
+        if let Some(m) = self.lost.lock().unwrap_or_else(|p| p.into_inner()).clone() {
+            return Err(Error::DeviceLost(m));
         }
-        if let Some(m) = self.uncaptured.lock().unwrap().take() {
-            return Err(gpu_err(m));
+        if let Some(e) = self.uncaptured.lock().unwrap_or_else(|p| p.into_inner()).take() {
+            return Err(e);
         }
         Ok(())
     }
@@ -210,10 +236,10 @@ impl GpuContext {
         let v = pollster::block_on(val.pop());
         let o = pollster::block_on(oom.pop());
         if let Some(e) = o {
-            return Err(gpu_err(format!("{what}: out of device memory: {e}")));
+            return Err(Error::OutOfMemory(format!("{what}: out of device memory: {e}")));
         }
         if let Some(e) = v {
-            return Err(gpu_err(format!("{what}: {e}")));
+            return Err(Error::Validation(format!("{what}: {e}")));
         }
         self.take_error()?;
         Ok(out)
@@ -221,7 +247,9 @@ impl GpuContext {
 
     /// Block until the queue is idle.
     pub fn wait(&self) -> Result<()> {
-        self.device.poll(wgpu::PollType::wait_indefinitely()).map_err(|e| gpu_err(format!("waiting for the device: {e}")))?;
+        self.device
+            .poll(wgpu::PollType::wait_indefinitely())
+            .map_err(|e| Error::DeviceLost(format!("waiting for the device: {e}")))?;
         self.take_error()
     }
 
@@ -234,11 +262,11 @@ impl GpuContext {
         self.wait()?;
         match done.lock().unwrap().take() {
             Some(Ok(())) => {}
-            Some(Err(e)) => return Err(gpu_err(format!("reading back results: {e}"))),
-            None => return Err(gpu_err("reading back results: the map request never completed")),
+            Some(Err(e)) => return Err(Error::DeviceLost(format!("reading back results: {e}"))),
+            None => return Err(Error::DeviceLost("reading back results: the map request never completed".into())),
         }
         let out = {
-            let view = slice.get_mapped_range().map_err(|e| gpu_err(format!("reading back results: {e}")))?;
+            let view = slice.get_mapped_range().map_err(|e| Error::DeviceLost(format!("reading back results: {e}")))?;
             bytemuck::pod_collect_to_vec::<u8, f32>(&view)
         };
         buf.unmap();

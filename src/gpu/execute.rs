@@ -1,67 +1,52 @@
-//! Materialising a [`Plan`] on a device and running it: buffers and bind groups are created once
-//! per plan, weights uploaded once per executor; a run writes the inputs, records every stage
-//! (one compute pass per MODEL.md section) into one command encoder, submits once and reads
-//! back the logits.
+//! Running plans on a device. The [`GpuModel`] is loaded once (device, pipelines, weight buffers)
+//! and shared; each [`GpuSession`] materialises the plans it runs (activation buffers, bind
+//! groups, parameter blocks, read-back buffers, timestamp queries), once per graph and capture
+//! set. A run writes the inputs, records every stage as one compute pass into one command
+//! encoder, copies the output and the captured tensors out, submits once and reads back.
 
 use super::device::{AdapterChoice, GpuContext, Needs};
 use super::kernels::PipelineCache;
 use super::plan::{Plan, PlanLimits, Role};
-use crate::config::Preset;
+use crate::cpu::PreparedWeights;
 use crate::error::{Error, Result};
-use crate::io::Inputs;
-use crate::model::TensorId;
+use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
+use crate::model::{Graph, TensorId};
+use crate::options::{AdapterOptions, GemmVariant};
 use crate::tensors::Array;
-use crate::weights::Weights;
-use std::collections::{BTreeMap, HashMap};
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
-
-fn gpu_err(msg: impl Into<String>) -> Error {
-    Error::Gpu(msg.into())
-}
 
 const PARAM_STRIDE: u64 = 256;
 
-/// One-time costs of loading, in seconds.
-#[derive(Clone, Copy, Debug, Default)]
+/// One-time costs of loading a model on a GPU, in seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
 pub struct LoadTimes {
+    /// Planning the model graph at batch 1 (to learn the limits to request).
     pub plan_s: f64,
+    /// Choosing the adapter and creating the device.
     pub device_s: f64,
+    /// Compiling the pipelines the plan uses.
     pub pipelines_s: f64,
+    /// Uploading the weights.
     pub weight_upload_s: f64,
-    pub buffers_s: f64,
 }
 
-/// GPU time per stage of the last profiled run.
-#[derive(Clone, Debug)]
-pub struct StageTime {
-    pub section: &'static str,
-    pub steps: usize,
-    pub seconds: f64,
-    pub flops: u64,
-}
-
-struct Timestamps {
-    set: wgpu::QuerySet,
-    resolve: wgpu::Buffer,
-    read: wgpu::Buffer,
-    period_ns: f64,
-}
-
-/// A plan with its device buffers and bind groups.
-pub struct Prepared {
-    pub plan: Plan,
-    pub(crate) buffers: Vec<wgpu::Buffer>,
-    pub(crate) bind_groups: Vec<Vec<wgpu::BindGroup>>,
-    pub(crate) readback: wgpu::Buffer,
-    timestamps: Option<Timestamps>,
-    _params: wgpu::Buffer,
+/// How a GPU model is loaded.
+#[derive(Clone, Debug, Default)]
+pub(crate) struct GpuOptions {
+    pub adapter: AdapterOptions,
+    pub gemm: GemmVariant,
+    pub buffer_reuse: bool,
+    /// Refuse software adapters (for `Backend::Auto`), unless `adapter` names one.
+    pub hardware_only: bool,
 }
 
 /// The kernels' static needs from an adapter (besides the plan's bindings).
 const STORAGE_BUFFERS_PER_STAGE: u32 = 6;
 const WORKGROUP_STORAGE: u32 = 16384;
 
-pub fn needs(plan: &Plan) -> Needs {
+pub(crate) fn needs(plan: &Plan) -> Needs {
     let (max_binding, binding_tensor) = plan.largest_binding();
     let (max_buffer, buffer_tensor) = plan.largest_buffer();
     Needs {
@@ -72,25 +57,6 @@ pub fn needs(plan: &Plan) -> Needs {
         storage_buffers_per_stage: STORAGE_BUFFERS_PER_STAGE,
         workgroup_storage: WORKGROUP_STORAGE,
     }
-}
-
-/// The weights of one preset on a device, uploaded once, by graph tensor name.
-pub(crate) struct DeviceWeights {
-    pub(crate) buffers: HashMap<String, wgpu::Buffer>,
-}
-
-pub struct Executor {
-    pub ctx: GpuContext,
-    pipelines: PipelineCache,
-    weights: DeviceWeights,
-    host_weights: Weights,
-    dummy: wgpu::Buffer,
-    pub prepared: Prepared,
-    pub load: LoadTimes,
-    reuse: bool,
-    /// Record timestamps per stage (when the adapter has them).
-    pub profile: bool,
-    pub last_stage_times: Vec<StageTime>,
 }
 
 pub(crate) fn storage_buffer(device: &wgpu::Device, label: &str, bytes: u64, extra: wgpu::BufferUsages) -> wgpu::Buffer {
@@ -111,270 +77,267 @@ fn readback_buffer(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buff
     })
 }
 
-impl Executor {
-    pub fn new(weights: Weights, hardware_only: bool, batch: usize, reuse: bool) -> Result<Executor> {
+/// What every session of one GPU model shares.
+pub(crate) struct GpuShared {
+    pub ctx: GpuContext,
+    pipelines: Mutex<PipelineCache>,
+    /// Weight buffers by graph tensor name (uploaded once).
+    weights: HashMap<String, wgpu::Buffer>,
+    /// The limits plans are made with (the device's, and the GEMM variant).
+    pub limits: PlanLimits,
+    pub reuse: bool,
+    pub load: LoadTimes,
+    dummy: wgpu::Buffer,
+}
+
+impl GpuShared {
+    /// The pipeline of kernel `k` (compiled on first use).
+    pub fn pipeline(&self, k: super::kernels::Kernel) -> wgpu::ComputePipeline {
+        self.pipelines.lock().unwrap_or_else(|e| e.into_inner()).get_or_create(&self.ctx.device, k).clone()
+    }
+}
+
+/// The GPU backend's shared part.
+pub(crate) struct GpuModel {
+    pub shared: Arc<GpuShared>,
+}
+
+impl GpuModel {
+    /// Choose the adapter, plan `plan_graph` (the model at batch 1) to learn the limits to
+    /// request, create the device, compile the plan's pipelines and upload `weights`.
+    pub fn new(weights: &PreparedWeights, plan_graph: Option<Arc<Graph>>, opts: &GpuOptions) -> Result<GpuModel> {
         let t0 = Instant::now();
-        let choice: AdapterChoice = super::device::choose_adapter(hardware_only)?;
+        let choice: AdapterChoice = super::device::choose_adapter(&opts.adapter, opts.hardware_only)?;
         let al = choice.adapter.limits();
         let limits = PlanLimits {
             max_binding: al.max_storage_buffer_binding_size,
             offset_align: al.min_storage_buffer_offset_alignment as u64,
-            direct_gemm: super::device::prefer_direct_gemm(&choice.info),
+            direct_gemm: super::device::prefer_direct_gemm(&choice.info, opts.gemm),
         };
-        let plan = Plan::build(weights.preset, batch, limits, reuse)?;
+        let plan = plan_graph.map(|g| Plan::from_graph(g, limits, opts.buffer_reuse, &[])).transpose()?;
         let plan_s = t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
-        // The binding limit requested is what this plan binds at most; plans for other batch
-        // sizes are split to fit it. Buffers cannot be split, so the buffer-size limit is the
-        // adapter's (a bigger batch needs bigger pool buffers).
-        let mut need = needs(&plan);
-        need.max_buffer = need.max_buffer.max(al.max_buffer_size);
+        // The binding limit requested is what the model's plan binds at most (plans of other
+        // batch sizes are split to fit it); buffers cannot be split, so the buffer-size limit is
+        // the adapter's (a bigger batch needs bigger pool buffers).
+        let mut need = match &plan {
+            Some(p) => needs(p),
+            None => Needs {
+                max_binding: al.max_storage_buffer_binding_size.min(1 << 30),
+                binding_tensor: String::new(),
+                max_buffer: 0,
+                buffer_tensor: String::new(),
+                storage_buffers_per_stage: STORAGE_BUFFERS_PER_STAGE,
+                workgroup_storage: WORKGROUP_STORAGE,
+            },
+        };
+        need.max_buffer = need.max_buffer.max(al.max_buffer_size.min(1 << 40));
         let ctx = GpuContext::new(choice, &need)?;
         let device_s = t1.elapsed().as_secs_f64();
+        let limits = PlanLimits {
+            max_binding: ctx.limits.max_storage_buffer_binding_size,
+            offset_align: ctx.limits.min_storage_buffer_offset_alignment as u64,
+            direct_gemm: limits.direct_gemm,
+        };
 
         let t2 = Instant::now();
         let mut pipelines = PipelineCache::new();
-        ctx.scoped("creating pipelines", || {
-            for k in plan.kernels() {
-                pipelines.get_or_create(&ctx.device, k);
-            }
-        })?;
+        if let Some(p) = &plan {
+            ctx.scoped("creating pipelines", || {
+                for k in p.kernels() {
+                    pipelines.get_or_create(&ctx.device, k);
+                }
+            })?;
+        }
         // Pipelines compile lazily on some drivers; a wait makes the figure honest.
         ctx.wait()?;
         let pipelines_s = t2.elapsed().as_secs_f64();
 
         let t3 = Instant::now();
-        let host = crate::model::prepare::weights(&plan.graph, &weights);
-        let dev_weights = ctx.scoped("uploading weights", || {
+        let buffers = ctx.scoped("uploading weights", || {
             let mut buffers = HashMap::new();
-            for (id, arr) in &host {
-                let name = plan.graph.tensor(*id).name.clone();
-                let b = storage_buffer(&ctx.device, &name, 4 * arr.len() as u64, wgpu::BufferUsages::empty());
+            for (name, arr) in &weights.by_name {
+                let b = storage_buffer(&ctx.device, name, 4 * arr.len() as u64, wgpu::BufferUsages::empty());
                 ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(&arr.data));
-                buffers.insert(name, b);
+                buffers.insert(name.clone(), b);
             }
-            DeviceWeights { buffers }
+            buffers
         })?;
         ctx.queue.submit([]);
         ctx.wait()?;
         let weight_upload_s = t3.elapsed().as_secs_f64();
-
         let dummy = storage_buffer(&ctx.device, "dummy", 16, wgpu::BufferUsages::empty());
-        let t4 = Instant::now();
-        let prepared = prepare(&ctx, &mut pipelines, &dev_weights, &dummy, plan)?;
-        let buffers_s = t4.elapsed().as_secs_f64();
-        Ok(Executor {
-            ctx,
-            pipelines,
-            weights: dev_weights,
-            host_weights: weights,
-            dummy,
-            prepared,
-            load: LoadTimes { plan_s, device_s, pipelines_s, weight_upload_s, buffers_s },
-            reuse,
-            profile: false,
-            last_stage_times: vec![],
+        Ok(GpuModel {
+            shared: Arc::new(GpuShared {
+                ctx,
+                pipelines: Mutex::new(pipelines),
+                weights: buffers,
+                limits,
+                reuse: opts.buffer_reuse,
+                load: LoadTimes { plan_s, device_s, pipelines_s, weight_upload_s },
+                dummy,
+            }),
         })
     }
+}
 
-    pub fn preset(&self) -> Preset {
-        self.host_weights.preset
+impl ExecModel for GpuModel {
+    fn describe(&self) -> String {
+        format!("gpu: {}", self.shared.ctx.describe())
     }
 
-    pub fn host_weights(&self) -> &Weights {
-        &self.host_weights
+    fn is_gpu(&self) -> bool {
+        true
     }
 
-    /// Make sure the prepared plan is for `batch` (re-plan once when it changes).
-    pub fn ensure_batch(&mut self, batch: usize) -> Result<()> {
-        if self.prepared.plan.graph.batch == batch {
-            return Ok(());
-        }
-        let limits = PlanLimits {
-            max_binding: self.ctx.limits.max_storage_buffer_binding_size,
-            offset_align: self.ctx.limits.min_storage_buffer_offset_alignment as u64,
-            direct_gemm: self.prepared.plan.limits.direct_gemm,
-        };
-        let plan = Plan::build(self.preset(), batch, limits, self.reuse)?;
-        let n = needs(&plan);
-        if n.max_binding > self.ctx.limits.max_storage_buffer_binding_size || n.max_buffer > self.ctx.limits.max_buffer_size {
-            return Err(gpu_err(format!(
-                "batch {batch} needs a {}-byte binding (`{}`) and a {}-byte buffer (`{}`), beyond the device's limits",
-                n.max_binding, n.binding_tensor, n.max_buffer, n.buffer_tensor
-            )));
-        }
-        // Free the old plan's buffers before allocating the new ones.
-        self.prepared.buffers.clear();
-        self.prepared.bind_groups.clear();
-        self.prepared = prepare(&self.ctx, &mut self.pipelines, &self.weights, &self.dummy, plan)?;
-        Ok(())
+    fn session(&self) -> Result<Box<dyn ExecSession>> {
+        Ok(Box::new(GpuSession::new(self.shared.clone())))
+    }
+}
+
+struct Timestamps {
+    set: wgpu::QuerySet,
+    resolve: wgpu::Buffer,
+    read: wgpu::Buffer,
+    period_ns: f64,
+}
+
+/// A plan with its device buffers and bind groups.
+pub(crate) struct Prepared {
+    pub plan: Plan,
+    buffers: Vec<wgpu::Buffer>,
+    /// Per step, per dispatch: the pipeline and its bind group.
+    dispatches: Vec<Vec<(wgpu::ComputePipeline, wgpu::BindGroup)>>,
+    /// Read-back buffers of the output and the kept tensors.
+    readback: Vec<(TensorId, wgpu::Buffer)>,
+    timestamps: Option<Timestamps>,
+    _params: wgpu::Buffer,
+}
+
+/// One stream of GPU runs on a shared model.
+pub(crate) struct GpuSession {
+    shared: Arc<GpuShared>,
+    plans: PlanCache<Prepared>,
+    /// The limits plans are made with (the model's; smaller in tests that exercise splitting).
+    pub limits: PlanLimits,
+}
+
+impl GpuSession {
+    pub fn new(shared: Arc<GpuShared>) -> GpuSession {
+        let limits = shared.limits;
+        GpuSession { shared, plans: PlanCache::new(4), limits }
     }
 
-    fn write_inputs(&self, inputs: &Inputs) -> Result<()> {
-        let p = &self.prepared;
-        for (name, t) in &p.plan.graph.inputs {
-            let arr = input_array(inputs, name)?;
-            let want = &p.plan.graph.tensor(*t).shape;
-            if &arr.shape != want {
-                return Err(Error::tensor(name, format!("shape {:?}, the plan expects {:?}", arr.shape, want)));
+    /// The plan for `(graph, capture)`, materialised on first use.
+    pub(crate) fn prepared(&mut self, graph: &Arc<Graph>, capture: Capture) -> Result<&mut Prepared> {
+        let (shared, limits) = (&self.shared, self.limits);
+        self.plans.get_or_try_insert(graph, capture, || {
+            let plan = Plan::from_graph(graph.clone(), limits, shared.reuse, &capture.tensors(graph))?;
+            let n = needs(&plan);
+            let have = &shared.ctx.limits;
+            if n.max_binding > have.max_storage_buffer_binding_size || n.max_buffer > have.max_buffer_size {
+                return Err(Error::DeviceLimits(format!(
+                    "batch {} needs a {}-byte binding (`{}`) and a {}-byte buffer (`{}`), beyond the device's limits",
+                    graph.batch, n.max_binding, n.binding_tensor, n.max_buffer, n.buffer_tensor
+                )));
             }
-            self.ctx.queue.write_buffer(&p.buffers[p.plan.buffer_of[*t]], 0, bytemuck::cast_slice(&arr.data));
-        }
-        Ok(())
+            prepare(shared, plan)
+        })
     }
+}
 
-    fn record_step(&self, pass: &mut wgpu::ComputePass<'_>, step: usize) {
-        let p = &self.prepared;
-        for (d, bg) in p.plan.steps[step].dispatches.iter().zip(&p.bind_groups[step]) {
-            pass.set_pipeline(self.pipelines.get(d.kernel));
-            pass.set_bind_group(0, bg, &[]);
-            let [x, y, z] = d.workgroups;
-            pass.dispatch_workgroups(x, y, z);
+impl ExecSession for GpuSession {
+    fn run(&mut self, graph: &Arc<Graph>, feeds: &[&Array], capture: Capture, profile: bool) -> Result<RunOutput> {
+        let shared = self.shared.clone();
+        let ctx = &shared.ctx;
+        ctx.take_error()?;
+        let p = self.prepared(graph, capture)?;
+        for ((_, t), arr) in p.plan.graph.inputs.iter().zip(feeds) {
+            ctx.queue.write_buffer(&p.buffers[p.plan.buffer_of[*t]], 0, bytemuck::cast_slice(&arr.data));
         }
-    }
-
-    /// One forward pass. `capture`: tensors to read back besides the logits (intermediates);
-    /// when non-empty every step gets its own pass so that each tensor can be copied out right
-    /// after its producer (before its pool buffer is reused).
-    pub fn run(&mut self, inputs: &Inputs, capture: &[TensorId]) -> Result<(Array, BTreeMap<TensorId, Array>)> {
-        self.ensure_batch(inputs.batch())?;
-        self.ctx.take_error()?;
-        self.write_inputs(inputs)?;
-        let p = &self.prepared;
-        let device = &self.ctx.device;
         let g = &p.plan.graph;
-        let mut staging: Vec<(TensorId, wgpu::Buffer)> = Vec::new();
-        let mut enc = device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("forward") });
-        let profile = self.profile && p.timestamps.is_some() && capture.is_empty();
-        if capture.is_empty() {
-            for (si, stage) in p.plan.stages.iter().enumerate() {
-                let tw = match (&p.timestamps, profile) {
-                    (Some(ts), true) => Some(wgpu::ComputePassTimestampWrites {
-                        query_set: &ts.set,
-                        beginning_of_pass_write_index: Some(2 * si as u32),
-                        end_of_pass_write_index: Some(2 * si as u32 + 1),
-                    }),
-                    _ => None,
-                };
-                let mut pass =
-                    enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(stage.section), timestamp_writes: tw });
-                for s in stage.steps.clone() {
-                    self.record_step(&mut pass, s);
-                }
-            }
-        } else {
-            for (si, step) in p.plan.steps.iter().enumerate() {
-                {
-                    let mut pass =
-                        enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&step.label), timestamp_writes: None });
-                    self.record_step(&mut pass, si);
-                }
-                let out = g.nodes[step.node].output;
-                if capture.contains(&out) {
-                    let bytes = g.tensor(out).bytes() as u64;
-                    let sb = readback_buffer(device, &g.tensor(out).name, bytes);
-                    enc.copy_buffer_to_buffer(&p.buffers[p.plan.buffer_of[out]], 0, &sb, 0, bytes);
-                    staging.push((out, sb));
+        let mut enc = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("forward") });
+        let profile = profile && p.timestamps.is_some();
+        for (si, stage) in p.plan.stages.iter().enumerate() {
+            let tw = match (&p.timestamps, profile) {
+                (Some(ts), true) => Some(wgpu::ComputePassTimestampWrites {
+                    query_set: &ts.set,
+                    beginning_of_pass_write_index: Some(2 * si as u32),
+                    end_of_pass_write_index: Some(2 * si as u32 + 1),
+                }),
+                _ => None,
+            };
+            let mut pass =
+                enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&stage.name), timestamp_writes: tw });
+            for s in stage.steps.clone() {
+                for ((pipeline, bg), d) in p.dispatches[s].iter().zip(&p.plan.steps[s].dispatches) {
+                    pass.set_pipeline(pipeline);
+                    pass.set_bind_group(0, bg, &[]);
+                    let [x, y, z] = d.workgroups;
+                    pass.dispatch_workgroups(x, y, z);
                 }
             }
         }
-        let out = g.output;
-        let out_bytes = g.tensor(out).bytes() as u64;
-        enc.copy_buffer_to_buffer(&p.buffers[p.plan.buffer_of[out]], 0, &p.readback, 0, out_bytes);
+        for (t, rb) in &p.readback {
+            let bytes = g.tensor(*t).bytes() as u64;
+            enc.copy_buffer_to_buffer(&p.buffers[p.plan.buffer_of[*t]], 0, rb, 0, bytes);
+        }
         if let (Some(ts), true) = (&p.timestamps, profile) {
             let n = 2 * p.plan.stages.len() as u32;
             enc.resolve_query_set(&ts.set, 0..n, &ts.resolve, 0);
             enc.copy_buffer_to_buffer(&ts.resolve, 0, &ts.read, 0, 8 * n as u64);
         }
-        self.ctx.scoped("recording the forward pass", || {
-            self.ctx.queue.submit([enc.finish()]);
-        })?;
-        let logits = Array::new(&g.tensor(out).shape, self.ctx.read_f32(&p.readback, out_bytes)?);
-        let mut inter = BTreeMap::new();
-        for (t, sb) in &staging {
+        ctx.scoped("recording the forward pass", || ctx.queue.submit([enc.finish()]))?;
+        let mut read: Vec<(TensorId, Array)> = Vec::with_capacity(p.readback.len());
+        for (t, rb) in &p.readback {
             let td = g.tensor(*t);
-            inter.insert(*t, Array::new(&td.shape, self.ctx.read_f32(sb, td.bytes() as u64)?));
+            read.push((*t, Array::new(&td.shape, ctx.read_f32(rb, td.bytes() as u64)?)));
         }
-        if let (Some(ts), true) = (&p.timestamps, profile) {
-            let n = 2 * p.plan.stages.len();
-            let raw = self.ctx.read_u64(&ts.read, 8 * n as u64)?;
-            self.last_stage_times = p
-                .plan
-                .stages
-                .iter()
-                .enumerate()
-                .map(|(i, st)| StageTime {
-                    section: st.section,
-                    steps: st.steps.len(),
-                    seconds: raw[2 * i + 1].saturating_sub(raw[2 * i]) as f64 * ts.period_ns * 1e-9,
-                    flops: p.plan.steps[st.steps.clone()].iter().map(|s| s.flops).sum(),
-                })
-                .collect();
-        }
-        Ok((logits, inter))
+        let stages = match (&p.timestamps, profile) {
+            (Some(ts), true) => {
+                let n = 2 * p.plan.stages.len();
+                let raw = ctx.read_u64(&ts.read, 8 * n as u64)?;
+                p.plan
+                    .stages
+                    .iter()
+                    .enumerate()
+                    .map(|(i, st)| StageTime {
+                        stage: st.name.clone(),
+                        section: st.section,
+                        nodes: st.steps.len(),
+                        seconds: raw[2 * i + 1].saturating_sub(raw[2 * i]) as f64 * ts.period_ns * 1e-9,
+                        flops: p.plan.steps[st.steps.clone()].iter().map(|s| s.flops).sum(),
+                    })
+                    .collect()
+            }
+            _ => vec![],
+        };
+        let output = read.remove(0).1;
+        Ok(RunOutput { output, captured: read, stages })
     }
 
-    /// Run step by step, handing each step's output to `f` right after it was computed
-    /// (one submission per step; for debugging). `f` returns false to stop.
-    pub fn run_stepwise(&mut self, inputs: &Inputs, mut f: impl FnMut(usize, Array) -> Result<bool>) -> Result<()> {
-        self.ensure_batch(inputs.batch())?;
-        self.ctx.take_error()?;
-        self.write_inputs(inputs)?;
-        let p = &self.prepared;
-        let g = &p.plan.graph;
-        let largest = g.nodes.iter().map(|n| g.tensor(n.output).bytes()).max().unwrap_or(4) as u64;
-        let staging = readback_buffer(&self.ctx.device, "stepwise readback", largest);
-        for (si, step) in p.plan.steps.iter().enumerate() {
-            let mut enc = self.ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some(&step.label) });
-            {
-                let mut pass =
-                    enc.begin_compute_pass(&wgpu::ComputePassDescriptor { label: Some(&step.label), timestamp_writes: None });
-                self.record_step(&mut pass, si);
-            }
-            let out = g.nodes[step.node].output;
-            let bytes = g.tensor(out).bytes() as u64;
-            enc.copy_buffer_to_buffer(&p.buffers[p.plan.buffer_of[out]], 0, &staging, 0, bytes);
-            self.ctx.queue.submit([enc.finish()]);
-            let data = self.ctx.read_f32(&staging, bytes)?;
-            if !f(si, Array::new(&g.tensor(out).shape, data))? {
-                break;
-            }
-        }
-        Ok(())
+    fn activation_bytes(&self, graph: &Graph, capture: Capture) -> Result<u64> {
+        let plan = Plan::from_graph(Arc::new(graph.clone()), self.limits, self.shared.reuse, &capture.tensors(graph))?;
+        let m = plan.memory();
+        Ok(m.pool + m.output)
     }
-}
-
-/// The `Inputs` field for a graph input name.
-pub fn input_array<'a>(inputs: &'a Inputs, name: &str) -> Result<&'a Array> {
-    use crate::io::*;
-    Ok(match name {
-        OGM => &inputs.ogm,
-        MAP_IMAGE => &inputs.map_image,
-        VEC_FLOW => &inputs.vec_flow,
-        ACTORS => &inputs.actors,
-        OCCL_ACTORS => &inputs.occl_actors,
-        other => return Err(gpu_err(format!("the graph wants an input `{other}` that Inputs does not have"))),
-    })
 }
 
 /// Allocate a plan's buffers (weights shared) and bind groups.
-pub(crate) fn prepare(
-    ctx: &GpuContext,
-    pipelines: &mut PipelineCache,
-    weights: &DeviceWeights,
-    dummy: &wgpu::Buffer,
-    plan: Plan,
-) -> Result<Prepared> {
+fn prepare(shared: &GpuShared, plan: Plan) -> Result<Prepared> {
+    let ctx = &shared.ctx;
     let device = &ctx.device;
     ctx.scoped("allocating the plan's buffers", || -> Result<Prepared> {
         let mut buffers = Vec::with_capacity(plan.buffers.len());
         for (i, b) in plan.buffers.iter().enumerate() {
             let first = plan.graph.tensor(b.tensors[0]).name.clone();
             buffers.push(match b.role {
-                Role::Weight => {
-                    weights.buffers.get(&first).cloned().ok_or_else(|| gpu_err(format!("weight `{first}` was not uploaded")))?
-                }
+                Role::Weight => shared
+                    .weights
+                    .get(&first)
+                    .cloned()
+                    .ok_or_else(|| Error::weight(&first, "is not among the model's prepared weights"))?,
                 _ => storage_buffer(device, &format!("buffer {i} ({first})"), b.bytes, wgpu::BufferUsages::empty()),
             });
         }
@@ -387,17 +350,19 @@ pub(crate) fn prepare(
             mapped_at_creation: false,
         });
         let mut blob = vec![0u8; count * PARAM_STRIDE as usize];
-        let mut bind_groups = Vec::with_capacity(plan.steps.len());
+        let mut dispatches = Vec::with_capacity(plan.steps.len());
         let mut di = 0usize;
+        let mut pipelines = shared.pipelines.lock().unwrap_or_else(|e| e.into_inner());
         for step in &plan.steps {
             let mut groups = Vec::with_capacity(step.dispatches.len());
             for d in &step.dispatches {
                 blob[di * PARAM_STRIDE as usize..][..64].copy_from_slice(bytemuck::cast_slice(&d.params));
-                let layout = pipelines.get_or_create(device, d.kernel).get_bind_group_layout(0);
+                let pipeline = pipelines.get_or_create(device, d.kernel).clone();
+                let layout = pipeline.get_bind_group_layout(0);
                 let res = |b: &super::plan::Binding| {
                     let buffer = match b.tensor {
                         Some(t) => &buffers[plan.buffer_of[t]],
-                        None => dummy,
+                        None => &shared.dummy,
                     };
                     wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                         buffer,
@@ -419,18 +384,23 @@ pub(crate) fn prepare(
                 for (k, b) in d.inputs.iter().enumerate() {
                     entries.push(wgpu::BindGroupEntry { binding: 2 + k as u32, resource: res(b) });
                 }
-                groups.push(device.create_bind_group(&wgpu::BindGroupDescriptor {
+                let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
                     label: Some(&step.label),
                     layout: &layout,
                     entries: &entries,
-                }));
+                });
+                groups.push((pipeline, bg));
                 di += 1;
             }
-            bind_groups.push(groups);
+            dispatches.push(groups);
         }
+        drop(pipelines);
         ctx.queue.write_buffer(&params, 0, &blob);
-        let out_bytes = plan.graph.tensor(plan.graph.output).bytes() as u64;
-        let readback = readback_buffer(device, "logits readback", out_bytes);
+        let g = &plan.graph;
+        let readback = std::iter::once(g.output)
+            .chain(plan.keep.iter().copied())
+            .map(|t| (t, readback_buffer(device, &g.tensor(t).name, g.tensor(t).bytes() as u64)))
+            .collect();
         let timestamps = if ctx.timestamps {
             let n = 2 * plan.stages.len() as u32;
             Some(Timestamps {
@@ -451,6 +421,6 @@ pub(crate) fn prepare(
         } else {
             None
         };
-        Ok(Prepared { plan, buffers, bind_groups, readback, timestamps, _params: params })
+        Ok(Prepared { plan, buffers, dispatches, readback, timestamps, _params: params })
     })?
 }

@@ -13,10 +13,12 @@
 //! leading items with binding offsets (aligned to `min_storage_buffer_offset_alignment`).
 
 use super::kernels::{act_code, Kernel};
+use crate::alloc::{self, Liveness};
 use crate::config::Preset;
 use crate::error::{Error, Result};
 use crate::model::{self, Graph, Op, TensorId, TensorKind};
 use std::ops::Range;
+use std::sync::Arc;
 
 /// The adapter limits the planner needs.
 #[derive(Clone, Copy, Debug)]
@@ -80,15 +82,19 @@ pub struct BufferSpec {
     pub tensors: Vec<TensorId>,
 }
 
-/// A run of consecutive steps of one MODEL.md section: one compute pass (and one timestamp pair).
+/// The steps of one graph stage ([`crate::model::Stage`]): one compute pass (and one timestamp
+/// pair). Steps and graph nodes correspond one to one.
 #[derive(Clone, Debug)]
 pub struct Stage {
+    pub name: String,
     pub section: &'static str,
     pub steps: Range<usize>,
 }
 
 pub struct Plan {
-    pub graph: Graph,
+    pub graph: Arc<Graph>,
+    /// Tensors kept alive to the end of a run, to be read back besides the output.
+    pub keep: Vec<TensorId>,
     pub steps: Vec<Step>,
     pub stages: Vec<Stage>,
     pub buffers: Vec<BufferSpec>,
@@ -120,7 +126,7 @@ impl Memory {
 }
 
 fn gpu_err(msg: impl Into<String>) -> Error {
-    Error::Gpu(msg.into())
+    Error::DeviceLimits(msg.into())
 }
 
 fn numel(s: &[usize]) -> usize {
@@ -149,10 +155,11 @@ fn params(vals: &[u32]) -> [u32; 16] {
 impl Plan {
     /// Plan `preset` at batch size `batch`.
     pub fn build(preset: Preset, batch: usize, limits: PlanLimits, reuse: bool) -> Result<Plan> {
-        Self::from_graph(model::build(preset, batch), limits, reuse)
+        Self::from_graph(Arc::new(model::build(preset, batch)), limits, reuse, &[])
     }
 
-    pub fn from_graph(graph: Graph, limits: PlanLimits, reuse: bool) -> Result<Plan> {
+    /// Plan `graph`; the tensors in `keep` stay in their buffers until the end of the run.
+    pub fn from_graph(graph: Arc<Graph>, limits: PlanLimits, reuse: bool, keep: &[TensorId]) -> Result<Plan> {
         let mut steps = Vec::with_capacity(graph.nodes.len());
         for (i, node) in graph.nodes.iter().enumerate() {
             let dispatches = plan_node(&graph, i, limits)?;
@@ -165,15 +172,19 @@ impl Plan {
                 flops: graph.flops(node),
             });
         }
-        let mut stages: Vec<Stage> = Vec::new();
-        for (i, s) in steps.iter().enumerate() {
-            match stages.last_mut() {
-                Some(st) if st.section == s.section => st.steps.end = i + 1,
-                _ => stages.push(Stage { section: s.section, steps: i..i + 1 }),
-            }
-        }
-        let (buffers, buffer_of, no_reuse) = assign_buffers(&graph, reuse);
-        let plan = Plan { graph, steps, stages, buffers, buffer_of, reuse, limits, activation_bytes_no_reuse: no_reuse };
+        let stages = graph.stages().into_iter().map(|s| Stage { name: s.name, section: s.section, steps: s.nodes }).collect();
+        let (buffers, buffer_of, no_reuse) = assign_buffers(&graph, keep, reuse);
+        let plan = Plan {
+            graph,
+            keep: keep.to_vec(),
+            steps,
+            stages,
+            buffers,
+            buffer_of,
+            reuse,
+            limits,
+            activation_bytes_no_reuse: no_reuse,
+        };
         plan.check_bindings()?;
         Ok(plan)
     }
@@ -247,80 +258,40 @@ impl Plan {
     }
 }
 
-/// Liveness-based buffer assignment. Returns (buffers, tensor -> buffer, bytes without reuse).
-fn assign_buffers(g: &Graph, reuse: bool) -> (Vec<BufferSpec>, Vec<usize>, u64) {
+/// Buffer assignment: weights, inputs and the output root get their own buffers; the other
+/// activations share pool buffers by liveness ([`crate::alloc`]; tensors in `keep` stay alive to
+/// the end). Returns (buffers, tensor -> buffer, pool bytes without reuse).
+fn assign_buffers(g: &Graph, keep: &[TensorId], reuse: bool) -> (Vec<BufferSpec>, Vec<usize>, u64) {
     let n = g.tensors.len();
-    // Root of each tensor: reshape outputs share their input's storage.
-    let mut root: Vec<TensorId> = (0..n).collect();
-    let mut def = vec![usize::MAX; n];
-    for (i, node) in g.nodes.iter().enumerate() {
-        if node.op == Op::Reshape {
-            root[node.output] = root[node.inputs[0]];
-        }
-        def[node.output] = i;
-    }
-    let mut last = vec![0usize; n];
-    for (i, node) in g.nodes.iter().enumerate() {
-        for &t in &node.inputs {
-            let r = root[t];
-            last[r] = last[r].max(i);
-        }
-        let r = root[node.output];
-        last[r] = last[r].max(i);
-    }
-    let out_root = root[g.output];
-
-    let mut buffers: Vec<BufferSpec> = Vec::new();
+    let live = Liveness::of(g, keep);
+    let out_root = live.root[g.output];
+    let bytes = |t: TensorId| g.tensors[t].bytes() as u64;
+    let slots = alloc::assign(g, &live, |t| t != out_root, bytes, reuse);
+    let mut buffers: Vec<BufferSpec> =
+        slots.size.iter().map(|&b| BufferSpec { role: Role::Pool, bytes: b, tensors: vec![] }).collect();
     let mut buffer_of = vec![usize::MAX; n];
-    let mut pool_roots: Vec<TensorId> = Vec::new();
     for (t, td) in g.tensors.iter().enumerate() {
-        if root[t] != t {
+        if live.root[t] != t {
             continue;
         }
         let role = match td.kind {
-            TensorKind::Weight { .. } => Some(Role::Weight),
-            TensorKind::Input => Some(Role::Input),
-            TensorKind::Activation if t == out_root => Some(Role::Output),
-            TensorKind::Activation => None,
+            TensorKind::Weight { .. } => Role::Weight,
+            TensorKind::Input => Role::Input,
+            TensorKind::Activation if t == out_root => Role::Output,
+            TensorKind::Activation => continue,
         };
-        match role {
-            Some(role) => {
-                buffer_of[t] = buffers.len();
-                buffers.push(BufferSpec { role, bytes: td.bytes() as u64, tensors: vec![t] });
-            }
-            None => pool_roots.push(t),
-        }
-    }
-    let no_reuse: u64 = pool_roots.iter().map(|&t| g.tensors[t].bytes() as u64).sum();
-
-    // Greedy by size: largest first, into the first pool buffer with no lifetime overlap.
-    pool_roots.sort_by_key(|&t| (std::cmp::Reverse(g.tensors[t].bytes()), def[t]));
-    let mut tenants: Vec<(usize, Vec<(usize, usize)>)> = Vec::new(); // (buffer index, intervals)
-    for &t in &pool_roots {
-        let iv = (def[t], last[t]);
-        let slot = if reuse { tenants.iter().position(|(_, ivs)| ivs.iter().all(|&(a, b)| iv.1 < a || b < iv.0)) } else { None };
-        let bi = match slot {
-            Some(s) => {
-                tenants[s].1.push(iv);
-                tenants[s].0
-            }
-            None => {
-                buffers.push(BufferSpec { role: Role::Pool, bytes: g.tensors[t].bytes() as u64, tensors: vec![] });
-                tenants.push((buffers.len() - 1, vec![iv]));
-                buffers.len() - 1
-            }
-        };
-        buffer_of[t] = bi;
+        buffer_of[t] = buffers.len();
+        buffers.push(BufferSpec { role, bytes: td.bytes() as u64, tensors: vec![] });
     }
     for t in 0..n {
-        buffer_of[t] = buffer_of[root[t]];
+        let r = live.root[t];
+        buffer_of[t] = match slots.slot_of[r] {
+            Some(s) => s,
+            None => buffer_of[r],
+        };
         buffers[buffer_of[t]].tensors.push(t);
     }
-    for b in &mut buffers {
-        b.tensors.sort();
-        b.tensors.dedup();
-    }
-    (buffers, buffer_of, no_reuse)
+    (buffers, buffer_of, slots.size_without_reuse)
 }
 
 /// Split `units` leading items into chunks whose bindings (`per_unit` bytes each, in binding
@@ -385,7 +356,7 @@ fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
             Kernel::Gemm
         }
     };
-    let err = |m: String| Err(gpu_err(format!("step `{}`: {m}", node.label)));
+    let err = |m: String| Err(Error::Config(format!("step `{}`: {m}", node.label)));
     let split3 = |s: &[usize], axis: usize| -> (usize, usize, usize) { (numel(&s[..axis]), s[axis], numel(&s[axis + 1..])) };
 
     Ok(match &node.op {

@@ -70,7 +70,14 @@ impl Builder {
     /// Append a node computing a new activation tensor.
     pub fn node(&mut self, label: &str, op: Op, inputs: &[TensorId], out_shape: Vec<usize>) -> TensorId {
         let out = self.push_tensor(label.to_string(), out_shape, TensorKind::Activation);
-        self.g.nodes.push(Node { section: self.section, label: label.to_string(), op, inputs: inputs.to_vec(), output: out });
+        self.g.nodes.push(Node {
+            section: self.section,
+            label: label.to_string(),
+            stage: stage_of(label),
+            op,
+            inputs: inputs.to_vec(),
+            output: out,
+        });
         out
     }
 

@@ -165,6 +165,9 @@ pub struct Node {
     pub section: &'static str,
     /// Hierarchical label, e.g. `encoder.stage1.block0.attn`.
     pub label: String,
+    /// The stage the node belongs to (`encoder.stage1`, `decoder.up2`, ...): consecutive nodes of
+    /// one stage are timed together on both backends and form one compute pass on the GPU.
+    pub stage: String,
     pub op: Op,
     pub inputs: Vec<TensorId>,
     pub output: TensorId,
@@ -181,6 +184,30 @@ pub struct Graph {
     pub inputs: Vec<(String, TensorId)>,
     /// The logits tensor `[B,256,256,32]`.
     pub output: TensorId,
+}
+
+/// A run of consecutive nodes of one stage (see [`Node::stage`]).
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Stage {
+    pub name: String,
+    /// The MODEL.md section of the stage's first node.
+    pub section: &'static str,
+    pub nodes: std::ops::Range<usize>,
+}
+
+/// The stage a node label belongs to: the first two label parts for the encoder and decoder
+/// (`encoder.stage1`, `decoder.up2`), the patch embeddings and skips grouped, the first part
+/// elsewhere (`fgmsa`, `traj`, `cross`, `output`), the cross-attention queries on their own.
+pub fn stage_of(label: &str) -> String {
+    let parts: Vec<&str> = label.split('.').collect();
+    match parts.as_slice() {
+        ["encoder", "patch_embed" | "flow_norm" | "embed" | "embed_norm", ..] => "encoder.patch_embed".into(),
+        ["encoder", "skip", ..] => "encoder.skips".into(),
+        [a @ ("encoder" | "decoder"), b, ..] => format!("{a}.{b}"),
+        ["cross", "query", ..] => "queries".into(),
+        [a, ..] => a.to_string(),
+        [] => String::new(),
+    }
 }
 
 impl Graph {
@@ -229,6 +256,81 @@ impl Graph {
 
     pub fn total_flops(&self) -> u64 {
         self.nodes.iter().map(|n| self.flops(n)).sum()
+    }
+
+    /// The stages in execution order (maximal runs of consecutive nodes with one stage name).
+    pub fn stages(&self) -> Vec<Stage> {
+        let mut out: Vec<Stage> = Vec::new();
+        for (i, n) in self.nodes.iter().enumerate() {
+            match out.last_mut() {
+                Some(s) if s.name == n.stage => s.nodes.end = i + 1,
+                _ => out.push(Stage { name: n.stage.clone(), section: n.section, nodes: i..i + 1 }),
+            }
+        }
+        out
+    }
+
+    /// A graph of one node computing `op` on inputs `in0, in1, ...` (all graph inputs, in the
+    /// op's input order) with output `out`: how single kernels are run and tested.
+    pub fn single_op(op: &Op, input_shapes: &[&[usize]], out_shape: &[usize]) -> Graph {
+        let input =
+            |i: usize, s: &[usize]| TensorDef { name: format!("in{i}"), shape: s.to_vec(), kind: TensorKind::Input, inter: None };
+        let mut tensors: Vec<TensorDef> = input_shapes.iter().enumerate().map(|(i, s)| input(i, s)).collect();
+        let out = tensors.len();
+        tensors.push(TensorDef { name: "out".into(), shape: out_shape.to_vec(), kind: TensorKind::Activation, inter: None });
+        Graph {
+            preset: crate::config::Preset::Paper,
+            batch: 1,
+            inputs: (0..out).map(|i| (format!("in{i}"), i)).collect(),
+            nodes: vec![Node {
+                section: "op",
+                label: op.family().to_string(),
+                stage: op.family().to_string(),
+                op: op.clone(),
+                inputs: (0..out).collect(),
+                output: out,
+            }],
+            tensors,
+            output: out,
+        }
+    }
+
+    /// The nodes `range` as a graph of their own: the tensors they read that are produced before
+    /// the range (activations or model inputs) become its inputs, named as in `self`; weights
+    /// stay weights; the output is the last node's. Returns the graph and, for each of its
+    /// inputs, the tensor of `self` it stands for.
+    pub fn subgraph(&self, range: std::ops::Range<usize>) -> (Graph, Vec<TensorId>) {
+        let mut new_id: Vec<Option<TensorId>> = vec![None; self.tensors.len()];
+        let mut tensors = Vec::new();
+        let mut inputs = Vec::new();
+        let mut sources = Vec::new();
+        let mut nodes = Vec::new();
+        for node in &self.nodes[range] {
+            let mut ins = Vec::with_capacity(node.inputs.len());
+            for &t in &node.inputs {
+                let id = *new_id[t].get_or_insert_with(|| {
+                    let mut td = self.tensors[t].clone();
+                    if !matches!(td.kind, TensorKind::Weight { .. }) {
+                        td.kind = TensorKind::Input;
+                        inputs.push((td.name.clone(), tensors.len()));
+                        sources.push(t);
+                    }
+                    tensors.push(td);
+                    tensors.len() - 1
+                });
+                ins.push(id);
+            }
+            tensors.push(self.tensors[node.output].clone());
+            new_id[node.output] = Some(tensors.len() - 1);
+            nodes.push(Node { inputs: ins, output: tensors.len() - 1, ..node.clone() });
+        }
+        let output = nodes.last().map_or(0, |n| n.output);
+        (Graph { preset: self.preset, batch: self.batch, tensors, nodes, inputs, output }, sources)
+    }
+
+    /// The MODEL.md section 14 intermediates of the graph, in tensor order.
+    pub fn intermediates(&self) -> Vec<TensorId> {
+        (0..self.tensors.len()).filter(|&t| self.tensors[t].inter.is_some()).collect()
     }
 }
 

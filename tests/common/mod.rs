@@ -1,8 +1,8 @@
 //! Shared helpers of the integration tests: golden fixtures, deterministic weights, comparisons.
 #![allow(dead_code)]
 
-use strajnet::compare::{compare_files, Comparison};
 use strajnet::tensors::{TensorFile, TensorWriter};
+use strajnet::testing::{compare_files, Comparison};
 use strajnet::weights::Weights;
 use strajnet::{Inputs, Outputs, Preset};
 
@@ -45,4 +45,14 @@ pub fn logits_error(o: &Outputs, c: &Case) -> Comparison {
 
 pub fn weights(c: &Case) -> Weights {
     Weights::deterministic(c.preset, c.seed)
+}
+
+/// A model of `weights` on `backend` with default options.
+pub fn model(weights: Weights, backend: strajnet::Backend) -> strajnet::Model {
+    strajnet::Model::load(weights, &strajnet::ModelOptions { backend, ..Default::default() }).expect("model loads")
+}
+
+/// A session on a fresh model of `weights` on `backend`.
+pub fn session(weights: Weights, backend: strajnet::Backend) -> strajnet::Session {
+    model(weights, backend).session().expect("session opens")
 }

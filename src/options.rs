@@ -1,0 +1,136 @@
+//! Options as values: how a [`crate::Model`] is loaded and how a run is done. The library reads
+//! no environment variable; the command-line tool maps its flags and `WGPU_BACKEND`,
+//! `WGPU_ADAPTER_NAME` and `STRAJNET_GPU_GEMM` onto these.
+
+use crate::error::{Error, Result};
+use std::str::FromStr;
+
+/// Which executor runs the model graph.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Backend {
+    /// The CPU reference path.
+    Cpu,
+    /// The WGSL path on a wgpu adapter (a software adapter only when no hardware one exists).
+    Gpu,
+    /// A hardware GPU when there is one (or the adapter the [`AdapterOptions`] name), else the CPU;
+    /// never a software adapter unless asked for.
+    #[default]
+    Auto,
+}
+
+impl FromStr for Backend {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "cpu" => Ok(Backend::Cpu),
+            "gpu" => Ok(Backend::Gpu),
+            "auto" => Ok(Backend::Auto),
+            o => Err(Error::Config(format!("unknown backend `{o}` (expected cpu, gpu or auto)"))),
+        }
+    }
+}
+
+/// Which GPU adapters may be used.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct AdapterOptions {
+    /// A comma-separated list of graphics APIs (`vulkan`, `metal`, `dx12`, `gl`), as wgpu's
+    /// `WGPU_BACKEND` takes them; `None`: Vulkan, Metal and DX12. Naming the APIs also allows a
+    /// software adapter under [`Backend::Auto`].
+    pub backends: Option<String>,
+    /// Keep only adapters whose name contains this (case-insensitive); naming one also allows a
+    /// software adapter under [`Backend::Auto`].
+    pub name: Option<String>,
+}
+
+/// The GPU matrix-product kernel.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum GemmVariant {
+    /// Workgroup-tiled on hardware adapters, register-only on software ones.
+    #[default]
+    Auto,
+    /// The workgroup-memory tiled kernel (with vec4 loads where the channels allow).
+    Tiled,
+    /// The register-only kernel (fastest on CPU-emulated adapters such as lavapipe).
+    Direct,
+}
+
+impl FromStr for GemmVariant {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "auto" => Ok(GemmVariant::Auto),
+            "tiled" => Ok(GemmVariant::Tiled),
+            "direct" => Ok(GemmVariant::Direct),
+            o => Err(Error::Config(format!("unknown GEMM variant `{o}` (expected auto, tiled or direct)"))),
+        }
+    }
+}
+
+/// Numeric precision of the GPU path.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Precision {
+    /// f32 everywhere (exact: the golden tolerance holds).
+    #[default]
+    F32,
+    /// f16 storage of weights and activations, f32 accumulation (GPU only).
+    F16,
+}
+
+impl FromStr for Precision {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "f32" => Ok(Precision::F32),
+            "f16" => Ok(Precision::F16),
+            o => Err(Error::Config(format!("unknown precision `{o}` (expected f32 or f16)"))),
+        }
+    }
+}
+
+/// How a [`crate::Model`] is loaded.
+///
+/// ```
+/// use strajnet::{Backend, ModelOptions};
+/// let opts = ModelOptions { backend: Backend::Cpu, threads: Some(2), ..Default::default() };
+/// assert!(opts.buffer_reuse);
+/// ```
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct ModelOptions {
+    /// Which executor runs the model.
+    pub backend: Backend,
+    /// Which GPU adapters may be used.
+    pub adapter: AdapterOptions,
+    /// The GPU matrix-product kernel.
+    pub gemm: GemmVariant,
+    /// GPU: share intermediate buffers between tensors with disjoint lifetimes (off: one buffer
+    /// per tensor, for debugging; much more memory).
+    pub buffer_reuse: bool,
+    /// CPU: the number of threads of the model's own thread pool (`None`: rayon's global pool,
+    /// one thread per core).
+    pub threads: Option<usize>,
+    /// GPU numeric precision.
+    pub precision: Precision,
+}
+
+impl Default for ModelOptions {
+    fn default() -> Self {
+        ModelOptions {
+            backend: Backend::Auto,
+            adapter: AdapterOptions::default(),
+            gemm: GemmVariant::Auto,
+            buffer_reuse: true,
+            threads: None,
+            precision: Precision::F32,
+        }
+    }
+}
+
+/// How one run is done.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct RunOptions {
+    /// Also return the `inter.*` tensors of MODEL.md section 14 (full size).
+    pub intermediates: bool,
+    /// Time every stage (wall time on the CPU, timestamp queries on the GPU where the adapter
+    /// has them); read them with [`crate::Session::stage_times`].
+    pub profile: bool,
+}
