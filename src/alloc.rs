@@ -55,6 +55,7 @@ pub(crate) struct Slots {
     /// Size of each slot, in the unit of the size function (bytes or elements).
     pub size: Vec<u64>,
     /// What the same tensors would need with one slot each.
+    #[cfg_attr(not(feature = "gpu"), allow(dead_code))]
     pub size_without_reuse: u64,
 }
 

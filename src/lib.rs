@@ -19,11 +19,15 @@ pub(crate) mod exec;
 #[cfg(feature = "gpu")]
 pub mod gpu;
 pub mod io;
+#[cfg(feature = "metrics")]
 pub mod metrics;
 pub mod model;
 pub mod options;
+#[cfg(feature = "render")]
 pub mod render;
+#[cfg(feature = "scene")]
 pub mod scene;
+#[cfg(feature = "submit")]
 pub mod submit;
 pub mod tensors;
 pub mod testing;

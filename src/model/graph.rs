@@ -242,8 +242,9 @@ impl Graph {
                 4 * numel(out) / c * (window * window) as u64 * c
             }
             Op::DeformAttention { .. } => {
-                let tokens = numel(out) / last(out);
-                4 * tokens * tokens * last(out)
+                // Every token of an image attends to every token of the same image.
+                let per_image = (out[1] * out[2]) as u64;
+                4 * numel(out) * per_image
             }
             Op::Attention { .. } => {
                 let m = self.tensors[n.inputs[1]].shape[self.tensors[n.inputs[1]].shape.len() - 2] as u64;

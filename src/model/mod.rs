@@ -76,12 +76,64 @@ mod tests {
         }
     }
 
+    /// The graph's FLOPs against MODEL.md section 16, row by row: each stage's matrix-product
+    /// FLOPs with the exact rewrites undone (an Up2 + 3x3 conv runs as 2x2 phase convs, 4/9 of
+    /// the work; a TimeConv on a repeated input as one pre-summed tap, 1/8) equal the table to its
+    /// two decimals; the executed totals are the figures the docs give (90.70 / 115.63 GFLOP).
     #[test]
     fn flops_match_model_md() {
-        // MODEL.md section 16: 185.2 GFLOP (paper) with 1-tap TimeConv; the phase convs do 4/9
-        // of the up-convs' work, so compare the non-decoder part and the total separately.
-        let g = build(Preset::Paper, 1);
-        let total = g.total_flops() as f64 / 1e9;
-        assert!(total > 60.0 && total < 120.0, "paper executed GFLOP {total}");
+        let table: [(&[&str], f64, f64); 12] = [
+            (&["encoder.patch_embed"], 0.20, 0.69),
+            (&["encoder.flow_stage1"], 2.16, 8.66),
+            (&["encoder.stage1"], 2.16, 8.66),
+            (&["encoder.stage2"], 2.06, 8.25),
+            (&["encoder.stage3"], 1.86, 7.45),
+            (&["fgmsa"], 0.49, 0.0),
+            (&["traj"], 0.44, 0.44),
+            (&["cross"], 1.50, 1.50),
+            (&["decoder.up0", "decoder.skip0"], 15.70, 15.70),
+            (&["decoder.up1", "decoder.skip1", "decoder.flow_skip"], 27.38, 27.38),
+            (&["decoder.up2", "decoder.up3", "decoder.occ_head"], 73.38, 73.38),
+            (&["decoder.flow_up0", "decoder.flow_up1", "decoder.flow_head"], 73.38, 73.38),
+        ];
+        for (preset, executed) in [(Preset::Paper, 90_697_624_128u64), (Preset::Challenge, 115_634_592_320)] {
+            let g = build(preset, 1);
+            assert_eq!(g.total_flops(), executed, "{preset}: executed FLOPs");
+            assert_eq!(build(preset, 2).total_flops(), 2 * executed, "{preset}: FLOPs scale with the batch");
+            let nominal_exact = |stages: &[&str]| -> f64 {
+                let f: f64 = g
+                    .nodes
+                    .iter()
+                    .filter(|n| stages.contains(&n.stage.as_str()))
+                    .map(|n| {
+                        let f = g.flops(n) as f64;
+                        match n.op {
+                            Op::UpConv3x3 { .. } => f * 9.0 / 4.0,
+                            Op::TimeConv { .. } => f * 8.0,
+                            Op::Dense { .. }
+                            | Op::Conv3x3 { .. }
+                            | Op::GroupedConv3x3 { .. }
+                            | Op::GroupProject { .. }
+                            | Op::WindowAttention { .. }
+                            | Op::DeformAttention { .. }
+                            | Op::Attention { .. } => f,
+                            _ => 0.0,
+                        }
+                    })
+                    .sum();
+                f / 1e9
+            };
+            let (mut total, mut rows) = (0.0, 0.0);
+            for (stages, paper, challenge) in table {
+                let want = if preset == Preset::Paper { paper } else { challenge };
+                let got = nominal_exact(stages);
+                assert_eq!((got * 100.0).round() / 100.0, want, "{preset} {stages:?}: GFLOP against MODEL.md section 16");
+                total += got;
+                rows += want;
+            }
+            // MODEL.md's paper rows add up to 200.71 while its total line says 200.8 (225.49 and
+            // 225.5 for challenge): the rows are what is checked, the total against their sum.
+            assert!((total - rows).abs() < 0.06, "{preset}: total {total} against the rows' sum {rows}");
+        }
     }
 }

@@ -3,6 +3,7 @@
 
 pub mod detinit;
 pub mod manifest;
+#[cfg(feature = "tf-import")]
 pub mod tf_import;
 
 use crate::config::Preset;
@@ -69,6 +70,14 @@ pub fn preset_of(file: &TensorFile) -> Result<Option<Preset>> {
         .transpose()
 }
 
+/// Whether `path` names a TensorFlow checkpoint (a `.index` file or a prefix with one).
+fn is_checkpoint(path: &Path) -> bool {
+    #[cfg(feature = "tf-import")]
+    return tf_import::is_checkpoint(path);
+    #[cfg(not(feature = "tf-import"))]
+    return path.to_string_lossy().ends_with(".index");
+}
+
 impl Weights {
     /// The deterministic weights of MODEL.md section 13.
     pub fn deterministic(preset: Preset, seed: u64) -> Weights {
@@ -108,9 +117,17 @@ impl Weights {
 
     /// Load a safetensors file (plain or .gz) or a TensorFlow checkpoint (prefix or `.index`).
     pub fn load(path: &Path, preset: Option<Preset>) -> Result<Weights> {
-        if tf_import::is_checkpoint(path) {
-            let (detected, file) = tf_import::load_checkpoint(path, preset)?;
-            return Weights::from_file(&file, Some(preset.unwrap_or(detected)));
+        if is_checkpoint(path) {
+            #[cfg(feature = "tf-import")]
+            {
+                let (detected, file) = tf_import::load_checkpoint(path, preset)?;
+                return Weights::from_file(&file, Some(preset.unwrap_or(detected)));
+            }
+            #[cfg(not(feature = "tf-import"))]
+            return Err(Error::Config(format!(
+                "{}: a TensorFlow checkpoint, and this build has no checkpoint reader (cargo feature `tf-import`)",
+                path.display()
+            )));
         }
         let file = TensorFile::open(path)?;
         Weights::from_file(&file, preset)
@@ -118,7 +135,7 @@ impl Weights {
 
     /// The preset a file would load as without `--preset`, if it says.
     pub fn peek_preset(path: &Path) -> Result<Option<Preset>> {
-        if tf_import::is_checkpoint(path) {
+        if is_checkpoint(path) {
             return Ok(None);
         }
         preset_of(&TensorFile::open(path)?)
