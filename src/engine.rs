@@ -281,7 +281,7 @@ fn validate_inputs<'a>(graph: &Graph, preset: Preset, inputs: &'a Inputs) -> Res
         if arr.data.len() != arr.shape.iter().product::<usize>() {
             return Err(Error::input(name, format!("{} values for shape {:?}", arr.data.len(), arr.shape)));
         }
-        crate::tensors::check_finite(name, arr).map_err(Error::as_input)?;
+        crate::tensors::check_finite(name, arr).map_err(Error::into_input)?;
         feeds.push(arr);
     }
     Ok(feeds)

@@ -129,14 +129,14 @@ impl Error {
         Error::Other { context: context.to_string(), message: message.to_string() }
     }
     /// The same error with a [`Error::Tensor`] re-tagged as a model input problem.
-    pub(crate) fn as_input(self) -> Self {
+    pub(crate) fn into_input(self) -> Self {
         match self {
             Error::Tensor { name, problem } => Error::Input { tensor: name, problem },
             e => e,
         }
     }
     /// The same error with a [`Error::Tensor`] re-tagged as a weight problem.
-    pub(crate) fn as_weight(self) -> Self {
+    pub(crate) fn into_weight(self) -> Self {
         match self {
             Error::Tensor { name, problem } => Error::Weight { tensor: name, problem },
             e => e,

@@ -52,7 +52,7 @@ impl Inputs {
     /// Read and check the `input.*` tensors of a file (other tensors are ignored). The grid size
     /// must be that of a preset; whether it fits the chosen preset is checked by the engine.
     pub fn from_file(file: &TensorFile) -> Result<Inputs> {
-        Self::read_file(file).map_err(Error::as_input)
+        Self::read_file(file).map_err(Error::into_input)
     }
 
     fn read_file(file: &TensorFile) -> Result<Inputs> {

@@ -88,10 +88,10 @@ fn render_command_draws_prediction_beside_truth() {
         let n = 256 * 256;
         let obs = &f.truth_obs[(k - 1) * n..k * n];
         let (mut red, mut occupied, mut map_ok, mut free) = (0, 0, 0, 0);
-        for i in 0..n {
+        for (i, &o) in obs.iter().enumerate() {
             let (x, y) = (i % 256, i / 256);
             let c = px(x, y);
-            if obs[i] == 1 {
+            if o == 1 {
                 occupied += 1;
                 red += (c[0] as i32 > c[1] as i32 + 60) as usize;
             } else if i % 97 == 0 {

@@ -31,7 +31,7 @@ pub struct Args {
 
 pub fn run(args: Args) -> anyhow::Result<()> {
     if args.list {
-        for (key, dtype, shape, shard, size) in tf_import::list(&args.prefix)? {
+        for tf_import::ListedEntry { key, dtype, shape, shard, bytes: size } in tf_import::list(&args.prefix)? {
             println!("{key}\t{dtype}\t{shape:?}\tshard {shard}\t{size} bytes");
         }
         return Ok(());

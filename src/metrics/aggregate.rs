@@ -176,9 +176,9 @@ impl Aggregate {
             if self.scenes > 0 {
                 overall[m.index()] = s.scene_sum.value() / self.scenes as f64;
             }
-            for k in 0..self.waypoints {
+            for (k, row) in per_waypoint.iter_mut().enumerate() {
                 if s.waypoint_count[k] > 0 {
-                    per_waypoint[k][m.index()] = Some(s.waypoint_sum[k].value() / s.waypoint_count[k] as f64);
+                    row[m.index()] = Some(s.waypoint_sum[k].value() / s.waypoint_count[k] as f64);
                 }
             }
         }
@@ -275,7 +275,7 @@ mod tests {
             let vals: Vec<f32> = per_waypoint.iter().filter_map(|v| v[m]).collect();
             values[m] = vals.iter().sum::<f32>() / vals.len() as f32;
         }
-        SceneMetrics { values, per_waypoint, counts: [8, 8, 8 - (seed % 2 == 0) as u32] }
+        SceneMetrics { values, per_waypoint, counts: [8, 8, 8 - seed.is_multiple_of(2) as u32] }
     }
 
     #[test]

@@ -113,8 +113,12 @@ fn parse_rows_cols(s: &str) -> Option<(usize, usize, usize, usize)> {
     None
 }
 
-/// How a tensor of one file relates to the full tensors of the other.
-fn window_of(file: &TensorFile, stored: &str) -> Result<Option<(String, (usize, usize, usize, usize))>> {
+/// Rows `y0..y1` and columns `x0..x1` of a tensor's two spatial axes.
+type Window = (usize, usize, usize, usize);
+
+/// How a tensor of one file relates to the full tensors of the other: the full tensor's name and
+/// the window of it that was stored.
+fn window_of(file: &TensorFile, stored: &str) -> Result<Option<(String, Window)>> {
     if let Some(base) = stored.strip_suffix(".crop") {
         let meta =
             file.meta("crop").ok_or_else(|| Error::tensor(stored, "a `.crop` tensor but the file has no `crop` metadata"))?;

@@ -77,9 +77,13 @@ mod tests {
         first("x.bias", &[3], 1, &[0.0073349736630916595, 0.003616547444835305, -0.006893377285450697]);
     }
 
+    /// (tensor, shape, seed, tensor hash, scale (None: not drawn from the seed), first three
+    /// values, last value): MODEL.md section 13 test vectors.
+    type Vector<'a> = (&'a str, &'a [usize], u64, u64, Option<f64>, [f64; 3], f64);
+
     #[test]
     fn model_md_real_tensor_vectors() {
-        let cases: &[(&str, &[usize], u64, u64, Option<f64>, [f64; 3], f64)] = &[
+        let cases: &[Vector] = &[
             (
                 "encoder.patch_embed.ogm.weight",
                 &[4, 4, 11, 96],

@@ -108,8 +108,8 @@ impl Weights {
         }
         let mut tensors = BTreeMap::new();
         for spec in manifest::for_preset(preset) {
-            let a = file.f32_of(&spec.name, &WEIGHT_DTYPES).map_err(Error::as_weight)?;
-            crate::tensors::check_finite(&spec.name, &a).map_err(Error::as_weight)?;
+            let a = file.f32_of(&spec.name, &WEIGHT_DTYPES).map_err(Error::into_weight)?;
+            crate::tensors::check_finite(&spec.name, &a).map_err(Error::into_weight)?;
             tensors.insert(spec.name.clone(), a);
         }
         Ok(Weights { preset, tensors, unused: fit.unused, origin: file.origin.clone() })

@@ -423,8 +423,21 @@ pub fn import(
     })
 }
 
-/// Every entry of a checkpoint's index (for `import-tf --list`): key, dtype, shape, shard, bytes.
-pub fn list(path: &Path) -> Result<Vec<(String, String, Vec<usize>, usize, u64)>> {
+/// One entry of a checkpoint's index.
+#[derive(Clone, Debug)]
+pub struct ListedEntry {
+    pub key: String,
+    pub dtype: String,
+    pub shape: Vec<usize>,
+    pub shard: usize,
+    pub bytes: u64,
+}
+
+/// Every entry of a checkpoint's index (for `import-tf --list`).
+pub fn list(path: &Path) -> Result<Vec<ListedEntry>> {
     let b = Bundle::open(path)?;
-    Ok(b.entries.values().map(|e| (e.key.clone(), e.dtype.name(), e.shape.clone(), e.shard, e.size)).collect())
+    Ok(b.entries
+        .values()
+        .map(|e| ListedEntry { key: e.key.clone(), dtype: e.dtype.name(), shape: e.shape.clone(), shard: e.shard, bytes: e.size })
+        .collect())
 }
