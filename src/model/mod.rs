@@ -14,7 +14,7 @@ pub mod queries;
 pub mod swin;
 pub mod traj;
 
-pub use graph::{Act, Graph, Node, Op, TensorDef, TensorId, TensorKind, Transform};
+pub use graph::{Act, Graph, Node, Op, Stage, TensorDef, TensorId, TensorKind, Transform};
 
 use crate::config::{dims, Preset};
 use builder::Builder;

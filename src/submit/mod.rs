@@ -170,7 +170,8 @@ impl SubmissionWriter {
         Ok(SubmissionWriter { path, tmp, out, header, count: 0, ids: Default::default() })
     }
 
-    /// observed/occluded: [8*256*256] probabilities, flow: [8*256*256*2] (dx,dy) cells, row-major.
+    /// Add one scenario: `observed` / `occluded` are `[8*256*256]` probabilities, `flow` is
+    /// `[8*256*256*2]` (dx, dy) in cells, row-major.
     pub fn add(&mut self, scenario_id: &str, observed: &[f32], occluded: &[f32], flow: &[f32]) -> Result<()> {
         if scenario_id.is_empty() {
             return Err(Error::other("submission", format!("scenario {} has an empty scenario id", self.count)));

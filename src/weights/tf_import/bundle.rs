@@ -1,6 +1,6 @@
 //! A TensorBundle (TensorFlow's checkpoint format): `PREFIX.index` + `PREFIX.data-NNNNN-of-MMMMM`.
 //!
-//! The index is a [`table`](super::table) whose empty key holds a `BundleHeaderProto` (number
+//! The index is a [`super::table`] whose empty key holds a `BundleHeaderProto` (number
 //! of shards, endianness) and whose other keys are tensor names with a `BundleEntryProto` each:
 //! dtype, shape, shard, byte range and the masked CRC32C of the bytes. Tensor data are stored
 //! raw (little-endian, row-major) in the shards. [`Bundle::read`] seeks to one tensor and reads
