@@ -15,16 +15,35 @@ use std::path::Path;
 pub use safetensors::Dtype as DType;
 
 /// A dense f32 tensor, row-major (last index fastest).
+///
+/// The constructors keep `data.len()` equal to the product of `shape`; code that sets the
+/// public fields directly must keep it so.
+///
+/// ```
+/// use strajnet::tensors::Array;
+/// let a = Array::new(&[2, 3], vec![1., 2., 3., 4., 5., 6.]);
+/// assert_eq!(a.item(1).data, vec![4., 5., 6.]);
+/// let s = Array::stack(&[a.clone(), Array::zeros(&[2, 3])]);
+/// assert_eq!((s.shape.clone(), s.len()), (vec![2, 2, 3], 12));
+/// assert_eq!(s.item(0), a);
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct Array {
+    /// The dimensions, outermost first (e.g. `[B,256,256,32]`).
     pub shape: Vec<usize>,
+    /// The values, row-major: `shape.iter().product()` of them.
     pub data: Vec<f32>,
 }
 
 impl Array {
+    /// An array of `shape` filled with 0.0.
     pub fn zeros(shape: &[usize]) -> Self {
         Array { shape: shape.to_vec(), data: vec![0.0; shape.iter().product()] }
     }
+    /// An array of `shape` holding `data` (row-major).
+    ///
+    /// # Panics
+    /// If `data.len()` is not the product of `shape`.
     pub fn new(shape: &[usize], data: Vec<f32>) -> Self {
         assert_eq!(
             shape.iter().product::<usize>(),
@@ -34,18 +53,28 @@ impl Array {
         );
         Array { shape: shape.to_vec(), data }
     }
+    /// The number of elements (the product of the shape).
     pub fn len(&self) -> usize {
         self.data.len()
     }
+    /// Whether the array has no elements (some dimension is 0).
     pub fn is_empty(&self) -> bool {
         self.data.is_empty()
     }
-    /// The `i`-th slice along the first axis (e.g. one batch item), copied.
+    /// The `i`-th slice along the first axis (e.g. one batch item), copied; its shape is
+    /// `shape[1..]`.
+    ///
+    /// # Panics
+    /// If the array has rank 0 or `i >= shape[0]`.
     pub fn item(&self, i: usize) -> Array {
         let n: usize = self.shape[1..].iter().product();
         Array::new(&self.shape[1..], self.data[i * n..(i + 1) * n].to_vec())
     }
-    /// Stack arrays of equal shape along a new first axis.
+    /// Stack arrays of equal shape along a new first axis: `n` arrays of shape `S` give one of
+    /// shape `[n, S...]` (e.g. batch items into a batch).
+    ///
+    /// # Panics
+    /// If `items` is empty or the shapes differ.
     pub fn stack(items: &[Array]) -> Array {
         let mut shape = vec![items.len()];
         shape.extend_from_slice(&items[0].shape);
@@ -61,12 +90,16 @@ impl Array {
 /// One tensor exactly as stored.
 #[derive(Clone, Debug)]
 pub struct RawTensor {
+    /// The stored element type.
     pub dtype: Dtype,
+    /// The dimensions, outermost first.
     pub shape: Vec<usize>,
+    /// The elements, little-endian and row-major, as in the file.
     pub bytes: Vec<u8>,
 }
 
 impl RawTensor {
+    /// The number of elements (the product of the shape).
     pub fn numel(&self) -> usize {
         self.shape.iter().product()
     }
@@ -74,6 +107,9 @@ impl RawTensor {
 
 /// Convert raw little-endian bytes of a floating or integer dtype to f32.
 /// Returns `None` for dtypes without a faithful f32 reading.
+///
+/// Handled: F32, F16, BF16, F64 (rounded to f32), U8 and BOOL (each byte's value), I8 and I32;
+/// trailing bytes that do not make a whole element are ignored.
 pub fn to_f32(dtype: Dtype, bytes: &[u8]) -> Option<Vec<f32>> {
     Some(match dtype {
         Dtype::F32 => bytes.chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect(),
@@ -87,6 +123,8 @@ pub fn to_f32(dtype: Dtype, bytes: &[u8]) -> Option<Vec<f32>> {
     })
 }
 
+/// The dtype's safetensors name as its `Debug` form prints it (`F32`, `BF16`, `U8`, ...), for
+/// messages.
 pub fn dtype_name(d: Dtype) -> String {
     format!("{d:?}")
 }
@@ -96,13 +134,18 @@ pub fn dtype_name(d: Dtype) -> String {
 pub struct TensorFile {
     /// Where it came from (a path), used in every error message.
     pub origin: String,
+    /// The header's `__metadata__` string map (empty when the file has none).
     pub metadata: HashMap<String, String>,
+    /// Every tensor, by name.
     pub tensors: BTreeMap<String, RawTensor>,
 }
 
 const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
 
 /// Read a whole file, transparently gunzipping it when it starts with the gzip magic.
+///
+/// Returns [`Error::Io`] when the file cannot be read and [`Error::Format`] for a corrupt gzip
+/// stream.
 pub fn read_maybe_gz(path: &Path) -> Result<Vec<u8>> {
     let raw = std::fs::read(path).map_err(|e| Error::io(path.display(), e))?;
     if raw.starts_with(&GZIP_MAGIC) {
@@ -118,13 +161,20 @@ pub fn read_maybe_gz(path: &Path) -> Result<Vec<u8>> {
 
 impl TensorFile {
     /// Open a `.safetensors` or `.safetensors.gz` file (gzip is detected by its magic bytes).
+    /// The path becomes the [`origin`](Self::origin).
+    ///
+    /// Returns [`Error::Io`] when the file cannot be read, [`Error::Format`] when it is not
+    /// (gzip-compressed) safetensors.
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
         let path = path.as_ref();
         let bytes = read_maybe_gz(path)?;
         Self::from_bytes(&bytes, &path.display().to_string())
     }
 
-    /// Parse safetensors bytes; `origin` names the source in errors.
+    /// Parse safetensors bytes; `origin` names the source in errors. The bytes are copied, so
+    /// the result does not borrow `bytes`.
+    ///
+    /// Returns [`Error::Format`] when `bytes` is not a valid safetensors file.
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self> {
         let not_st = |e: safetensors::SafeTensorError| Error::format(origin, format!("not a valid safetensors file ({e})"));
         let (_, meta) = SafeTensors::read_metadata(bytes).map_err(not_st)?;
@@ -139,19 +189,26 @@ impl TensorFile {
         Ok(TensorFile { origin: origin.to_string(), metadata: meta.metadata().clone().unwrap_or_default(), tensors })
     }
 
+    /// Whether the file holds a tensor called `name`.
     pub fn contains(&self, name: &str) -> bool {
         self.tensors.contains_key(name)
     }
 
+    /// The tensor called `name`, as stored; [`Error::Tensor`] naming it and the file when it
+    /// is missing.
     pub fn get(&self, name: &str) -> Result<&RawTensor> {
         self.tensors.get(name).ok_or_else(|| Error::tensor(name, format!("missing from {}", self.origin)))
     }
 
+    /// The metadata value under `key`, if any.
     pub fn meta(&self, key: &str) -> Option<&str> {
         self.metadata.get(key).map(|s| s.as_str())
     }
 
     /// Read tensor `name` as f32, accepting only the listed dtypes.
+    ///
+    /// Returns [`Error::Tensor`] naming the tensor when it is missing, its dtype is not in
+    /// `allowed`, or that dtype has no f32 reading (see [`to_f32`]).
     pub fn f32_of(&self, name: &str, allowed: &[Dtype]) -> Result<Array> {
         let t = self.get(name)?;
         if !allowed.contains(&t.dtype) {
@@ -169,12 +226,13 @@ impl TensorFile {
         Ok(Array { shape: t.shape.clone(), data })
     }
 
-    /// Read a floating tensor (F32, F16, BF16, F64) as f32.
+    /// Read a floating tensor (F32, F16, BF16, F64) as f32; errors as [`f32_of`](Self::f32_of).
     pub fn f32(&self, name: &str) -> Result<Array> {
         self.f32_of(name, &[Dtype::F32, Dtype::F16, Dtype::BF16, Dtype::F64])
     }
 
-    /// Read a U8 / BOOL tensor as bytes.
+    /// Read a U8 / BOOL tensor as `(shape, bytes)`; [`Error::Tensor`] when it is missing or of
+    /// another dtype.
     pub fn u8(&self, name: &str) -> Result<(Vec<usize>, Vec<u8>)> {
         let t = self.get(name)?;
         match t.dtype {
@@ -185,6 +243,15 @@ impl TensorFile {
 }
 
 /// Require an exact shape; `None` entries are wildcards (e.g. the batch axis).
+///
+/// Returns [`Error::Tensor`] naming `name` when the rank or a fixed dimension differs (the
+/// message writes the wildcards as `B`).
+///
+/// ```
+/// use strajnet::tensors::check_shape;
+/// assert!(check_shape("input.actors", &[2, 48, 11, 8], &[None, Some(48), Some(11), Some(8)]).is_ok());
+/// assert!(check_shape("input.actors", &[2, 16, 11, 8], &[None, Some(48), Some(11), Some(8)]).is_err());
+/// ```
 pub fn check_shape(name: &str, found: &[usize], expected: &[Option<usize>]) -> Result<()> {
     let ok = found.len() == expected.len() && found.iter().zip(expected).all(|(f, e)| e.is_none_or(|e| e == *f));
     if ok {
@@ -195,7 +262,8 @@ pub fn check_shape(name: &str, found: &[usize], expected: &[Option<usize>]) -> R
     }
 }
 
-/// Every value finite, else an error naming the tensor and the first bad index.
+/// Every value finite, else an [`Error::Tensor`] naming the tensor and the first bad (flat)
+/// index.
 pub fn check_finite(name: &str, a: &Array) -> Result<()> {
     if let Some(i) = a.data.iter().position(|v| !v.is_finite()) {
         return Err(Error::tensor(name, format!("non-finite value {} at flat index {i} (shape {:?})", a.data[i], a.shape)));
@@ -226,6 +294,22 @@ impl safetensors::View for &Owned {
 }
 
 /// Collects tensors and metadata, then writes one safetensors file.
+///
+/// Tensors are kept by name (adding a name again replaces it); nothing is written until
+/// [`to_bytes`](Self::to_bytes) or [`write`](Self::write). The setters return `&mut Self`, so
+/// calls chain.
+///
+/// ```
+/// use strajnet::tensors::{TensorFile, TensorWriter};
+/// let mut w = TensorWriter::new();
+/// w.f32("a", &[2, 2], &[1., 2., 3., 4.]).u8("mask", &[3], &[0, 1, 1]).meta("preset", "paper");
+/// let file = TensorFile::from_bytes(&w.to_bytes()?, "in memory")?;
+/// assert_eq!(file.f32("a")?.data, vec![1., 2., 3., 4.]);
+/// assert_eq!(file.u8("mask")?, (vec![3], vec![0, 1, 1]));
+/// assert_eq!(file.meta("preset"), Some("paper"));
+/// assert!(file.f32("mask").is_err()); // U8 is not a floating dtype
+/// # Ok::<(), strajnet::Error>(())
+/// ```
 #[derive(Default)]
 pub struct TensorWriter {
     tensors: BTreeMap<String, Owned>,
@@ -233,37 +317,57 @@ pub struct TensorWriter {
 }
 
 impl TensorWriter {
+    /// An empty writer: no tensors, no metadata.
     pub fn new() -> Self {
         Self::default()
     }
+    /// Set the metadata string `key` (written in the header's `__metadata__`).
     pub fn meta(&mut self, key: &str, value: impl Into<String>) -> &mut Self {
         self.metadata.insert(key.to_string(), value.into());
         self
     }
+    /// Add an F32 tensor of `shape` (row-major `data`).
+    ///
+    /// # Panics
+    /// If `data.len()` is not the product of `shape`.
     pub fn f32(&mut self, name: &str, shape: &[usize], data: &[f32]) -> &mut Self {
         assert_eq!(shape.iter().product::<usize>(), data.len(), "TensorWriter::f32 `{name}`: shape/data mismatch");
         self.raw(name, Dtype::F32, shape, bytemuck::cast_slice(data).to_vec())
     }
+    /// Add an [`Array`] as an F32 tensor.
     pub fn array(&mut self, name: &str, a: &Array) -> &mut Self {
         self.f32(name, &a.shape, &a.data)
     }
+    /// Add a U8 tensor of `shape`. The length of `data` is not checked here (a mismatch fails
+    /// in [`to_bytes`](Self::to_bytes)).
     pub fn u8(&mut self, name: &str, shape: &[usize], data: &[u8]) -> &mut Self {
         self.raw(name, Dtype::U8, shape, data.to_vec())
     }
+    /// Add an I32 tensor of `shape`. The length of `data` is not checked here (a mismatch fails
+    /// in [`to_bytes`](Self::to_bytes)).
     pub fn i32(&mut self, name: &str, shape: &[usize], data: &[i32]) -> &mut Self {
         self.raw(name, Dtype::I32, shape, bytemuck::cast_slice(data).to_vec())
     }
-    /// Any dtype, bytes already little-endian.
+    /// Any dtype, bytes already little-endian and row-major. The length of `bytes` is not
+    /// checked here (a mismatch fails in [`to_bytes`](Self::to_bytes)).
     pub fn raw(&mut self, name: &str, dtype: Dtype, shape: &[usize], bytes: Vec<u8>) -> &mut Self {
         self.tensors.insert(name.to_string(), Owned { dtype, shape: shape.to_vec(), bytes });
         self
     }
+    /// The file's bytes (header, then every tensor).
+    ///
+    /// Returns [`Error::Format`] when safetensors refuses the tensors (a byte length that does
+    /// not match its dtype and shape).
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
         let meta = if self.metadata.is_empty() { None } else { Some(self.metadata.clone()) };
         safetensors::serialize(self.tensors.iter().map(|(k, v)| (k.as_str(), v)), meta)
             .map_err(|e| Error::format("safetensors writer", e))
     }
-    /// Write to `path`; a name ending in `.gz` is gzip-compressed.
+    /// Write to `path`; a name ending in `.gz` is gzip-compressed. Missing parent directories
+    /// are created.
+    ///
+    /// Returns the errors of [`to_bytes`](Self::to_bytes), and [`Error::Io`] when the file (or a
+    /// directory) cannot be written.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
         let bytes = self.to_bytes()?;

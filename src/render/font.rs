@@ -56,6 +56,7 @@ const GLYPHS: &[(char, [&str; 7])] = &[
 
 /// Advance per character, in font pixels (5 wide + 1 space).
 pub const ADVANCE: usize = 6;
+/// Glyph height in font pixels (multiplied by the `scale` of [`draw_text`] on the image).
 pub const HEIGHT: usize = 7;
 
 fn glyph(c: char) -> Option<&'static [&'static str; 7]> {
@@ -63,12 +64,15 @@ fn glyph(c: char) -> Option<&'static [&'static str; 7]> {
     GLYPHS.iter().find(|(g, _)| *g == c).map(|(_, rows)| rows)
 }
 
-/// Width in image pixels of `text` at `scale`.
+/// Width in image pixels of `text` at `scale` (every character advances [`ADVANCE`] font
+/// pixels, the last one's spacing included).
 pub fn text_width(text: &str, scale: usize) -> usize {
     text.chars().count() * ADVANCE * scale
 }
 
-/// Draw `text` with its top-left corner at (x, y); unknown characters are left blank.
+/// Draw `text` with its top-left corner at (x, y) (image pixels), each font pixel a
+/// `scale x scale` square of `color`; unknown characters are left blank and ink outside the
+/// image is dropped.
 pub fn draw_text(img: &mut Image, x: usize, y: usize, text: &str, color: [u8; 3], scale: usize) {
     for (i, c) in text.chars().enumerate() {
         let Some(rows) = glyph(c) else { continue };

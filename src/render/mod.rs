@@ -34,7 +34,11 @@ pub struct SceneView<'a> {
     pub name: String,
     /// `input.map_image` of the scene, `[256,256,3]`.
     pub map_image: &'a [f32],
+    /// The predicted grids of every waypoint: occupancy probabilities `[K,256,256]`, backward
+    /// flow `[K,256,256,2]` in cells.
     pub prediction: Prediction<'a>,
+    /// The true grids, when known: they add the truth row, the flow-traced column and the
+    /// metrics in the panel labels.
     pub truth: Option<Truth<'a>>,
 }
 
@@ -48,6 +52,9 @@ fn fmt(v: Option<f32>) -> String {
 
 /// Draw waypoint `k` (0-based; t = k + 1 seconds) of a scene. `scene` are its metrics, when the
 /// truth is known.
+///
+/// The grids are not checked here: ones shorter than waypoint `k` needs panic
+/// ([`render_scene`] checks them first).
 pub fn render_waypoint(view: &SceneView, k: usize, scene: Option<&metrics::SceneMetrics>) -> Image {
     let n = SIDE * SIDE;
     let map = panels::map_bytes(view.map_image);
@@ -164,7 +171,13 @@ fn check(view: &SceneView, waypoints: usize) -> Result<()> {
     Ok(())
 }
 
-/// Draw every waypoint of a scene into `dir` as `<name>-t<k+1>s.png`; returns the paths.
+/// Draw every waypoint of a scene into `dir` as `<name>-t<k+1>s.png` (the name through
+/// [`file_stem`]; `dir` is created if missing); returns the paths.
+///
+/// Returns [`Error::Tensor`] when the map or a predicted grid does not have the size of
+/// `waypoints` waypoints of 256 x 256, the errors of [`metrics::scene_metrics`] (grid sizes and
+/// values of prediction and truth) when the truth is known, and [`Error::Io`] /
+/// [`Error::Format`] when a file cannot be written.
 pub fn render_scene(view: &SceneView, waypoints: usize, dir: &Path) -> Result<Vec<PathBuf>> {
     check(view, waypoints)?;
     let scene = match &view.truth {
@@ -181,7 +194,12 @@ pub fn render_scene(view: &SceneView, waypoints: usize, dir: &Path) -> Result<Ve
     Ok(paths)
 }
 
-/// A scene name made safe for a file name.
+/// A scene name made safe for a file name: every character other than an ASCII letter, digit,
+/// `-` or `_` becomes `_`.
+///
+/// ```
+/// assert_eq!(strajnet::render::file_stem("scene 7/a.b"), "scene_7_a_b");
+/// ```
 pub fn file_stem(name: &str) -> String {
     name.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
 }

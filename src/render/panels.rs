@@ -4,8 +4,11 @@
 
 use super::image::Image;
 
+/// The colour of observed-vehicle occupancy.
 pub const RED: [u8; 3] = [255, 48, 48];
+/// The colour of occluded-vehicle occupancy.
 pub const GREEN: [u8; 3] = [48, 230, 48];
+/// The colour of flow-traced occupancy.
 pub const ORANGE: [u8; 3] = [255, 170, 0];
 /// Waymo's visualisation raises probabilities to 1/1.6 so that faint ones stay visible.
 const GAMMA: f32 = 1.6;

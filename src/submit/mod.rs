@@ -36,11 +36,18 @@ pub fn shard_file_name(shard: usize) -> String {
 /// neither lidar, camera nor a pretrained public model).
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct SubmissionHeader {
+    /// The e-mail address registered at waymo.com/open (`account_name`, field 1); must not be
+    /// empty.
     pub account_name: String,
+    /// The method's name on the leaderboard (`unique_method_name`, field 2); must not be empty.
     pub unique_method_name: String,
+    /// The authors (`authors`, field 3).
     pub authors: Vec<String>,
+    /// The authors' affiliation (`affiliation`, field 4).
     pub affiliation: String,
+    /// A description of the method (`description`, field 5).
     pub description: String,
+    /// A link to the method's paper or code (`method_link`, field 6).
     pub method_link: String,
     /// An integer with a multiplier suffix, e.g. `"13M"` (required by the challenge server).
     pub num_model_parameters: String,
@@ -66,7 +73,15 @@ impl SubmissionHeader {
     }
 }
 
-/// A parameter count the way the challenge wants it: `12510452` -> `"12.5M"`.
+/// A parameter count the way the challenge wants it: `12510452` -> `"12.5M"` (one decimal,
+/// `K`, `M` or `B`; counts under 1000 as plain digits).
+///
+/// ```
+/// use strajnet::submit::format_parameter_count;
+/// assert_eq!(format_parameter_count(12_510_452), "12.5M");
+/// assert_eq!(format_parameter_count(13_000_000), "13M");
+/// assert_eq!(format_parameter_count(999), "999");
+/// ```
 pub fn format_parameter_count(n: usize) -> String {
     let (v, s) = match n {
         n if n >= 1_000_000_000 => (n as f64 / 1e9, "B"),
@@ -78,6 +93,11 @@ pub fn format_parameter_count(n: usize) -> String {
 }
 
 /// Pack one scenario's predictions. `observed`/`occluded`: `[8*256*256]`, `flow`: `[8*256*256*2]`.
+///
+/// Each waypoint's grids are quantised and zlib-compressed as [`pack`] describes (the
+/// waypoints in parallel). Returns [`Error::Other`] naming the scenario when a length is wrong,
+/// a probability lies outside [0, 1] (or is NaN) or a flow value is NaN, with the waypoint and
+/// cell.
 pub fn scenario_prediction(
     scenario_id: &str,
     observed: &[f32],
@@ -129,6 +149,10 @@ pub fn scenario_prediction(
 }
 
 /// Writes one submission shard, a scenario at a time.
+///
+/// The shard is written under a hidden `.NAME.partial` name in the same directory and renamed
+/// at [`finish`](Self::finish); a writer dropped without `finish` leaves only that partial
+/// file.
 pub struct SubmissionWriter {
     path: PathBuf,
     tmp: PathBuf,
@@ -145,7 +169,11 @@ impl std::fmt::Debug for SubmissionWriter {
 }
 
 impl SubmissionWriter {
-    /// Start `dir/occupancy_flow_submission.binproto-KKKKK-of-00150` (`shard` < 150).
+    /// Start `dir/occupancy_flow_submission.binproto-KKKKK-of-00150` (`shard` < 150), creating
+    /// `dir` if missing, and write the header fields 1 to 6.
+    ///
+    /// Returns [`Error::Other`] when `shard` is out of range or `account_name` or
+    /// `unique_method_name` is blank, and [`Error::Io`] when the file cannot be written.
     pub fn new(dir: &Path, header: SubmissionHeader, shard: usize) -> Result<Self> {
         if shard >= NUM_SHARDS {
             return Err(Error::other("submission", format!("shard {shard} is out of range (0..{NUM_SHARDS})")));
@@ -172,6 +200,9 @@ impl SubmissionWriter {
 
     /// Add one scenario: `observed` / `occluded` are `[8*256*256]` probabilities, `flow` is
     /// `[8*256*256*2]` (dx, dy) in cells, row-major.
+    ///
+    /// Returns [`Error::Other`] when the id is empty or already in this shard, the errors of
+    /// [`scenario_prediction`], and [`Error::Io`] when writing fails.
     pub fn add(&mut self, scenario_id: &str, observed: &[f32], occluded: &[f32], flow: &[f32]) -> Result<()> {
         if scenario_id.is_empty() {
             return Err(Error::other("submission", format!("scenario {} has an empty scenario id", self.count)));
@@ -192,11 +223,14 @@ impl SubmissionWriter {
         self.count
     }
 
+    /// Whether no scenario has been added yet.
     pub fn is_empty(&self) -> bool {
         self.count == 0
     }
 
-    /// Write the trailing fields and move the shard into place; returns its path.
+    /// Write the trailing fields (the `uses_*` flags and `num_model_parameters`) and move the
+    /// shard into place; returns its path. A shard with no scenario is valid. Errors are
+    /// [`Error::Io`].
     pub fn finish(self) -> Result<PathBuf> {
         let SubmissionWriter { path, tmp, mut out, header, .. } = self;
         let full = header.to_proto();
@@ -216,7 +250,8 @@ impl SubmissionWriter {
     }
 }
 
-/// Decode a submission shard (for checks and tests).
+/// Decode a submission shard (for checks and tests); a gzip-compressed file is inflated first.
+/// Returns [`Error::Io`] when it cannot be read and [`Error::Format`] when it does not decode.
 pub fn read_submission(path: &Path) -> Result<proto::ChallengeSubmission> {
     let bytes = crate::tensors::read_maybe_gz(path)?;
     proto::ChallengeSubmission::decode(&bytes[..])
@@ -226,12 +261,16 @@ pub fn read_submission(path: &Path) -> Result<proto::ChallengeSubmission> {
 /// One waypoint unpacked: uint8 occupancies `[256*256]` and int8 flow `[256*256*2]`.
 #[derive(Clone, Debug, PartialEq)]
 pub struct UnpackedWaypoint {
+    /// Observed-vehicle occupancy, `round(p * 255)`, `[256*256]` row-major.
     pub observed: Vec<u8>,
+    /// Occluded-vehicle occupancy, `round(p * 255)`, `[256*256]` row-major.
     pub occluded: Vec<u8>,
+    /// Backward flow in cells, `[256*256*2]` with (dx, dy) interleaved.
     pub flow: Vec<i8>,
 }
 
-/// Inflate one waypoint's arrays, checking their sizes.
+/// Inflate one waypoint's arrays, checking their sizes. Returns [`Error::Other`] when a field is
+/// unset, is not a zlib stream or inflates to the wrong size.
 pub fn unpack_waypoint(w: &proto::Waypoint) -> Result<UnpackedWaypoint> {
     let field = |name: &str, v: &Option<Vec<u8>>, len: usize| {
         let b = v.as_ref().ok_or_else(|| Error::other("waypoint", format!("`{name}` is not set")))?;
@@ -244,7 +283,11 @@ pub fn unpack_waypoint(w: &proto::Waypoint) -> Result<UnpackedWaypoint> {
     })
 }
 
-/// Read only the metadata of a safetensors file (plain or .gz), without loading its tensors.
+/// Read only the metadata of a safetensors file (plain or .gz), without loading its tensors
+/// (the header's `__metadata__` string values; empty when it has none).
+///
+/// Returns [`Error::Io`] when the file cannot be opened and [`Error::Format`] when its header is
+/// missing, truncated, over 100 MiB or not JSON.
 pub fn safetensors_metadata(path: &Path) -> Result<std::collections::HashMap<String, String>> {
     let file = File::open(path).map_err(|e| Error::io(path.display(), e))?;
     let mut raw = std::io::BufReader::new(file);
@@ -273,7 +316,8 @@ pub fn safetensors_metadata(path: &Path) -> Result<std::collections::HashMap<Str
     Ok(out)
 }
 
-/// The `scenario_ids` metadata (a JSON list in batch order) of a safetensors file's metadata.
+/// The `scenario_ids` metadata (a JSON list in batch order) of a safetensors file's metadata;
+/// `None` when absent, [`Error::Format`] naming `origin` when it is not a JSON list of strings.
 pub fn scenario_ids(meta: &std::collections::HashMap<String, String>, origin: &str) -> Result<Option<Vec<String>>> {
     meta.get("scenario_ids")
         .map(|raw| {
@@ -285,7 +329,10 @@ pub fn scenario_ids(meta: &std::collections::HashMap<String, String>, origin: &s
 
 /// Pack every file of `dir` whose name starts with `occupancy_flow_submission.binproto` into a
 /// gzip-compressed tar at `out` (entries at the archive's top level, as the server expects).
-/// Returns the packed file names.
+/// Returns the packed file names, sorted.
+///
+/// Every shard is decoded first; returns [`Error::Other`] when `dir` holds no shard or one does
+/// not decode (nothing is written then), and [`Error::Io`] when reading or writing fails.
 pub fn pack_archive(dir: &Path, out: &Path) -> Result<Vec<String>> {
     let mut names: Vec<String> = std::fs::read_dir(dir)
         .map_err(|e| Error::io(dir.display(), e))?

@@ -16,11 +16,14 @@ const ZLIB_LEVEL: u32 = 6;
 /// Why a value cannot be packed: index into the array and the value.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct BadValue {
+    /// Flat index of the value in the array passed in.
     pub index: usize,
+    /// The value itself.
     pub value: f32,
 }
 
-/// Probabilities to uint8 `round(p * 255)`.
+/// Probabilities to uint8 `round(p * 255)` (half to even); the first value outside [0, 1] (NaN
+/// included) is the error.
 pub fn quantize_occupancy(p: &[f32]) -> Result<Vec<u8>, BadValue> {
     p.iter()
         .enumerate()
@@ -34,7 +37,8 @@ pub fn quantize_occupancy(p: &[f32]) -> Result<Vec<u8>, BadValue> {
         .collect()
 }
 
-/// Flow in cells to int8 `clip(round(f), -128, 127)`, stored as the int8's byte.
+/// Flow in cells to int8 `clip(round(f), -128, 127)` (half to even), stored as the int8's byte;
+/// the first NaN is the error (infinities clip).
 pub fn quantize_flow(f: &[f32]) -> Result<Vec<u8>, BadValue> {
     f.iter()
         .enumerate()
@@ -48,13 +52,24 @@ pub fn quantize_flow(f: &[f32]) -> Result<Vec<u8>, BadValue> {
         .collect()
 }
 
+/// `zlib.compress(bytes)` at level 6: a zlib stream (header, deflate, Adler-32).
+///
+/// ```
+/// use strajnet::submit::pack::{unzlib, zlib};
+/// let grid = vec![7u8; 256 * 256];
+/// let z = zlib(&grid);
+/// assert!(z.len() < 1000);
+/// assert_eq!(unzlib(&z, grid.len()).unwrap(), grid);
+/// assert!(unzlib(&z, 10).is_err()); // the size must be exact
+/// ```
 pub fn zlib(bytes: &[u8]) -> Vec<u8> {
     let mut z = flate2::write::ZlibEncoder::new(Vec::with_capacity(bytes.len() / 8), flate2::Compression::new(ZLIB_LEVEL));
     z.write_all(bytes).expect("writing to a Vec cannot fail");
     z.finish().expect("writing to a Vec cannot fail")
 }
 
-/// Inflate one array, requiring exactly `len` bytes.
+/// Inflate one array, requiring exactly `len` bytes; `Err` is the problem (corrupt stream or
+/// wrong size) as a sentence.
 pub fn unzlib(bytes: &[u8], len: usize) -> Result<Vec<u8>, String> {
     let mut out = Vec::with_capacity(len);
     flate2::read::ZlibDecoder::new(bytes)

@@ -17,9 +17,13 @@ use std::fs::File;
 use std::io::{Read, Seek, SeekFrom};
 use std::path::Path;
 
+/// Observed-vehicle occupancy probabilities, `[B,8,256,256]`.
 pub const OBSERVED: &str = "output.observed_occupancy";
+/// Occluded-vehicle occupancy probabilities, `[B,8,256,256]`.
 pub const OCCLUDED: &str = "output.occluded_occupancy";
+/// Backward flow in cells, `[B,8,256,256,2]` (dx, dy).
 pub const FLOW: &str = "output.flow";
+/// The model's raw output, `[B,256,256,32]` with channel `4k + c` (MODEL.md section 12).
 pub const LOGITS: &str = "output.logits";
 
 /// Where one tensor's bytes lie.
@@ -51,14 +55,20 @@ enum Source {
 
 /// One scenario's predictions, as [`super::SubmissionWriter::add`] takes them.
 pub struct Scenario {
+    /// Observed-vehicle occupancy probabilities, `[8*256*256]` (waypoint, row, column).
     pub observed: Vec<f32>,
+    /// Occluded-vehicle occupancy probabilities, `[8*256*256]`.
     pub occluded: Vec<f32>,
+    /// Backward flow in cells, `[8*256*256*2]` with (dx, dy) interleaved.
     pub flow: Vec<f32>,
 }
 
+/// A `strajnet run` output file opened for reading one scenario (batch item) at a time; see the
+/// module documentation for the accepted tensors.
 pub struct Predictions {
     origin: String,
     source: Source,
+    /// The file's safetensors metadata (e.g. `scenario_ids`, `strajnet.preset`).
     pub metadata: HashMap<String, String>,
     batch: usize,
     /// Whether only `output.logits` is present.
@@ -73,6 +83,12 @@ fn gzipped(path: &Path) -> Result<bool> {
 }
 
 impl Predictions {
+    /// Open `path` (plain `.safetensors`: only the header is read; gzip-compressed: loaded
+    /// whole) and check the prediction tensors' shapes.
+    ///
+    /// Returns [`Error::Io`] when the file cannot be read, [`Error::Format`] when it is not
+    /// valid safetensors or the three tensors disagree on the batch size, and [`Error::Tensor`]
+    /// when a needed tensor is missing or has the wrong shape.
     pub fn open(path: &Path) -> Result<Predictions> {
         let origin = path.display().to_string();
         let (source, metadata, shapes) = if gzipped(path)? {
@@ -113,10 +129,12 @@ impl Predictions {
         Ok(Predictions { origin, source, metadata, batch, from_logits })
     }
 
+    /// The number of scenarios (the batch size B).
     pub fn batch(&self) -> usize {
         self.batch
     }
 
+    /// The path the file was opened from, for messages.
     pub fn origin(&self) -> &str {
         &self.origin
     }
@@ -146,7 +164,13 @@ impl Predictions {
         }
     }
 
-    /// The predictions for batch item `b`.
+    /// The predictions for batch item `b` (`b < batch()`), as f32 whatever the stored float
+    /// dtype; from `output.logits`, the sigmoid of the occupancy logits and the flow channels.
+    ///
+    /// Returns [`Error::Tensor`] for a dtype it cannot read (a plain file: any but F32, F16,
+    /// BF16, F64; a loaded one: see [`to_f32`]) and [`Error::Format`] / [`Error::Io`] when
+    /// the file cannot be read (e.g. truncated). A `b` past the batch is not checked: it fails
+    /// reading a plain file and panics on a loaded one.
     pub fn scenario(&mut self, b: usize) -> Result<Scenario> {
         let per = dims::WAYPOINTS * dims::OUT * dims::OUT;
         if self.from_logits {

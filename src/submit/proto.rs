@@ -19,8 +19,10 @@ pub struct Waypoint {
 /// The 8 waypoints of one scenario.
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct ScenarioPrediction {
+    /// `scenario_id` (1): the Waymo Open Motion scenario id.
     #[prost(string, optional, tag = "1")]
     pub scenario_id: Option<String>,
+    /// `waypoints` (2): waypoints k = 0..7, (k + 1) seconds into the future.
     #[prost(message, repeated, tag = "2")]
     pub waypoints: Vec<Waypoint>,
 }
@@ -28,28 +30,43 @@ pub struct ScenarioPrediction {
 /// One shard of a submission.
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct ChallengeSubmission {
+    /// `account_name` (1): the e-mail address registered at waymo.com/open.
     #[prost(string, optional, tag = "1")]
     pub account_name: Option<String>,
+    /// `unique_method_name` (2): the method's name on the leaderboard.
     #[prost(string, optional, tag = "2")]
     pub unique_method_name: Option<String>,
+    /// `authors` (3).
     #[prost(string, repeated, tag = "3")]
     pub authors: Vec<String>,
+    /// `affiliation` (4): the authors' institution.
     #[prost(string, optional, tag = "4")]
     pub affiliation: Option<String>,
+    /// `description` (5): a brief description of the method.
     #[prost(string, optional, tag = "5")]
     pub description: Option<String>,
+    /// `method_link` (6): a link to a paper or page describing the method.
     #[prost(string, optional, tag = "6")]
     pub method_link: Option<String>,
+    /// `scenario_predictions` (7): one entry per scenario of the shard.
     #[prost(message, repeated, tag = "7")]
     pub scenario_predictions: Vec<ScenarioPrediction>,
+    /// `uses_lidar_data` (8): whether the method uses lidar ([`super::SubmissionWriter`] writes false).
     #[prost(bool, optional, tag = "8")]
     pub uses_lidar_data: Option<bool>,
+    /// `uses_camera_data` (9): whether the method uses camera images ([`super::SubmissionWriter`]
+    /// writes false).
     #[prost(bool, optional, tag = "9")]
     pub uses_camera_data: Option<bool>,
+    /// `uses_public_model_pretraining` (10): whether the method starts from a public pretrained
+    /// model ([`super::SubmissionWriter`] writes false).
     #[prost(bool, optional, tag = "10")]
     pub uses_public_model_pretraining: Option<bool>,
+    /// `public_model_names` (11): those pretrained models ([`super::SubmissionWriter`] writes
+    /// none).
     #[prost(string, repeated, tag = "11")]
     pub public_model_names: Vec<String>,
+    /// `num_model_parameters` (12): the model size with a multiplier suffix, e.g. `"12.5M"`.
     #[prost(string, optional, tag = "12")]
     pub num_model_parameters: Option<String>,
 }

@@ -7,20 +7,27 @@
 use crate::error::{Error, Result};
 use crate::tensors::{Array, TensorFile};
 
+/// How one tensor of a file compares with its reference (see [`errors`] and
+/// [`compare_files`]).
 #[derive(Clone, Debug)]
 pub struct Comparison {
     /// Tensor name (without `.crop`).
     pub name: String,
     /// Which window of the full tensor was compared, if cropped.
     pub window: Option<String>,
+    /// Relative L2 error `||a-b|| / ||b||`, `b` the reference (see [`error_stats`]).
     pub rel_l2: f64,
+    /// The largest absolute difference `max |a-b|`.
     pub max_abs: f64,
     /// Multi-index of the largest absolute difference (in the compared shape).
     pub worst: Vec<usize>,
+    /// Elements compared.
     pub numel: usize,
 }
 
 impl Comparison {
+    /// Whether both errors are strictly below their tolerances: `rel_l2 < rel` and
+    /// `max_abs < abs` (false for any NaN, whose errors are infinite).
     pub fn within(&self, rel: f64, abs: f64) -> bool {
         self.rel_l2 < rel && self.max_abs < abs
     }
@@ -52,7 +59,20 @@ pub fn error_stats(a: &[f32], reference: &[f32]) -> (f64, f64, usize) {
     (rel_l2, max_abs, worst)
 }
 
-/// Relative L2 `||a-b|| / ||b||` (b is the reference), max abs, worst index.
+/// Relative L2 `||a-b|| / ||b||` (b is the reference), max abs, worst index, as a
+/// [`Comparison`] named `name` (no window).
+///
+/// Returns [`Error::Tensor`] when the shapes differ.
+///
+/// ```
+/// use strajnet::tensors::Array;
+/// use strajnet::testing::errors;
+/// let a = Array::new(&[2, 2], vec![1., 2., 3., 4.]);
+/// let b = Array::new(&[2, 2], vec![1., 2., 3., 5.]);
+/// let c = errors("x", &a, &b).unwrap();
+/// assert_eq!((c.max_abs, c.worst.clone(), c.numel), (1.0, vec![1, 1], 4));
+/// assert!(c.within(0.2, 1.5) && !c.within(0.1, 1.5));
+/// ```
 pub fn errors(name: &str, a: &Array, reference: &Array) -> Result<Comparison> {
     if a.shape != reference.shape {
         return Err(Error::tensor(name, format!("shapes differ: {:?} vs {:?}", a.shape, reference.shape)));
@@ -67,7 +87,10 @@ pub fn errors(name: &str, a: &Array, reference: &Array) -> Result<Comparison> {
     Ok(Comparison { name: name.to_string(), window: None, rel_l2, max_abs, worst: idx, numel: a.len() })
 }
 
-/// Rows `y0..y1`, columns `x0..x1` of the spatial axes `(ay, ay+1)` of `a`.
+/// Rows `y0..y1`, columns `x0..x1` of the spatial axes `(ay, ay+1)` of `a` (half-open), every
+/// other axis whole: `[B,H,W,C]` with `ay = 1` gives `[B,y1-y0,x1-x0,C]`.
+///
+/// Returns [`Error::Other`] when the window is empty or does not fit the shape.
 pub fn crop(a: &Array, ay: usize, y0: usize, y1: usize, x0: usize, x1: usize) -> Result<Array> {
     let s = &a.shape;
     if s.len() < ay + 2 || y1 > s[ay] || x1 > s[ay + 1] || y0 >= y1 || x0 >= x1 {
@@ -140,6 +163,13 @@ fn window_of(file: &TensorFile, stored: &str) -> Result<Option<(String, Window)>
 }
 
 /// Compare every tensor the two files share (`b` is the reference), including cropped ones.
+///
+/// A cropped tensor of either file (the module's two conventions) is compared with that window
+/// of the full tensor of the same name in the other file (`[B,H,W,C]`, or `[B,8,H,W,C]` with the
+/// window on axes 2 and 3); a tensor present in only one file is skipped. The cropped side must
+/// be F32 or F16, the full side a floating dtype. Returns [`Error::Tensor`] for a `.crop`
+/// tensor without `crop` metadata or an unreadable dtype, [`Error::Format`] for malformed crop
+/// metadata, and the errors of [`crop`] and [`errors`].
 pub fn compare_files(a: &TensorFile, b: &TensorFile) -> Result<Vec<Comparison>> {
     let mut out = Vec::new();
     let mut done = std::collections::BTreeSet::new();

@@ -13,25 +13,31 @@ pub struct WeightSpec {
     pub row: usize,
     /// Engine name, e.g. `encoder.stage2.block1.attn.qkv.weight`.
     pub name: String,
-    /// Keras layout shape.
+    /// Keras layout shape (MODEL.md section 14: Dense `[in,out]`, Conv2D `[kh,kw,in,out]`, ...),
+    /// the `shape` column with its `x`-joined dimensions split.
     pub shape: Vec<usize>,
     /// TF object-based checkpoint key, without `/.ATTRIBUTES/VARIABLE_VALUE`.
     pub keras_name: String,
+    /// Whether the `presets` column lists `paper`.
     pub paper: bool,
+    /// Whether the `presets` column lists `challenge` (false only for the 16 `fgmsa.*` rows).
     pub challenge: bool,
 }
 
 impl WeightSpec {
+    /// The number of elements (the product of the shape).
     pub fn numel(&self) -> usize {
         self.shape.iter().product()
     }
+    /// Whether the preset uses this tensor.
     pub fn in_preset(&self, p: Preset) -> bool {
         match p {
             Preset::Paper => self.paper,
             Preset::Challenge => self.challenge,
         }
     }
-    /// The model part this tensor belongs to, for `strajnet info`.
+    /// The model part this tensor belongs to, for `strajnet info`: one of [`PARTS`], from the
+    /// first component of the engine name (`"other"` for an unknown one).
     pub fn part(&self) -> &'static str {
         let head = self.name.split('.').next().unwrap_or("");
         match head {
@@ -48,7 +54,7 @@ impl WeightSpec {
 /// Model parts in data-flow order (the keys of [`WeightSpec::part`]).
 pub const PARTS: [&str; 5] = ["encoder", "FG-MSA", "trajectory branch", "cross-attention", "decoder"];
 
-/// All rows of the table, parsed once.
+/// All rows of the table (both presets), in file order, parsed once.
 pub fn all() -> &'static [WeightSpec] {
     static TABLE: OnceLock<Vec<WeightSpec>> = OnceLock::new();
     TABLE.get_or_init(|| {
@@ -73,11 +79,21 @@ pub fn all() -> &'static [WeightSpec] {
     })
 }
 
-/// The rows of one preset, in data-flow order.
+/// The rows of one preset, in data-flow order (299 for `paper`, 283 for `challenge`).
 pub fn for_preset(p: Preset) -> impl Iterator<Item = &'static WeightSpec> {
     all().iter().filter(move |w| w.in_preset(p))
 }
 
+/// The row with engine name `name`, if any (of either preset).
+///
+/// ```
+/// use strajnet::weights::manifest;
+/// let spec = manifest::find("fgmsa.rpe_table").unwrap();
+/// assert_eq!(spec.shape, vec![31, 31, 8]);
+/// assert!(spec.paper && !spec.challenge);
+/// assert_eq!(spec.part(), "FG-MSA");
+/// assert!(manifest::find("no.such.weight").is_none());
+/// ```
 pub fn find(name: &str) -> Option<&'static WeightSpec> {
     all().iter().find(|w| w.name == name)
 }

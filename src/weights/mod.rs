@@ -12,13 +12,25 @@ use crate::tensors::{Array, DType, TensorFile, TensorWriter};
 use std::collections::BTreeMap;
 use std::path::Path;
 
-/// The metadata key that records a weights file's preset.
+/// The metadata key that records a weights file's preset (`paper` or `challenge`).
 pub const PRESET_KEY: &str = "strajnet.preset";
 
 /// A validated set of weights for one preset, all upcast to f32, keyed by engine name.
+///
+/// ```
+/// use strajnet::{Preset, Weights};
+/// let w = Weights::deterministic(Preset::Challenge, 1);
+/// assert_eq!(w.tensors.len(), 283);
+/// assert_eq!(w.parameter_count(), 12_510_452);
+/// assert_eq!(w.get("decoder.skip0.weight").shape, vec![8, 1, 1, 192, 192]);
+/// assert!(!w.tensors.contains_key("fgmsa.rpe_table")); // FG-MSA is paper only
+/// ```
 #[derive(Clone, Debug)]
 pub struct Weights {
+    /// The preset the tensors were validated against.
     pub preset: Preset,
+    /// Every tensor of the preset (the rows of `weights.tsv` that list it), by engine name, with
+    /// the Keras layout shape of its [`manifest::WeightSpec`].
     pub tensors: BTreeMap<String, Array>,
     /// Tensors present in the source but not used by the preset (reported as a warning).
     pub unused: Vec<String>,
@@ -29,13 +41,18 @@ pub struct Weights {
 /// What a weights file holds relative to one preset (for `strajnet info` and validation).
 #[derive(Clone, Debug)]
 pub struct Fit {
+    /// The preset the file was checked against.
     pub preset: Preset,
     /// Missing tensors, wrong shapes, unsupported dtypes: one line each.
     pub problems: Vec<String>,
+    /// Names of the file's tensors the preset does not use (unknown names, or weights of the
+    /// other preset), in name order.
     pub unused: Vec<String>,
 }
 
 impl Fit {
+    /// Whether the file can be loaded as the preset (no problem found; unused tensors are
+    /// allowed).
     pub fn fits(&self) -> bool {
         self.problems.is_empty()
     }
@@ -43,7 +60,9 @@ impl Fit {
 
 const WEIGHT_DTYPES: [DType; 3] = [DType::F32, DType::F16, DType::BF16];
 
-/// Check every tensor the preset needs; collect all problems at once.
+/// Check every tensor the preset needs (present, dtype F32 / F16 / BF16, shape as in
+/// `weights.tsv`); collect all problems at once. Values are not read (see
+/// [`Weights::from_file`] for the finiteness check).
 pub fn check_fit(file: &TensorFile, preset: Preset) -> Fit {
     let mut problems = Vec::new();
     for spec in manifest::for_preset(preset) {
@@ -63,7 +82,8 @@ pub fn check_fit(file: &TensorFile, preset: Preset) -> Fit {
     Fit { preset, problems, unused }
 }
 
-/// The preset named in a file's metadata, if any.
+/// The preset named in a file's [`PRESET_KEY`] metadata, if any; [`Error::Format`] when the
+/// value is not `paper` or `challenge`.
 pub fn preset_of(file: &TensorFile) -> Result<Option<Preset>> {
     file.meta(PRESET_KEY)
         .map(|s| s.parse().map_err(|e| Error::format(&file.origin, format!("metadata `{PRESET_KEY}`: {e}"))))
@@ -79,7 +99,8 @@ fn is_checkpoint(path: &Path) -> bool {
 }
 
 impl Weights {
-    /// The deterministic weights of MODEL.md section 13.
+    /// The deterministic weights of MODEL.md section 13 for `preset` and `seed` (the weights of
+    /// the golden cases; see [`detinit`]).
     pub fn deterministic(preset: Preset, seed: u64) -> Weights {
         let tensors = manifest::for_preset(preset)
             .map(|s| (s.name.clone(), Array::new(&s.shape, detinit::tensor(&s.name, &s.shape, seed))))
@@ -88,6 +109,11 @@ impl Weights {
     }
 
     /// Validate `file` against `preset` (or the preset in its metadata) and upcast to f32.
+    ///
+    /// Returns [`Error::Config`] when no preset is given and the metadata names none,
+    /// [`Error::Format`] when the metadata names an unknown one, [`Error::Weights`] with every
+    /// problem of [`check_fit`] at once, and [`Error::Weight`] for a tensor holding a non-finite
+    /// value.
     pub fn from_file(file: &TensorFile, preset: Option<Preset>) -> Result<Weights> {
         let preset = match preset {
             Some(p) => p,
@@ -116,6 +142,13 @@ impl Weights {
     }
 
     /// Load a safetensors file (plain or .gz) or a TensorFlow checkpoint (prefix or `.index`).
+    ///
+    /// A checkpoint's preset, unless given, is detected from its keys; a safetensors file's
+    /// comes from its metadata. Errors: those of [`TensorFile::open`] and
+    /// [`from_file`](Self::from_file); for a checkpoint, those of the import
+    /// (`tf_import::load_checkpoint`: an unreadable or malformed index, or every problem with its
+    /// tensors in one [`Error::Weights`]), or [`Error::Config`] in a build without the
+    /// `tf-import` feature.
     pub fn load(path: &Path, preset: Option<Preset>) -> Result<Weights> {
         if is_checkpoint(path) {
             #[cfg(feature = "tf-import")]
@@ -133,7 +166,8 @@ impl Weights {
         Weights::from_file(&file, preset)
     }
 
-    /// The preset a file would load as without `--preset`, if it says.
+    /// The preset a file would load as without `--preset`, if it says: the metadata of a
+    /// safetensors file (which is read whole); always `None` for a TensorFlow checkpoint.
     pub fn peek_preset(path: &Path) -> Result<Option<Preset>> {
         if is_checkpoint(path) {
             return Ok(None);
@@ -141,11 +175,17 @@ impl Weights {
         preset_of(&TensorFile::open(path)?)
     }
 
+    /// The tensor with engine name `name`.
+    ///
+    /// # Panics
+    /// If `name` is not a weight of this preset.
     pub fn get(&self, name: &str) -> &Array {
         self.tensors.get(name).unwrap_or_else(|| panic!("weight `{name}` is not part of preset {}", self.preset))
     }
 
-    /// Write as safetensors (F32) with the preset in the metadata.
+    /// Write as safetensors (F32) with the preset in the [`PRESET_KEY`] metadata, plus the
+    /// `extra_meta` pairs; a path ending in `.gz` is gzip-compressed (see
+    /// [`TensorWriter::write`], whose errors it returns).
     pub fn write(&self, path: impl AsRef<Path>, extra_meta: &[(&str, String)]) -> Result<()> {
         let mut w = TensorWriter::new();
         w.meta(PRESET_KEY, self.preset.name());
@@ -158,6 +198,7 @@ impl Weights {
         w.write(path)
     }
 
+    /// The number of parameters: elements summed over every tensor.
     pub fn parameter_count(&self) -> usize {
         self.tensors.values().map(|a| a.len()).sum()
     }

@@ -18,14 +18,21 @@ use std::path::{Path, PathBuf};
 /// The key of the one tensor that is not a variable: the serialized object graph.
 pub const OBJECT_GRAPH_KEY: &str = "_CHECKPOINTABLE_OBJECT_GRAPH";
 
-/// One tensor's entry, decoded.
+/// One tensor's entry, decoded from its `BundleEntryProto`.
 #[derive(Clone, Debug)]
 pub struct Entry {
+    /// The tensor's key in the index.
     pub key: String,
+    /// The stored element type (`dtype`).
     pub dtype: DataType,
+    /// The dimensions (`shape`; empty for a scalar or an entry without a shape).
     pub shape: Vec<usize>,
+    /// The data shard holding the bytes (`shard_id`, 0-based).
     pub shard: usize,
+    /// Byte offset of the tensor in that shard (`offset`).
     pub offset: u64,
+    /// Byte length of the tensor (`size`); for a fixed-size dtype, checked at open to be the
+    /// element size times the number of elements.
     pub size: u64,
     /// Unmasked CRC32C of the bytes.
     pub crc32c: u32,
@@ -33,7 +40,9 @@ pub struct Entry {
 
 /// An open checkpoint: its header and entries; shards are opened when first read.
 pub struct Bundle {
+    /// The checkpoint prefix (`model_10.tf`), without `.index` or a shard suffix.
     pub prefix: PathBuf,
+    /// Number of data shards, from the header (at least 1).
     pub num_shards: usize,
     /// Entries by key (sorted, as in the index). Partitioned variables are refused at open.
     pub entries: BTreeMap<String, Entry>,
@@ -56,6 +65,7 @@ pub fn prefix_of(path: &Path) -> PathBuf {
     path.to_path_buf()
 }
 
+/// `PREFIX.index`, the index file of the checkpoint with prefix `prefix`.
 pub fn index_path(prefix: &Path) -> PathBuf {
     PathBuf::from(format!("{}.index", prefix.display()))
 }
@@ -76,6 +86,12 @@ fn entry_shape(key: &str, shape: Option<&TensorShapeProto>) -> std::result::Resu
 impl Bundle {
     /// Open `PREFIX.index` (pass the prefix, the `.index` file or a data shard). Every malformed
     /// entry is reported, each with its key, in one error.
+    ///
+    /// Returns [`Error::Io`] when the index cannot be read; [`Error::Format`] when it is not a
+    /// valid table, has no or an undecodable header, is big-endian or gives no positive shard
+    /// count; and [`Error::Other`] listing every malformed entry (undecodable, partitioned,
+    /// negative fields, a shard out of range, a size that does not match dtype and shape). Data
+    /// shards are not opened here.
     pub fn open(path: &Path) -> Result<Bundle> {
         let prefix = prefix_of(path);
         let index = index_path(&prefix);
@@ -172,6 +188,7 @@ impl Bundle {
         Ok(Bundle { prefix, num_shards, entries, shards: BTreeMap::new() })
     }
 
+    /// The file of data shard `shard` of this bundle (see the free function [`shard_path`]).
     pub fn shard_path(&self, shard: usize) -> PathBuf {
         shard_path(&self.prefix, shard, self.num_shards)
     }
@@ -208,7 +225,12 @@ impl Bundle {
         problems
     }
 
-    /// Read one tensor's bytes (seeking within its shard) and verify its CRC32C.
+    /// Read one tensor's bytes (seeking within its shard) and verify its CRC32C. The shard is
+    /// opened on first use and kept open.
+    ///
+    /// Returns [`Error::Tensor`] naming `key` when it is not in the index, the shard ends early
+    /// or the CRC32C differs (corrupt data), and [`Error::Io`] when the shard cannot be opened
+    /// or read.
     pub fn read(&mut self, key: &str) -> Result<Vec<u8>> {
         let e = self.entries.get(key).ok_or_else(|| Error::tensor(key, "not in the checkpoint"))?.clone();
         let path = self.shard_path(e.shard);
@@ -245,8 +267,11 @@ impl Bundle {
 
 /// One tensor to write with [`write_bundle`].
 pub struct NewTensor<'a> {
+    /// The tensor's key in the index.
     pub key: &'a str,
+    /// The element type recorded in its entry.
     pub dtype: DataType,
+    /// The dimensions recorded in its entry.
     pub shape: &'a [usize],
     /// Little-endian bytes (for `DT_STRING`, any bytes: the writer does not check them).
     pub bytes: &'a [u8],
@@ -255,6 +280,28 @@ pub struct NewTensor<'a> {
 /// Write a bundle of `num_shards` shards (tensors dealt round-robin in key order), as
 /// TensorFlow's `BundleWriter` lays it out. Used by the tests to make checkpoints with known
 /// defects and by anyone who wants to hand weights back to TensorFlow.
+///
+/// Writes `PREFIX.index` and `PREFIX.data-NNNNN-of-MMMMM`; returns [`Error::Io`] when a file
+/// cannot be written. The bytes are not checked against dtype and shape.
+///
+/// # Panics
+/// If `num_shards` is 0.
+///
+/// ```
+/// use strajnet::weights::tf_import::bundle::{write_bundle, Bundle, NewTensor};
+/// use strajnet::weights::tf_import::proto::DataType;
+/// let dir = std::env::temp_dir().join(format!("strajnet-doc-bundle-{}", std::process::id()));
+/// std::fs::create_dir_all(&dir)?;
+/// let prefix = dir.join("model.tf");
+/// let bytes: Vec<u8> = [1.0f32, 2.0, 3.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+/// let t = NewTensor { key: "dense/kernel/.ATTRIBUTES/VARIABLE_VALUE", dtype: DataType::Float, shape: &[3], bytes: &bytes };
+/// write_bundle(&prefix, &[t], 1)?;
+/// let mut b = Bundle::open(&dir.join("model.tf.index"))?;
+/// assert_eq!(b.entries["dense/kernel/.ATTRIBUTES/VARIABLE_VALUE"].shape, vec![3]);
+/// assert_eq!(b.read("dense/kernel/.ATTRIBUTES/VARIABLE_VALUE")?, bytes);
+/// std::fs::remove_dir_all(&dir)?;
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
 pub fn write_bundle(prefix: &Path, tensors: &[NewTensor], num_shards: usize) -> Result<()> {
     assert!(num_shards > 0, "write_bundle: at least one shard");
     let mut sorted: Vec<&NewTensor> = tensors.iter().collect();

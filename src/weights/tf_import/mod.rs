@@ -110,8 +110,12 @@ fn weight_dtype(d: DataType) -> Option<DType> {
 /// One weight the import will read.
 #[derive(Clone, Debug)]
 pub struct Planned {
+    /// Its row of `weights.tsv` (engine name, shape).
     pub spec: &'static WeightSpec,
+    /// Its checkpoint key, [`checkpoint_key`] of `spec`.
     pub key: String,
+    /// The safetensors dtype of the stored bytes (F32, F16 or BF16 for `DT_FLOAT`, `DT_HALF`,
+    /// `DT_BFLOAT16`); the bytes are passed on unconverted.
     pub dtype: DType,
 }
 
@@ -125,6 +129,8 @@ struct Constant {
 /// An opened checkpoint with its import plan and the problems found in its index.
 pub struct Checkpoint {
     bundle: Bundle,
+    /// The preset the import is planned for (given, or detected from the keys: `paper` when any
+    /// paper-only `fgmsa.*` weight is present, else `challenge`).
     pub preset: Preset,
     /// Whether the preset was detected from the keys (not given).
     pub detected: bool,
@@ -226,11 +232,12 @@ impl Checkpoint {
         })
     }
 
+    /// The checkpoint's `PREFIX.index` file.
     pub fn index_path(&self) -> PathBuf {
         bundle::index_path(&self.bundle.prefix)
     }
 
-    /// Total bytes of the weights to read.
+    /// Total bytes of the weights to read (as stored, so 2 per element for F16 / BF16).
     pub fn weight_bytes(&self) -> u64 {
         self.weights.iter().map(|w| self.bundle.entries[&w.key].size).sum()
     }
@@ -354,6 +361,11 @@ impl Checkpoint {
 /// Read a checkpoint given its prefix (`model_10.tf`) or its `.index` file, map its keys onto
 /// engine names through `weights.tsv`, and return the weights (engine names, F32) with the
 /// detected preset. Used by `strajnet import-tf` and by `strajnet run --weights PREFIX.index`.
+///
+/// The returned file's tensors keep the checkpoint's float dtype (F32, F16 or BF16) and its
+/// metadata holds the preset under [`PRESET_KEY`]; the origin is the `.index` path. Errors:
+/// those of [`Checkpoint::open`] (an unreadable or malformed index) and of
+/// [`Checkpoint::read_all`] (every other problem, in one [`Error::Weights`]).
 pub fn load_checkpoint(prefix: &Path, preset: Option<Preset>) -> Result<(Preset, TensorFile)> {
     let mut ck = Checkpoint::open(prefix, preset)?;
     let mut file = TensorFile { origin: ck.index_path().display().to_string(), ..Default::default() };
@@ -377,19 +389,32 @@ pub fn is_checkpoint(path: &Path) -> bool {
 /// What [`import`] did.
 #[derive(Clone, Debug)]
 pub struct ImportSummary {
+    /// The preset written to the file's metadata.
     pub preset: Preset,
+    /// Whether the preset was detected from the keys (not given).
     pub detected: bool,
+    /// Weight tensors written.
     pub tensors: usize,
+    /// Their elements, summed.
     pub parameters: usize,
+    /// Stored Swin constants checked against MODEL.md section 5 ([`constants`]).
     pub constants_checked: usize,
+    /// Keys skipped on purpose (object graph, optimizer state, save counter).
     pub ignored: Vec<String>,
+    /// Keys that are neither weights, constants nor ignorable (a warning, not an error).
     pub unknown: Vec<String>,
+    /// The safetensors file written.
     pub output: PathBuf,
 }
 
 /// Convert a checkpoint to a safetensors weights file (engine names, the checkpoint's float
 /// dtype, the preset in the `strajnet.preset` metadata), streaming one tensor at a time. On
 /// any problem nothing is left at `out`.
+///
+/// `prefix` may also be the `.index` file or a data shard; `out` ending in `.gz` is
+/// gzip-compressed. `progress(done, total)` is called after each tensor read. Errors: those of
+/// [`Checkpoint::open`] and [`Checkpoint::read_all`], and [`Error::Io`] when `out` cannot be
+/// written.
 pub fn import(
     prefix: &Path,
     preset: Option<Preset>,
@@ -426,14 +451,20 @@ pub fn import(
 /// One entry of a checkpoint's index.
 #[derive(Clone, Debug)]
 pub struct ListedEntry {
+    /// The tensor's checkpoint key.
     pub key: String,
+    /// Its TensorFlow dtype name (`DT_FLOAT`, ...; see [`DataType::name`]).
     pub dtype: String,
+    /// Its dimensions (empty for a scalar).
     pub shape: Vec<usize>,
+    /// The data shard holding its bytes (0-based).
     pub shard: usize,
+    /// The size of its bytes in that shard.
     pub bytes: u64,
 }
 
-/// Every entry of a checkpoint's index (for `import-tf --list`).
+/// Every entry of a checkpoint's index (for `import-tf --list`), in key order. `path` is the
+/// prefix, the `.index` file or a data shard; errors are those of [`Bundle::open`].
 pub fn list(path: &Path) -> Result<Vec<ListedEntry>> {
     let b = Bundle::open(path)?;
     Ok(b.entries

@@ -6,22 +6,27 @@
 /// `BundleHeaderProto`, stored under the empty key.
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct BundleHeaderProto {
+    /// `num_shards` (1): the number of data files `PREFIX.data-*-of-NNNNN`.
     #[prost(int32, tag = "1")]
     pub num_shards: i32,
-    /// 0 = little-endian, 1 = big-endian (affects the tensor bytes only).
+    /// `endianness` (2): 0 = little-endian, 1 = big-endian (affects the tensor bytes only).
     #[prost(int32, tag = "2")]
     pub endianness: i32,
+    /// `version` (3): the bundle format version of the writer.
     #[prost(message, optional, tag = "3")]
     pub version: Option<VersionDef>,
 }
 
-/// `VersionDef`.
+/// `VersionDef`: a format version and which readers may consume it (not checked on import).
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct VersionDef {
+    /// `producer` (1): the version of the writer.
     #[prost(int32, tag = "1")]
     pub producer: i32,
+    /// `min_consumer` (2): the oldest reader version that can read it.
     #[prost(int32, tag = "2")]
     pub min_consumer: i32,
+    /// `bad_consumers` (3): reader versions that must not read it.
     #[prost(int32, repeated, tag = "3")]
     pub bad_consumers: Vec<i32>,
 }
@@ -29,21 +34,26 @@ pub struct VersionDef {
 /// `BundleEntryProto`: where one tensor's bytes lie and what they are.
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct BundleEntryProto {
-    /// A `DataType` enum value (see [`DataType`]).
+    /// `dtype` (1): a `DataType` enum value (see [`DataType`]).
     #[prost(int32, tag = "1")]
     pub dtype: i32,
+    /// `shape` (2): the tensor's dimensions.
     #[prost(message, optional, tag = "2")]
     pub shape: Option<TensorShapeProto>,
+    /// `shard_id` (3): the data shard holding the bytes, 0-based.
     #[prost(int32, tag = "3")]
     pub shard_id: i32,
+    /// `offset` (4): byte offset of the tensor within that shard.
     #[prost(int64, tag = "4")]
     pub offset: i64,
+    /// `size` (5): byte length of the tensor.
     #[prost(int64, tag = "5")]
     pub size: i64,
-    /// Masked CRC32C of the tensor bytes.
+    /// `crc32c` (6): masked CRC32C of the tensor bytes ([`super::table::mask_crc`]).
     #[prost(fixed32, tag = "6")]
     pub crc32c: u32,
-    /// Non-empty for a partitioned variable (its slices are stored under other keys).
+    /// `slices` (7): non-empty for a partitioned variable (its slices are stored under other
+    /// keys).
     #[prost(message, repeated, tag = "7")]
     pub slices: Vec<TensorSliceProto>,
 }
@@ -51,8 +61,10 @@ pub struct BundleEntryProto {
 /// `TensorShapeProto`.
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct TensorShapeProto {
+    /// `dim` (2): the dimensions, outermost first (none for a scalar).
     #[prost(message, repeated, tag = "2")]
     pub dim: Vec<Dim>,
+    /// `unknown_rank` (3): the rank is unknown (refused on import).
     #[prost(bool, tag = "3")]
     pub unknown_rank: bool,
 }
@@ -60,8 +72,10 @@ pub struct TensorShapeProto {
 /// `TensorShapeProto.Dim`.
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct Dim {
+    /// `size` (1): the dimension's size (-1 means unknown; a negative size is refused).
     #[prost(int64, tag = "1")]
     pub size: i64,
+    /// `name` (2): an optional dimension name (unused).
     #[prost(string, tag = "2")]
     pub name: String,
 }
@@ -70,23 +84,43 @@ pub struct Dim {
 #[derive(Clone, PartialEq, prost::Message)]
 pub struct TensorSliceProto {}
 
-/// The `DataType` values a checkpoint of this model can hold.
+/// The `DataType` values a checkpoint of this model can hold (`framework/types.proto`).
+///
+/// ```
+/// use strajnet::weights::tf_import::proto::DataType;
+/// assert_eq!(DataType::from_proto(1), DataType::Float);
+/// assert_eq!(DataType::Half.to_proto(), 19);
+/// assert_eq!(DataType::from_proto(23), DataType::Other(23));
+/// assert_eq!((DataType::Double.name(), DataType::Double.size()), ("DT_DOUBLE".to_string(), Some(8)));
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum DataType {
+    /// `DT_FLOAT` (1): f32, the dtype of trained weights.
     Float,
+    /// `DT_DOUBLE` (2): f64 (the stored Swin shift masks).
     Double,
+    /// `DT_INT32` (3).
     Int32,
+    /// `DT_UINT8` (4).
     Uint8,
+    /// `DT_INT8` (6).
     Int8,
+    /// `DT_STRING` (7): variable-size elements (the object graph).
     String,
+    /// `DT_INT64` (9).
     Int64,
+    /// `DT_BOOL` (10).
     Bool,
+    /// `DT_BFLOAT16` (14).
     Bfloat16,
+    /// `DT_HALF` (19): f16.
     Half,
+    /// Any other enum value, kept as is.
     Other(i32),
 }
 
 impl DataType {
+    /// The variant of a `DataType` enum value; unknown values become [`DataType::Other`].
     pub fn from_proto(v: i32) -> DataType {
         match v {
             1 => DataType::Float,
@@ -102,6 +136,7 @@ impl DataType {
             other => DataType::Other(other),
         }
     }
+    /// The `DataType` enum value (the inverse of [`from_proto`](Self::from_proto)).
     pub fn to_proto(self) -> i32 {
         match self {
             DataType::Float => 1,

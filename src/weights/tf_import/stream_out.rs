@@ -47,6 +47,10 @@ impl Out {
     }
 }
 
+/// A safetensors file being written one tensor at a time, under the temporary name
+/// `PATH.partial` until [`finish`](Self::finish) renames it to `PATH`.
+///
+/// Dropping it without `finish` or [`abandon`](Self::abandon) leaves the `.partial` file behind.
 pub struct StreamWriter {
     path: PathBuf,
     tmp: PathBuf,
@@ -57,8 +61,11 @@ pub struct StreamWriter {
 }
 
 impl StreamWriter {
-    /// Write the header for `tensors` (in this order) and `metadata`; `path` ending in `.gz`
-    /// is gzip-compressed.
+    /// Write the header for `tensors` (`(name, dtype, shape)`, in this order) and `metadata`;
+    /// `path` ending in `.gz` is gzip-compressed. Missing parent directories are created.
+    ///
+    /// Returns [`Error::Format`] when the header cannot be built and [`Error::Io`] when the
+    /// file cannot be created or written.
     pub fn create(path: &Path, tensors: &[(String, Dtype, Vec<usize>)], metadata: HashMap<String, String>) -> Result<Self> {
         let mut offset = 0;
         let mut infos = Vec::with_capacity(tensors.len());
@@ -92,6 +99,10 @@ impl StreamWriter {
     }
 
     /// The next tensor's bytes; names must come in the order given to [`create`](Self::create).
+    ///
+    /// Returns [`Error::Tensor`] naming `name` when it is not the next tensor of the header, its
+    /// byte length is not the header's, or every tensor has been written already; [`Error::Io`]
+    /// when writing fails.
     pub fn write(&mut self, name: &str, bytes: &[u8]) -> Result<()> {
         let (want, len) =
             self.expected.get(self.next).ok_or_else(|| Error::tensor(name, "written after the last tensor of the header"))?;
@@ -106,7 +117,11 @@ impl StreamWriter {
         Ok(())
     }
 
-    /// Flush and move the file into place (all tensors must have been written).
+    /// Flush and move the file into place (all tensors must have been written); returns the
+    /// final path.
+    ///
+    /// Returns [`Error::Tensor`] naming the first tensor never written (the partial file is
+    /// removed), and [`Error::Io`] when flushing or renaming fails.
     pub fn finish(self) -> Result<PathBuf> {
         if self.next != self.expected.len() {
             let missing = self.expected[self.next].0.clone();

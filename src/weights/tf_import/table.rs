@@ -35,6 +35,7 @@ pub fn mask_crc(crc: u32) -> u32 {
     crc.rotate_right(15).wrapping_add(0xa282_ead8)
 }
 
+/// The inverse of [`mask_crc`]: the plain CRC32C of a stored (masked) one.
 pub fn unmask_crc(masked: u32) -> u32 {
     masked.wrapping_sub(0xa282_ead8).rotate_left(15)
 }
@@ -42,7 +43,9 @@ pub fn unmask_crc(masked: u32) -> u32 {
 /// Where a block lies in the file.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct BlockHandle {
+    /// Byte offset of the block's first byte in the file.
     pub offset: u64,
+    /// Length of the block's contents in bytes, without its 5-byte trailer.
     pub size: u64,
 }
 
@@ -98,6 +101,10 @@ impl<'a> Cursor<'a> {
 
 /// Every key/value pair of a table held in `file` (the whole `.index` file), in key order.
 /// `origin` names the file in errors.
+///
+/// Returns [`Error::Format`] when the file is truncated, its footer magic is wrong, a block
+/// lies outside the file, fails its checksum, is compressed, or its entries do not decode, and
+/// when keys are out of order.
 pub fn read_table(file: &[u8], origin: &str) -> Result<Vec<(Vec<u8>, Vec<u8>)>> {
     if file.len() < FOOTER_LEN {
         return Err(Error::format(
