@@ -229,37 +229,91 @@ fn truth_equals_official_waypoints_and_cropped_gt() {
     }
 }
 
-/// Agreement of our map raster with the authors' matplotlib raster, per record.
-fn raster_agreement(write_png: bool) -> Vec<f64> {
-    (0..3)
-        .map(|i| {
-            let w = womd(i);
-            let boxes = AgentBoxes::new(&w, i).unwrap();
-            let ours = raster::map_image(&w, &boxes.sdc);
-            let gold = u8_of(&inputs_file(i), "map_image", &[256, 256, 3]);
-            if write_png {
-                let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
-                let p = dir.join(format!("map-raster-{i}.png"));
-                raster::write_comparison_png(&p, &ours, &gold).unwrap();
-                println!("wrote {}", p.display());
-            }
-            raster::agreement(&ours, &gold)
-        })
-        .collect()
+/// Our map raster against the authors' matplotlib raster: (share of pixels with all three
+/// channels equal, share with some channel off by more than 50, differing pixels). Writes
+/// `target/tmp/map-raster-<name>.png` (ours | theirs | differing pixels).
+fn raster_check(name: &str, w: &Womd, index: usize, gold: &[u8]) -> (f64, f64, usize) {
+    let boxes = AgentBoxes::new(w, index).unwrap();
+    let ours = raster::map_image(w, &boxes.sdc);
+    let p = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("map-raster-{name}.png"));
+    raster::write_comparison_png(&p, &ours, gold).unwrap();
+    let differing = (0..256 * 256).filter(|&i| ours[3 * i..3 * i + 3] != gold[3 * i..3 * i + 3]).count();
+    let (eq, off) = (raster::agreement(&ours, gold), raster::share_off_by(&ours, gold, 50));
+    println!(
+        "{name}: {:.3} % of pixels equal, {:.3} % off by more than 50, {differing} differing ({})",
+        100.0 * eq,
+        100.0 * off,
+        p.display()
+    );
+    (eq, off, differing)
 }
 
+/// Measured: every pixel of the three synthetic records equals the authors' raster (see
+/// docs/scene.md); the floors leave room for a last-bit libm difference on another machine.
 #[test]
 fn map_raster_agrees_with_authors_matplotlib_raster() {
-    let a = raster_agreement(true);
-    for (i, v) in a.iter().enumerate() {
-        println!("record {i}: map raster agreement {:.2} % of pixels", 100.0 * v);
-    }
-    for (i, v) in a.iter().enumerate() {
-        assert!(*v >= FLOOR, "record {i}: agreement {v} below {FLOOR}");
+    for i in 0..3 {
+        let gold = u8_of(&inputs_file(i), "map_image", &[256, 256, 3]);
+        let (eq, off, _) = raster_check(&format!("{i}"), &womd(i), i, &gold);
+        assert!(eq >= RASTER_EQUAL_FLOOR, "record {i}: {eq} of pixels equal, below {RASTER_EQUAL_FLOOR}");
+        assert_eq!(off, 0.0, "record {i}: pixels off by more than 50");
     }
 }
-/// Floor a little below the measured agreement (99.63 / 99.62 / 99.62 %, see docs/scene.md).
-const FLOOR: f64 = 0.994;
+
+/// At least this share of pixels equal (measured: 100 % on all four golden records).
+const RASTER_EQUAL_FLOOR: f64 = 0.9995;
+
+fn real_payload() -> Vec<u8> {
+    let mut it = tfrecord::open(&golden("real/motion_data_one_example.tfrecord.gz")).unwrap();
+    let rec = it.next().unwrap().unwrap();
+    assert!(it.next().is_none(), "one record");
+    rec.payload
+}
+
+fn real_inputs() -> TensorFile {
+    TensorFile::open(golden("real/record-0-inputs.safetensors.gz")).unwrap()
+}
+
+/// Waymo's own test record (scenario a3bb37c25ce56418): its road lines zig-zag between
+/// rounded cells, which the first rasteriser drew with holes (94.8 % equal, 1.2 % off by > 50).
+#[test]
+fn real_record_map_raster_equals_authors_matplotlib_raster() {
+    let w = Womd::decode(&real_payload(), 0).unwrap();
+    assert_eq!(w.scenario_id, "a3bb37c25ce56418");
+    let gold = u8_of(&real_inputs(), "map_image", &[256, 256, 3]);
+    let (eq, off, _) = raster_check("real", &w, 0, &gold);
+    assert!(eq >= RASTER_EQUAL_FLOOR, "{eq} of pixels equal, below {RASTER_EQUAL_FLOOR}");
+    assert_eq!(off, 0.0, "pixels off by more than 50");
+}
+
+/// The grids, inputs and truth of the real record equal the authors' preprocessing, as on the
+/// synthetic records.
+#[test]
+fn real_record_inputs_and_truth_equal_authors_preprocessing() {
+    let payload = real_payload();
+    let f = real_inputs();
+    let s = scene::sample_from_record(&payload, 0, Preset::Challenge).unwrap();
+    assert_eq!(diff_u8(&s.ogm_u8, &u8_of(&f, "ogm", &[512, 512, 11, 2])), 0, "ogm");
+    assert_eq!(diff_f32(&s.inputs.vec_flow.data, &f32_of(&f, "vec_flow", &[512, 512, 2]), 1e-5), 0, "vec_flow");
+    assert_eq!(diff_f32(&s.inputs.actors.data, &f32_of(&f, "actors", &[48, 11, 8]), 0.0), 0, "actors");
+    assert_eq!(diff_f32(&s.inputs.occl_actors.data, &f32_of(&f, "occl_actors", &[16, 11, 8]), 0.0), 0, "occl_actors");
+    let as_u8 = |a: &strajnet::tensors::Array| a.data.iter().map(|&v| v as u8).collect::<Vec<u8>>();
+    for (ours, gt) in [
+        (&s.truth.observed_occupancy, "gt_obs_ogm"),
+        (&s.truth.occluded_occupancy, "gt_occ_ogm"),
+        (&s.truth.flow_origin_occupancy, "origin_flow"),
+    ] {
+        let full = u8_of(&f, gt, &[8, 512, 512, 1]);
+        let cropped: Vec<u8> = (0..8).flat_map(|k| crop(&full[k * 512 * 512..(k + 1) * 512 * 512], 512, 128, 256)).collect();
+        assert_eq!(diff_u8(&as_u8(ours), &cropped), 0, "{gt}");
+    }
+    let full = f32_of(&f, "gt_flow", &[8, 512, 512, 2]);
+    let cropped: Vec<f32> = (0..8).flat_map(|k| crop(&full[k * 512 * 512 * 2..(k + 1) * 512 * 512 * 2], 512, 128, 256)).collect();
+    assert_eq!(diff_f32(&s.truth.flow.data, &cropped, 1e-5), 0, "gt_flow");
+    // The model input is the int8 reading of the raster.
+    let p = scene::sample_from_record(&payload, 0, Preset::Paper).unwrap();
+    assert_eq!(p.inputs.map_image.data, raster::int8_reading(&p.map_rgb));
+}
 
 #[test]
 fn map_image_input_is_the_int8_reading_of_the_raster() {

@@ -14,27 +14,32 @@
 //! | 18, 19 | crosswalks, speed bumps | blue / orange polygons, alpha 0.7 |
 //! | lights | current valid traffic lights | circles by state colour at raw world x, y |
 //!
-//! Lines have round joins and projecting caps (butt caps on dashes), as matplotlib's defaults;
-//! polygons get their 1 pt edge. Paths made only of horizontal and vertical segments
-//! are snapped to pixel centres or corners like matplotlib's `PathSnapper`. Coverage is Agg's:
-//! the exact area of each pixel covered by the outline (vertices at 1/256 px, non-zero rule,
-//! 8-bit covers), blended with Agg's integer "plain RGBA" formula, so fully covered pixels get
-//! exactly Agg's colours and most edge pixels do too (the rest differ by a unit or two).
+//! and draws them the way matplotlib's Agg backend does, step for step: the data-to-pixel
+//! transform of the authors' figure, matplotlib's path clean-up ([`mpl`]: clipping of lines to
+//! the canvas, snapping of rectilinear paths, simplification of paths of 128 vertices or more),
+//! then Agg itself ([`agg`]): dashes, the stroke outline (projecting caps, butt caps on
+//! dashes, round joins with Agg's inner miter joins; miter joins on patch edges), Bézier
+//! flattening of the dots and circles, and the scanline rasteriser (24.8 fixed point, exact
+//! area coverage, non-zero rule) with matplotlib's integer "plain" blending. A stroke is one
+//! outline, as Agg makes it, filled once: drawing a wide line as separate segment rectangles and
+//! join wedges of mixed orientation (our first rasteriser) cancels the winding where a wedge of
+//! one sign overlaps a rectangle of the other, which leaves holes inside the roads of real WOMD
+//! data, whose lines zig-zag between rounded cells every 1.6 px.
+//!
 //! Traffic lights are drawn, as by the authors, at their raw world coordinates (radius 120 data
 //! units), which puts them far outside the axes in WOMD scenes.
 
+mod agg;
+mod mpl;
+
 use super::grids::{GridConfig, SdcFrame};
 use super::womd::{Womd, ROADGRAPH};
+use agg::{Cells, Cmd, LineCap, LineJoin, Path, Rasterizer, Stroker};
 
 pub const SIZE: usize = 256;
 
-/// matplotlib's `tight_layout` pad (1.08 x 10 pt font = 0.15 in = 0.15 px at dpi 1) shrinks the
-/// axes to [0.15, 255.85] px on both axes.
-const PAD: f32 = 1.08 * 10.0 / 72.0;
-/// Points per pixel at dpi 1.
-const PT: f32 = 1.0 / 72.0;
 /// The authors' line-width multiplier (`big`).
-const BIG: f32 = 80.0;
+const BIG: f64 = 80.0;
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 enum Dash {
@@ -85,209 +90,114 @@ pub fn int8_reading(rgb: &[u8]) -> Vec<f32> {
     rgb.iter().map(|&b| (b as i8) as f32 / 256.0).collect()
 }
 
-/// Exact-area coverage of one draw call, as Agg computes it: vertices are quantised to 1/256
-/// pixel, every outline polygon adds its signed area to the cells it crosses, a row's running
-/// sum is the winding-weighted coverage, and the non-zero rule clamps its magnitude to one
-/// pixel. Shapes of one call therefore merge like Agg's self-overlapping stroke outlines.
-struct Mask {
-    /// `SIZE` rows of `SIZE + 2` accumulators.
-    acc: Vec<f64>,
-    /// Rows touched since the last clear (`rows.0 <= rows.1` when any).
-    rows: (usize, usize),
+/// matplotlib's `transData` of the authors' figure (256 x 256 in at dpi 1, `tight_layout` pad
+/// 1.08 x 10 pt = 0.15 px, axes [0, 256] both ways), as `ax.transData.get_matrix()` reports it:
+/// column c goes to `SCALE * c + X0` pixels, row r to `SCALE * r + Y0` (y up). The two offsets
+/// differ in their last bits, as matplotlib's layout computes them.
+const SCALE: f64 = 255.7 / 256.0;
+const X0: f64 = 0.15000000000000002;
+const Y0: f64 = 0.15000000000000568;
+const CANVAS: f64 = SIZE as f64;
+/// The rasteriser's clip box: the axes' box rounded to whole pixels, i.e. the canvas.
+const CLIP: (f64, f64, f64, f64) = (0.0, 0.0, CANVAS, CANVAS);
+
+/// Data (column, row) to Agg's pixel coordinates (y down), with the operations of Agg's
+/// `conv_transform` on the matrix `draw_path` builds (the data transform, then `scale(1, -1)`
+/// and `translate(0, 256)`).
+fn device(c: f64, r: f64) -> (f64, f64) {
+    (c * SCALE + X0, r * -SCALE + (CANVAS - Y0))
 }
 
-const ROW: usize = SIZE + 2;
-
-fn quantise(v: f32) -> f64 {
-    (v as f64 * 256.0).round() / 256.0
+/// A polyline in data coordinates as an Agg path in pixels.
+fn device_path(pts: &[(f32, f32)]) -> Path {
+    pts.iter()
+        .enumerate()
+        .map(|(i, p)| {
+            let (x, y) = device(p.0 as f64, p.1 as f64);
+            (if i == 0 { Cmd::MoveTo } else { Cmd::LineTo }, x, y)
+        })
+        .collect()
 }
 
-impl Mask {
-    fn new() -> Mask {
-        Mask { acc: vec![0.0; SIZE * ROW], rows: (SIZE, 0) }
+/// The canvas: opaque RGB (the figure's black background), unflipped (row 0 at the top).
+struct Canvas {
+    rgb: Vec<u8>,
+    ras: Rasterizer,
+}
+
+impl Canvas {
+    /// Fill `outline` (non-zero rule, clipped to the canvas) in `color` at `alpha`.
+    fn fill(&mut self, outline: &[(Cmd, f64, f64)], color: [u8; 3], alpha: u8) {
+        self.ras.reset();
+        self.ras.add_path(outline);
+        let rgb = &mut self.rgb;
+        self.ras.cells.sweep(|x, y, cover| {
+            if (0..SIZE as i32).contains(&x) && (0..SIZE as i32).contains(&y) {
+                let i = (y as usize * SIZE + x as usize) * 3;
+                agg::blend_pixel(&mut rgb[i..i + 3], color, alpha, cover);
+            }
+        });
     }
 
-    /// Forget everything drawn (zeroing only the rows that were touched).
-    fn clear(&mut self) {
-        if self.rows.0 < self.rows.1 {
-            self.acc[self.rows.0 * ROW..self.rows.1 * ROW].fill(0.0);
-        }
-        self.rows = (SIZE, 0);
-    }
-
-    /// Add the signed area of one closed polygon.
-    fn polygon(&mut self, pts: &[(f32, f32)]) {
-        let n = pts.len();
-        if n < 3 {
-            return;
-        }
-        for i in 0..n {
-            let a = pts[i];
-            let b = pts[(i + 1) % n];
-            self.edge((quantise(a.0), quantise(a.1)), (quantise(b.0), quantise(b.1)));
-        }
-    }
-
-    /// One edge, clipped to the canvas columns (parts left of 0 / right of SIZE run along the
-    /// border, which keeps the winding of the pixels inside).
-    fn edge(&mut self, a: (f64, f64), b: (f64, f64)) {
-        let w = SIZE as f64;
-        let mut cuts = vec![0.0, 1.0];
-        for xb in [0.0, w] {
-            if (a.0 - xb) * (b.0 - xb) < 0.0 {
-                cuts.push((xb - a.0) / (b.0 - a.0));
+    /// Blend covers rasterised elsewhere, shifted by whole pixels (Agg's serialized scanlines
+    /// rendered at a marker position).
+    fn blend_covers(&mut self, covers: &[(i32, i32, u8)], dx: i32, dy: i32, color: [u8; 3]) {
+        for &(x, y, cover) in covers {
+            let (x, y) = (x + dx, y + dy);
+            if (0..SIZE as i32).contains(&x) && (0..SIZE as i32).contains(&y) {
+                let i = (y as usize * SIZE + x as usize) * 3;
+                agg::blend_pixel(&mut self.rgb[i..i + 3], color, 255, cover);
             }
         }
-        cuts.sort_by(|x, y| x.total_cmp(y));
-        for k in 0..cuts.len() - 1 {
-            let p = |t: f64| ((a.0 + (b.0 - a.0) * t).clamp(0.0, w), a.1 + (b.1 - a.1) * t);
-            self.line(p(cuts[k]), p(cuts[k + 1]));
-        }
     }
 
-    /// Signed-area accumulation of a line inside the canvas columns (after font-rs).
-    fn line(&mut self, p0: (f64, f64), p1: (f64, f64)) {
-        if (p0.1 - p1.1).abs() < 1e-12 {
-            return;
+    /// `ax.plot` of one polyline: matplotlib's clean-up, the dashes, the stroke, one fill.
+    fn line(&mut self, pts: &[(f32, f32)], color: [u8; 3], dash: Dash, width_pt: f64) {
+        let lw = width_pt / 72.0; // points_to_pixels at dpi 1
+        let mut path = mpl::clip(&device_path(pts), CANVAS, CANVAS);
+        mpl::snap(&mut path, pts.len(), lw);
+        if pts.len() >= 128 {
+            path = mpl::simplify(&path, SIMPLIFY_THRESHOLD);
         }
-        let (dir, p0, p1) = if p0.1 < p1.1 { (1.0, p0, p1) } else { (-1.0, p1, p0) };
-        let dxdy = (p1.0 - p0.0) / (p1.1 - p0.1);
-        let h = SIZE as f64;
-        let y_start = p0.1.max(0.0);
-        let y_end = p1.1.min(h);
-        if y_start >= y_end {
-            return;
-        }
-        let mut x = p0.0 + (y_start - p0.1) * dxdy;
-        let mut y = y_start.floor() as usize;
-        self.rows = (self.rows.0.min(y), self.rows.1.max((y_end.ceil() as usize).min(SIZE)));
-        while (y as f64) < y_end {
-            let top = (y as f64).max(y_start);
-            let bottom = ((y + 1) as f64).min(y_end);
-            let dy = bottom - top;
-            let xnext = x + dxdy * dy;
-            let d = dy * dir;
-            let row = &mut self.acc[y * ROW..(y + 1) * ROW];
-            let (x0, x1) = if x < xnext { (x, xnext) } else { (xnext, x) };
-            let x0f = x0.floor();
-            let x0i = x0f as usize;
-            let x1i = x1.ceil() as usize;
-            if x1i <= x0i + 1 {
-                let xm = 0.5 * (x + xnext) - x0f;
-                row[x0i] += d - d * xm;
-                row[x0i + 1] += d * xm;
-            } else {
-                let s = 1.0 / (x1 - x0);
-                let fx0 = x0 - x0f;
-                let a0 = 0.5 * s * (1.0 - fx0) * (1.0 - fx0);
-                let fx1 = x1 - x1.ceil() + 1.0;
-                let am = 0.5 * s * fx1 * fx1;
-                row[x0i] += d * a0;
-                if x1i == x0i + 2 {
-                    row[x0i + 1] += d * (1.0 - a0 - am);
-                } else {
-                    let a1 = s * (1.5 - fx0);
-                    row[x0i + 1] += d * (a1 - a0);
-                    for c in &mut row[x0i + 2..x1i - 1] {
-                        *c += d * s;
-                    }
-                    let a2 = a1 + (x1i - x0i - 3) as f64 * s;
-                    row[x1i - 1] += d * (1.0 - a2 - am);
-                }
-                row[x1i] += d * am;
+        let outline = match dash {
+            Dash::Solid => Stroker::new(lw, LineCap::Square, LineJoin::Round).stroke(&path),
+            Dash::Dashed | Dash::Dotted => {
+                let (on, off) = if dash == Dash::Dashed { (3.7, 1.6) } else { (1.0, 1.65) };
+                // Line2D scales the pattern by the width in points; Agg's dash_to_stroke
+                // converts it with dpi / 72.
+                let dpi = 1.0 / 72.0;
+                let dashes = [on * width_pt * dpi, off * width_pt * dpi];
+                Stroker::new(lw, LineCap::Butt, LineJoin::Round).stroke(&agg::dash(&path, &dashes))
             }
-            x = xnext;
-            y += 1;
-        }
+        };
+        self.fill(&outline, color, 255);
     }
 
-    /// Agg's 8-bit covers (0..=255) of the touched rows: `(first row, covers)`.
-    fn covers(&self) -> (usize, Vec<u8>) {
-        let (y0, y1) = (self.rows.0, self.rows.1.max(self.rows.0));
-        let mut out = vec![0u8; (y1 - y0) * SIZE];
-        for y in y0..y1 {
-            let mut sum = 0.0;
-            for x in 0..SIZE {
-                sum += self.acc[y * ROW + x];
-                out[(y - y0) * SIZE + x] = ((sum.abs() * 256.0 - 1e-7).ceil()).min(255.0) as u8;
-            }
+    /// `plt.fill` of one closed polygon (its last point repeats the first and becomes the
+    /// CLOSEPOLY vertex): the face, then the 1 pt edge (miter joins), both at `alpha`.
+    fn polygon(&mut self, pts: &[(f32, f32)], color: [u8; 3], alpha: u8) {
+        let mut path = device_path(pts);
+        if path.len() > 1 {
+            let n = path.len();
+            path[n - 1].0 = Cmd::Close;
         }
-        (y0, out)
-    }
-
-    /// The rectangle of half-width `hw` around a-b, extended by `ea` / `eb` beyond its ends.
-    fn segment(&mut self, a: (f32, f32), b: (f32, f32), hw: f32, ea: f32, eb: f32) {
-        let (dx, dy) = (b.0 - a.0, b.1 - a.1);
-        let len = (dx * dx + dy * dy).sqrt();
-        let (ux, uy) = if len < 1e-6 { (1.0, 0.0) } else { (dx / len, dy / len) };
-        if len < 1e-6 && ea <= 0.0 && eb <= 0.0 {
-            return;
-        }
-        let (nx, ny) = (-uy * hw, ux * hw);
-        let s = (a.0 - ux * ea, a.1 - uy * ea);
-        let e = (b.0 + ux * eb, b.1 + uy * eb);
-        self.polygon(&[(s.0 + nx, s.1 + ny), (e.0 + nx, e.1 + ny), (e.0 - nx, e.1 - ny), (s.0 - nx, s.1 - ny)]);
-    }
-
-    /// The round join at `v` between segments with unit directions `d1`, `d2`: the pie wedge
-    /// on the outer side.
-    fn round_join(&mut self, v: (f32, f32), d1: (f32, f32), d2: (f32, f32), hw: f32) {
-        let cross = d1.0 * d2.1 - d1.1 * d2.0;
-        let dot = d1.0 * d2.0 + d1.1 * d2.1;
-        let turn = cross.atan2(dot);
-        if turn.abs() < 1e-4 {
-            return; // collinear: the rectangles already meet
-        }
-        // Outer normal of the first segment: on the side away from the turn.
-        let side = if turn > 0.0 { -1.0 } else { 1.0 };
-        let a0 = (d1.0 * side).atan2(-d1.1 * side); // angle of (-d1.y, d1.x) * side
-        let steps = ((turn.abs() / 0.1).ceil() as usize).max(1);
-        let mut pts = vec![v];
-        for k in 0..=steps {
-            let t = a0 + turn * k as f32 / steps as f32;
-            pts.push((v.0 + hw * t.cos(), v.1 + hw * t.sin()));
-        }
-        self.polygon(&pts);
-    }
-
-    /// A polyline stroked with round joins; `cap` is the extension at both ends (projecting
-    /// caps: half the width; butt: 0).
-    fn polyline(&mut self, pts: &[(f32, f32)], hw: f32, cap: f32) {
-        // Repeated points add nothing to the outline.
-        let mut p: Vec<(f32, f32)> = Vec::with_capacity(pts.len());
-        for &q in pts {
-            if p.last().is_none_or(|l: &(f32, f32)| (l.0 - q.0).abs() > 1e-6 || (l.1 - q.1).abs() > 1e-6) {
-                p.push(q);
-            }
-        }
-        match p.len() {
-            0 => {}
-            1 => self.segment(p[0], p[0], hw, cap, cap),
-            n => {
-                let dir = |i: usize| {
-                    let (dx, dy) = (p[i + 1].0 - p[i].0, p[i + 1].1 - p[i].1);
-                    let l = (dx * dx + dy * dy).sqrt();
-                    (dx / l, dy / l)
-                };
-                for i in 0..n - 1 {
-                    let ea = if i == 0 { cap } else { 0.0 };
-                    let eb = if i == n - 2 { cap } else { 0.0 };
-                    self.segment(p[i], p[i + 1], hw, ea, eb);
-                    if i > 0 {
-                        self.round_join(p[i], dir(i - 1), dir(i), hw);
-                    }
-                }
-            }
-        }
+        mpl::snap(&mut path, pts.len(), PATCH_EDGE);
+        self.fill(&path, color, alpha);
+        let edge = Stroker::new(PATCH_EDGE, LineCap::Butt, LineJoin::Miter).stroke(&path);
+        self.fill(&edge, color, alpha);
     }
 }
 
-/// matplotlib's circle marker as Agg flattens it: `Path.unit_circle()` (8 cubic Béziers)
-/// scaled to radius `r`, each curve subdivided by Agg's `curve4_div` (distance tolerance 0.5 px,
-/// no angle tolerance), which emits the midpoint of the inner control points of every flat
-/// enough piece.
-fn marker_circle(c: (f32, f32), r: f32) -> Vec<(f32, f32)> {
-    const MAGIC: f64 = 0.265_203_1;
+/// matplotlib's `path.simplify_threshold`.
+const SIMPLIFY_THRESHOLD: f64 = 0.111111111111;
+/// A patch's or marker's 1 pt edge, in pixels.
+const PATCH_EDGE: f64 = 1.0 / 72.0;
+
+/// matplotlib's unit circle (`Path.unit_circle()`, 8 cubic Béziers) through the affine map
+/// `f`, flattened by Agg's `curve4_div` in pixel space: the vertices of a closed outline (the
+/// first one repeated at the end).
+fn circle(f: impl Fn(f64, f64) -> (f64, f64)) -> Vec<(f64, f64)> {
+    const MAGIC: f64 = 0.2652031;
     let sh = 0.5f64.sqrt();
     let m45 = sh * MAGIC;
     let v: [(f64, f64); 25] = [
@@ -317,145 +227,42 @@ fn marker_circle(c: (f32, f32), r: f32) -> Vec<(f32, f32)> {
         (-MAGIC, -1.0),
         (0.0, -1.0),
     ];
-    let r = r as f64;
-    let p: Vec<(f64, f64)> = v.iter().map(|&(x, y)| (x * r, y * r)).collect();
+    let p: Vec<(f64, f64)> = v.iter().map(|&(x, y)| f(x, y)).collect();
     let mut out = vec![p[0]];
     for k in 0..8 {
-        let q = &p[3 * k..3 * k + 4];
-        flatten_cubic(q[0], q[1], q[2], q[3], 0, &mut out);
-        out.push(q[3]);
-    }
-    out.into_iter().map(|(x, y)| (c.0 + x as f32, c.1 + y as f32)).collect()
-}
-
-/// Agg's `curve4_div::recursive_bezier` for the regular case (tolerance 0.5 px).
-fn flatten_cubic(p1: (f64, f64), p2: (f64, f64), p3: (f64, f64), p4: (f64, f64), level: u32, out: &mut Vec<(f64, f64)>) {
-    if level > 32 {
-        return;
-    }
-    let mid = |a: (f64, f64), b: (f64, f64)| ((a.0 + b.0) / 2.0, (a.1 + b.1) / 2.0);
-    let (p12, p23, p34) = (mid(p1, p2), mid(p2, p3), mid(p3, p4));
-    let (p123, p234) = (mid(p12, p23), mid(p23, p34));
-    let p1234 = mid(p123, p234);
-    let (dx, dy) = (p4.0 - p1.0, p4.1 - p1.1);
-    let d2 = ((p2.0 - p4.0) * dy - (p2.1 - p4.1) * dx).abs();
-    let d3 = ((p3.0 - p4.0) * dy - (p3.1 - p4.1) * dx).abs();
-    let tol2 = 0.25;
-    if d2 > 1e-30 && d3 > 1e-30 && (d2 + d3) * (d2 + d3) <= tol2 * (dx * dx + dy * dy) {
-        out.push(p23);
-        return;
-    }
-    flatten_cubic(p1, p12, p123, p1234, level + 1, out);
-    flatten_cubic(p1234, p234, p34, p4, level + 1, out);
-}
-
-/// Split a polyline into dashes of `on` / `off` pixels along its length.
-fn dashes(pts: &[(f32, f32)], on: f32, off: f32) -> Vec<Vec<(f32, f32)>> {
-    let mut out = Vec::new();
-    let mut cur: Vec<(f32, f32)> = vec![];
-    let (mut drawing, mut left) = (true, on);
-    if let Some(&p) = pts.first() {
-        cur.push(p);
-    }
-    for w in pts.windows(2) {
-        let (mut a, b) = (w[0], w[1]);
-        let mut seg = ((b.0 - a.0).powi(2) + (b.1 - a.1).powi(2)).sqrt();
-        while seg > left {
-            let t = left / seg;
-            let m = (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t);
-            if drawing {
-                cur.push(m);
-                out.push(std::mem::take(&mut cur));
-            } else {
-                cur = vec![m];
-            }
-            seg -= left;
-            a = m;
-            drawing = !drawing;
-            left = if drawing { on } else { off };
-        }
-        left -= seg;
-        if drawing {
-            cur.push(b);
-        }
-    }
-    if drawing && cur.len() > 1 {
-        out.push(cur);
+        agg::flatten_cubic(p[3 * k], p[3 * k + 1], p[3 * k + 2], p[3 * k + 3], &mut out);
     }
     out
 }
 
-/// The canvas: opaque RGB, blended with Agg's integer formula for an opaque destination.
-struct Canvas {
-    rgb: Vec<u8>,
+/// A closed path through `pts` (the CLOSEPOLY vertex repeating the first).
+fn closed_path(pts: &[(f64, f64)]) -> Path {
+    let mut path: Path =
+        pts.iter().enumerate().map(|(i, p)| (if i == 0 { Cmd::MoveTo } else { Cmd::LineTo }, p.0, p.1)).collect();
+    path.push((Cmd::Close, pts[0].0, pts[0].1));
+    path
 }
 
-impl Canvas {
-    fn blend(&mut self, mask: &Mask, color: [u8; 3], alpha: u8) {
-        let (y0, covers) = mask.covers();
-        for (k, cover) in covers.into_iter().enumerate() {
-            let i = y0 * SIZE + k;
-            let cover = cover as u32;
-            if cover == 0 {
-                continue;
-            }
-            if alpha == 255 && cover == 255 {
-                // Agg copies an opaque colour at full coverage.
-                self.rgb[i * 3..i * 3 + 3].copy_from_slice(&color);
-                continue;
-            }
-            let a = mult_cover(alpha as u32, cover);
-            if a == 0 {
-                continue;
-            }
-            for c in 0..3 {
-                let p = &mut self.rgb[i * 3 + c];
-                *p = blend_plain(*p as i64, color[c] as i64, a as i64);
-            }
-        }
+/// Covers of a path rasterised without clipping (a marker), as `(x, y, cover)`.
+fn covers_of(path: &[(Cmd, f64, f64)]) -> Vec<(i32, i32, u8)> {
+    let (mut x0, mut y0, mut x1, mut y1) = (f64::MAX, f64::MAX, f64::MIN, f64::MIN);
+    for &(_, x, y) in path {
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
     }
-}
-
-/// Agg's `rgba8::mult_cover` (a * b / 255, rounded).
-fn mult_cover(a: u32, b: u32) -> u32 {
-    let t = a * b + 128;
-    ((t >> 8) + t) >> 8
-}
-
-/// matplotlib's `fixed_blender_rgba_plain::blend_pix` onto an opaque pixel (alpha 255).
-fn blend_plain(dst: i64, src: i64, alpha: i64) -> u8 {
-    let da = 255i64;
-    let r = dst * da;
-    let a = ((alpha + da) << 8) - alpha * da;
-    ((((src << 8) - r) * alpha + (r << 8)) / a).clamp(0, 255) as u8
-}
-
-/// The drawing frame: 256-config cell coordinates (column, row; drawn with y up) to Agg's
-/// device coordinates (x right, y down from the top of the unflipped canvas).
-fn to_device(c: f32, r: f32) -> (f32, f32) {
-    let s = (SIZE as f32 - 2.0 * PAD) / SIZE as f32;
-    (PAD + c * s, SIZE as f32 - (PAD + r * s))
-}
-
-/// matplotlib's path snapping (`PathSnapper`, snap mode auto): a path of at most 1024 vertices
-/// made only of horizontal and vertical segments has its vertices moved to pixel centres (odd
-/// rounded widths) or pixel corners (even ones).
-fn snap(pts: &mut [(f32, f32)], width_px: f32) {
-    if pts.len() > 1024 || pts.is_empty() {
-        return;
+    if x0 > x1 {
+        return Vec::new();
     }
-    let rectilinear = pts.windows(2).all(|w| (w[0].0 - w[1].0).abs() < 1e-4 || (w[0].1 - w[1].1).abs() < 1e-4);
-    if !rectilinear {
-        return;
-    }
-    let v = if (width_px.round() as i64) % 2 == 1 { 0.5 } else { 0.0 };
-    for p in pts.iter_mut() {
-        *p = ((p.0 + 0.5).floor() + v, (p.1 + 0.5).floor() + v);
-    }
+    let (cx0, cy0) = (x0.floor() as i32 - 2, y0.floor() as i32 - 2);
+    let (w, h) = (x1.ceil() as i32 + 3 - cx0, y1.ceil() as i32 + 3 - cy0);
+    let mut ras = Rasterizer::new(Cells::new(cx0, cy0, w, h), None);
+    ras.add_path(path);
+    let mut out = Vec::new();
+    ras.cells.sweep(|x, y, c| out.push((x, y, c)));
+    out
 }
 
 /// Polylines of consecutive samples with the same id (the authors' `extract_lines`), closed for
-/// polygons.
+/// polygons (the first point repeated at the end).
 fn extract_lines(pts: &[(f32, f32)], ids: &[i64], close: bool) -> Vec<Vec<(f32, f32)>> {
     let mut lines = Vec::new();
     let mut line = Vec::new();
@@ -488,80 +295,67 @@ pub fn map_image(w: &Womd, sdc: &SdcFrame) -> Vec<u8> {
     types.sort_unstable();
     types.dedup();
 
-    let mut canvas = Canvas { rgb: vec![0; SIZE * SIZE * 3] };
-    let (mut mask_a, mut mask_b) = (Mask::new(), Mask::new());
+    let mut canvas =
+        Canvas { rgb: vec![0; SIZE * SIZE * 3], ras: Rasterizer::new(Cells::new(0, 0, SIZE as i32, SIZE as i32), Some(CLIP)) };
     // matplotlib draws zorder 1 (lane centres) first, then zorder 2 in order of creation.
     let (lanes, rest): (Vec<i64>, Vec<i64>) = types.iter().partition(|&&t| matches!(t, 1..=3));
     for t in lanes.into_iter().chain(rest) {
         let Some((color, dash, width)) = style(t) else { continue };
-        let pts: Vec<(f32, f32)> = kept.iter().filter(|k| k.0 == t).map(|k| to_device(k.1 .0, k.1 .1)).collect();
+        let pts: Vec<(f32, f32)> = kept.iter().filter(|k| k.0 == t).map(|k| k.1).collect();
         let ids: Vec<i64> = kept.iter().filter(|k| k.0 == t).map(|k| k.2).collect();
-        let lw = width * BIG * PT;
+        let width_pt = width as f64 * BIG;
         match t {
             17 => {
-                // Marker '.' = a disc of diameter markersize / 2. Agg stamps markers at whole
-                // pixels; the marker raster puts its centre mid-pixel. The 1 pt marker edge is
-                // left out: the authors' raster agrees better without it (99.63 % of pixels
-                // against 99.54 % with it), unlike the patches below, whose edge is needed.
-                let centres: Vec<(f32, f32)> =
-                    pts.iter().map(|p| ((p.0 + 0.5).floor() + 0.5, (p.1 + 0.5).floor() + 0.5)).collect();
-                mask_a.clear();
-                for &c in &centres {
-                    mask_a.polygon(&marker_circle(c, lw / 4.0));
+                // Marker '.': matplotlib's circle scaled by markersize / 4 pixels, rasterised once
+                // (centred on a pixel centre: +0.5) and stamped at the whole pixels the points
+                // fall in; each dot's face, then its 1 pt edge (round joins).
+                let r = 0.25 * (width_pt / 72.0);
+                let outline = circle(|x, y| (x * r + 0.5, y * -r + 0.5));
+                let face = covers_of(&closed_path(&outline[..outline.len() - 1]));
+                let edge =
+                    Stroker::new(PATCH_EDGE, LineCap::Butt, LineJoin::Round).stroke(&closed_path(&outline[..outline.len() - 1]));
+                let edge = covers_of(&edge);
+                for p in &pts {
+                    let (c, r) = (p.0 as f64, p.1 as f64);
+                    let x = (c * SCALE + (X0 + 0.5)).floor() as i32;
+                    let y = (r * -SCALE + (CANVAS + 0.5 - Y0)).floor() as i32;
+                    canvas.blend_covers(&face, x, y, color);
+                    canvas.blend_covers(&edge, x, y, color);
                 }
-                canvas.blend(&mask_a, color, 255);
             }
             18 | 19 => {
-                for mut poly in extract_lines(&pts, &ids, true) {
-                    // The polygon's edge is 1 pt wide: snapped as an even width.
-                    snap(&mut poly, PT);
-                    // Face, then the patch's 1 pt edge, both at alpha 0.7.
-                    mask_a.clear();
-                    mask_a.polygon(&poly);
-                    canvas.blend(&mask_a, color, 179);
-                    mask_b.clear();
-                    mask_b.polyline(&poly, PT / 2.0, 0.0);
-                    canvas.blend(&mask_b, color, 179);
+                for poly in extract_lines(&pts, &ids, true) {
+                    canvas.polygon(&poly, color, 179);
                 }
             }
             _ => {
-                for mut line in extract_lines(&pts, &ids, false) {
-                    snap(&mut line, lw);
-                    let m = &mut mask_a;
-                    m.clear();
-                    match dash {
-                        Dash::Solid => m.polyline(&line, lw / 2.0, lw / 2.0),
-                        Dash::Dashed | Dash::Dotted => {
-                            let (on, off) = if dash == Dash::Dashed { (3.7, 1.6) } else { (1.0, 1.65) };
-                            for d in dashes(&line, on * lw, off * lw) {
-                                m.polyline(&d, lw / 2.0, 0.0);
-                            }
-                        }
-                    }
-                    canvas.blend(m, color, 255);
+                for line in extract_lines(&pts, &ids, false) {
+                    canvas.line(&line, color, dash, width_pt);
                 }
             }
         }
     }
     // Traffic lights: circles of radius 1.5 x 80 (data units) at the raw world x, y of the
-    // current valid lights, added last. With WOMD's world coordinates they fall outside the
-    // axes, but a scene near the world origin would show them, as the authors' raster does.
+    // current valid lights, added last (face, then the 1 pt edge with miter joins). With WOMD's
+    // world coordinates they fall outside the axes, but a scene near the world origin would
+    // show them, as the authors' raster does.
     for k in 0..w.tl_valid.len().min(w.tl_x.len()).min(w.tl_y.len()).min(w.tl_state.len()) {
         let Some(color) = light_color(w.tl_state[k]).filter(|_| w.tl_valid[k] != 0) else { continue };
-        let c = to_device(w.tl_x[k], w.tl_y[k]);
-        let r = 1.5 * BIG * (SIZE as f32 - 2.0 * PAD) / SIZE as f32;
-        if !(c.0 + r > 0.0 && c.0 - r < SIZE as f32 && c.1 + r > 0.0 && c.1 - r < SIZE as f32) {
+        let (lx, ly) = (w.tl_x[k] as f64, w.tl_y[k] as f64);
+        let radius = 1.5 * BIG;
+        let c = device(lx, ly);
+        let r = radius * SCALE;
+        if !(c.0 + r > 0.0 && c.0 - r < CANVAS && c.1 + r > 0.0 && c.1 - r < CANVAS) {
             continue;
         }
-        let ring = marker_circle(c, r);
-        mask_a.clear();
-        mask_a.polygon(&ring);
-        canvas.blend(&mask_a, color, 255);
-        let mut closed = ring.clone();
-        closed.push(ring[0]);
-        mask_b.clear();
-        mask_b.polyline(&closed, PT / 2.0, 0.0);
-        canvas.blend(&mask_b, color, 255);
+        // The patch transform (scale by the radius, translate to the centre) composed with
+        // the data transform, then Agg's flip.
+        let (sx, tx, ty) = (radius * SCALE, lx * SCALE + X0, CANVAS - (ly * SCALE + Y0));
+        let outline = circle(|x, y| (x * sx + tx, y * -sx + ty));
+        let path = closed_path(&outline[..outline.len() - 1]);
+        canvas.fill(&path, color, 255);
+        let edge = Stroker::new(PATCH_EDGE, LineCap::Butt, LineJoin::Miter).stroke(&path);
+        canvas.fill(&edge, color, 255);
     }
 
     // The authors flip the canvas vertically, so rows follow the grid's rows.
@@ -578,6 +372,13 @@ pub fn agreement(ours: &[u8], golden: &[u8]) -> f64 {
     let n = ours.len().min(golden.len()) / 3;
     let same = (0..n).filter(|&i| ours[3 * i..3 * i + 3] == golden[3 * i..3 * i + 3]).count();
     same as f64 / n.max(1) as f64
+}
+
+/// Fraction of pixels with some channel more than `more_than` away from `golden`'s.
+pub fn share_off_by(ours: &[u8], golden: &[u8], more_than: u8) -> f64 {
+    let n = ours.len().min(golden.len()) / 3;
+    let far = (0..n).filter(|&i| (0..3).any(|c| ours[3 * i + c].abs_diff(golden[3 * i + c]) > more_than)).count();
+    far as f64 / n.max(1) as f64
 }
 
 /// A side-by-side PNG: ours | golden | difference (white where the pixels differ, scaled

@@ -1,0 +1,291 @@
+//! matplotlib's path clean-up before Agg sees a path (`src/path_converters.h`), in the order
+//! the Agg backend's `draw_path` applies them: clipping of stroked lines to the canvas plus one
+//! pixel (`PathClipper`), snapping of rectilinear paths to pixel centres (`PathSnapper`), and
+//! the simplification of paths of 128 vertices or more (`PathSimplifier`, which merges nearly
+//! parallel runs of segments). Each works on a whole path here instead of vertex by vertex;
+//! the output is the same sequence of commands.
+
+use super::agg::{Cmd, Path};
+
+/// Agg's `clip_line_segment` (Liang-Barsky) against `b = (x1, y1, x2, y2)`: returns `>= 4`
+/// when fully clipped, bit 1 when the first point moved, bit 2 when the second did.
+fn clip_line_segment(p1: &mut (f64, f64), p2: &mut (f64, f64), b: &(f64, f64, f64, f64)) -> u32 {
+    let flags = |x: f64, y: f64| (x > b.2) as u32 | ((y > b.3) as u32) << 1 | ((x < b.0) as u32) << 2 | ((y < b.1) as u32) << 3;
+    let f1 = flags(p1.0, p1.1);
+    let f2 = flags(p2.0, p2.1);
+    if (f1 | f2) == 0 {
+        return 0;
+    }
+    const X: u32 = 4 | 1;
+    const Y: u32 = 8 | 2;
+    if (f1 & X) != 0 && (f1 & X) == (f2 & X) {
+        return 4;
+    }
+    if (f1 & Y) != 0 && (f1 & Y) == (f2 & Y) {
+        return 4;
+    }
+    let (t1, t2) = (*p1, *p2);
+    // clip_move_point
+    let move_point = |p: &mut (f64, f64), flags: u32| -> bool {
+        if flags & X != 0 {
+            if t1.0 == t2.0 {
+                return false;
+            }
+            let bound = if flags & 4 != 0 { b.0 } else { b.2 };
+            p.1 = (bound - t1.0) * (t2.1 - t1.1) / (t2.0 - t1.0) + t1.1;
+            p.0 = bound;
+        }
+        let fy = ((p.1 > b.3) as u32) << 1 | ((p.1 < b.1) as u32) << 3;
+        if fy & Y != 0 {
+            if t1.1 == t2.1 {
+                return false;
+            }
+            let bound = if fy & 8 != 0 { b.1 } else { b.3 };
+            p.0 = (bound - t1.1) * (t2.0 - t1.0) / (t2.1 - t1.1) + t1.0;
+            p.1 = bound;
+        }
+        true
+    };
+    let mut ret = 0;
+    if f1 != 0 {
+        if !move_point(p1, f1) {
+            return 4;
+        }
+        if p1.0 == p2.0 && p1.1 == p2.1 {
+            return 4;
+        }
+        ret |= 1;
+    }
+    if f2 != 0 {
+        if !move_point(p2, f2) {
+            return 4;
+        }
+        if p1.0 == p2.0 && p1.1 == p2.1 {
+            return 4;
+        }
+        ret |= 2;
+    }
+    ret
+}
+
+/// `PathClipper` with its rectangle `[-1, w + 1] x [-1, h + 1]`, for a path of move-tos and
+/// line-tos (the stroked lines; filled paths are not clipped).
+pub fn clip(path: &[(Cmd, f64, f64)], w: f64, h: f64) -> Path {
+    let b = (-1.0, -1.0, w + 1.0, h + 1.0);
+    let inside = |x: f64, y: f64| x >= b.0 && x <= b.2 && y >= b.1 && y <= b.3;
+    let mut out = Vec::new();
+    let (mut last, mut init) = ((f64::NAN, f64::NAN), (f64::NAN, f64::NAN));
+    let (mut moveto, mut has_init, mut was_clipped) = (true, false, false);
+    for &(cmd, x, y) in path {
+        match cmd {
+            Cmd::MoveTo => {
+                if moveto && has_init && inside(last.0, last.1) {
+                    out.push((Cmd::MoveTo, last.0, last.1));
+                }
+                init = (x, y);
+                last = (x, y);
+                has_init = true;
+                moveto = true;
+                was_clipped = false;
+            }
+            Cmd::LineTo | Cmd::Close => {
+                let (end, closed) = if cmd == Cmd::Close { (init, true) } else { ((x, y), false) };
+                if cmd == Cmd::Close && !has_init {
+                    out.push((Cmd::Close, last.0, last.1));
+                    continue;
+                }
+                let (mut p0, mut p1) = (last, end);
+                let moved = clip_line_segment(&mut p0, &mut p1, &b);
+                was_clipped = was_clipped || moved != 0;
+                if moved < 4 {
+                    if moved & 1 != 0 || moveto {
+                        out.push((Cmd::MoveTo, p0.0, p0.1));
+                    }
+                    out.push((Cmd::LineTo, p1.0, p1.1));
+                    if closed && !was_clipped {
+                        out.push((Cmd::Close, p1.0, p1.1));
+                    }
+                    moveto = false;
+                }
+                if cmd == Cmd::LineTo {
+                    last = (x, y);
+                }
+            }
+        }
+    }
+    if moveto && has_init && inside(last.0, last.1) {
+        out.push((Cmd::MoveTo, last.0, last.1));
+    }
+    out
+}
+
+/// matplotlib's `mpl_round_to_int`.
+fn round_to_int(v: f64) -> i64 {
+    (v + if v >= 0.0 { 0.5 } else { -0.5 }) as i64
+}
+
+/// `PathSnapper` in snap mode "auto": a path of at most 1024 vertices (`total_vertices`, the
+/// path's own count) made only of horizontal and vertical segments has its vertices moved to
+/// pixel centres (odd rounded stroke widths) or pixel corners (even ones).
+pub fn snap(path: &mut [(Cmd, f64, f64)], total_vertices: usize, stroke_width: f64) {
+    if total_vertices > 1024 || path.is_empty() {
+        return;
+    }
+    let (mut x0, mut y0) = (path[0].1, path[0].2);
+    let (mut xs, mut ys) = (x0, y0);
+    for &(cmd, x1, y1) in &path[1..] {
+        match cmd {
+            Cmd::LineTo => {
+                if (x0 - x1).abs() >= 1e-4 && (y0 - y1).abs() >= 1e-4 {
+                    return;
+                }
+            }
+            Cmd::Close => {
+                if (x0 - xs).abs() >= 1e-4 && (y0 - ys).abs() >= 1e-4 {
+                    return;
+                }
+            }
+            Cmd::MoveTo => {
+                (xs, ys) = (x1, y1);
+            }
+        }
+        (x0, y0) = (x1, y1);
+    }
+    let v = if round_to_int(stroke_width) % 2 != 0 { 0.5 } else { 0.0 };
+    for p in path.iter_mut().filter(|p| p.0 != Cmd::Close) {
+        p.1 = (p.1 + 0.5).floor() + v;
+        p.2 = (p.2 + 0.5).floor() + v;
+    }
+}
+
+/// `PathSimplifier` (threshold `path.simplify_threshold` = 0.111111111111 px) for a path of
+/// move-tos and line-tos.
+// `_push` at a move-to sets state that the move-to then resets, as in matplotlib.
+#[allow(unused_assignments)]
+pub fn simplify(path: &[(Cmd, f64, f64)], threshold: f64) -> Path {
+    let thr2 = threshold * threshold;
+    let mut q: Path = Vec::new();
+    let mut moveto = true;
+    let mut after_moveto = false;
+    let mut clipped = false;
+    let (mut lastx, mut lasty) = (0.0, 0.0);
+    let (mut origdx, mut origdy, mut orig_norm2) = (0.0f64, 0.0f64, 0.0f64);
+    let (mut fwd_max, mut bwd_max) = (0.0f64, 0.0f64);
+    let (mut last_fwd, mut last_bwd) = (false, false);
+    let (mut nextx, mut nexty, mut nextbx, mut nextby) = (0.0, 0.0, 0.0, 0.0);
+    let (mut startx, mut starty) = (0.0, 0.0);
+
+    for &(cmd, x, y) in path {
+        // `_push`, inlined where it is called.
+        macro_rules! push {
+            () => {{
+                if bwd_max > 0.0 {
+                    if last_fwd {
+                        q.push((Cmd::LineTo, nextbx, nextby));
+                        q.push((Cmd::LineTo, nextx, nexty));
+                    } else {
+                        q.push((Cmd::LineTo, nextx, nexty));
+                        q.push((Cmd::LineTo, nextbx, nextby));
+                    }
+                } else {
+                    q.push((Cmd::LineTo, nextx, nexty));
+                }
+                if clipped {
+                    q.push((Cmd::MoveTo, lastx, lasty));
+                } else if !last_fwd && !last_bwd {
+                    q.push((Cmd::LineTo, lastx, lasty));
+                }
+                origdx = x - lastx;
+                origdy = y - lasty;
+                orig_norm2 = origdx * origdx + origdy * origdy;
+                fwd_max = orig_norm2;
+                last_fwd = true;
+                let l = q[q.len() - 1];
+                startx = l.1;
+                starty = l.2;
+                lastx = x;
+                nextx = x;
+                lasty = y;
+                nexty = y;
+                bwd_max = 0.0;
+                last_bwd = false;
+                clipped = false;
+            }};
+        }
+        if moveto || cmd == Cmd::MoveTo {
+            if orig_norm2 != 0.0 && !after_moveto {
+                push!();
+            }
+            after_moveto = true;
+            lastx = x;
+            lasty = y;
+            moveto = false;
+            orig_norm2 = 0.0;
+            bwd_max = 0.0;
+            clipped = true;
+            continue;
+        }
+        after_moveto = false;
+        if orig_norm2 == 0.0 {
+            if clipped {
+                q.push((Cmd::MoveTo, lastx, lasty));
+                clipped = false;
+            }
+            origdx = x - lastx;
+            origdy = y - lasty;
+            orig_norm2 = origdx * origdx + origdy * origdy;
+            fwd_max = orig_norm2;
+            bwd_max = 0.0;
+            last_fwd = true;
+            last_bwd = false;
+            startx = lastx;
+            starty = lasty;
+            lastx = x;
+            nextx = x;
+            lasty = y;
+            nexty = y;
+            continue;
+        }
+        let totdx = x - startx;
+        let totdy = y - starty;
+        let totdot = origdx * totdx + origdy * totdy;
+        let paradx = totdot * origdx / orig_norm2;
+        let parady = totdot * origdy / orig_norm2;
+        let perpdx = totdx - paradx;
+        let perpdy = totdy - parady;
+        let perp_norm2 = perpdx * perpdx + perpdy * perpdy;
+        if perp_norm2 < thr2 {
+            let para_norm2 = paradx * paradx + parady * parady;
+            last_fwd = false;
+            last_bwd = false;
+            if totdot > 0.0 {
+                if para_norm2 > fwd_max {
+                    last_fwd = true;
+                    fwd_max = para_norm2;
+                    nextx = x;
+                    nexty = y;
+                }
+            } else if para_norm2 > bwd_max {
+                last_bwd = true;
+                bwd_max = para_norm2;
+                nextbx = x;
+                nextby = y;
+            }
+            lastx = x;
+            lasty = y;
+            continue;
+        }
+        push!();
+    }
+    // The end of the path.
+    let first_cmd = |moveto: bool, after: bool| if moveto || after { Cmd::MoveTo } else { Cmd::LineTo };
+    if orig_norm2 != 0.0 {
+        q.push((first_cmd(moveto, after_moveto), nextx, nexty));
+        if bwd_max > 0.0 {
+            q.push((first_cmd(moveto, after_moveto), nextbx, nextby));
+        }
+        moveto = false;
+    }
+    q.push((first_cmd(moveto, after_moveto), lastx, lasty));
+    q
+}
