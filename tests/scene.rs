@@ -374,6 +374,38 @@ fn bad_files_give_named_errors() {
     }
 }
 
+/// A WOMD `Scenario` record is named as such, with the files to use instead; no guess, no panic.
+#[test]
+fn scenario_records_are_named_not_guessed() {
+    let path = golden("scenario/motion_data_one_scenario-cut.tfrecord.gz");
+    let e = scene::samples(&path, Preset::Paper).unwrap().next().unwrap().err().unwrap().to_string();
+    println!("{e}");
+    for want in ["record 0", "WOMD `Scenario` record (scenario `637f20cafde22ff8`)", "not a `tf.Example`", "`tf_example/`"] {
+        assert!(e.contains(want), "`{e}` lacks `{want}`");
+    }
+    let payload = tfrecord::open(&path).unwrap().next().unwrap().unwrap().payload;
+    assert_eq!(scene::womd::scenario_record_id(&payload).as_deref(), Some("637f20cafde22ff8"));
+    assert!(Womd::scenario_id(&payload, 3).unwrap_err().to_string().contains("record 3: this is a WOMD `Scenario` record"));
+    // tf.Examples are not mistaken for Scenarios, nor is anything else.
+    assert_eq!(scene::womd::scenario_record_id(&real_payload()), None);
+    for p in payloads() {
+        assert_eq!(scene::womd::scenario_record_id(p), None);
+    }
+    for junk in [&b""[..], b"\x0a", b"\x12\x05abc", b"\x2a\x10637f20cafde22ff8", b"\xff\xff\xff"] {
+        let got = scene::womd::scenario_record_id(junk);
+        assert!(got.is_none() || junk.starts_with(b"\x2a"), "{junk:?}: {got:?}");
+    }
+    // The command says so, naming the file, with exit status 1.
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_strajnet"))
+        .args(["scene", path.to_str().unwrap(), "--all", "-o"])
+        .arg(PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("scenario.safetensors"))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("motion_data_one_scenario-cut.tfrecord.gz: record 0: this is a WOMD `Scenario` record"), "{err}");
+}
+
 #[test]
 fn records_before_a_bad_one_stay_usable() {
     // Two good records, then the first 100 bytes of a third.

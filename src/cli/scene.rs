@@ -64,8 +64,11 @@ fn convert_all(
         if chunk.is_empty() {
             return Ok(n);
         }
-        let samples: Vec<_> =
-            chunk.par_iter().map(|r| scene::sample_from_record(&r.payload, r.index, args.preset)).collect::<Result<_, _>>()?;
+        let samples: Vec<_> = chunk
+            .par_iter()
+            .map(|r| scene::sample_from_record(&r.payload, r.index, args.preset))
+            .collect::<Result<_, _>>()
+            .with_context(|| args.records.display().to_string())?;
         for s in &samples {
             sink(s)?;
         }
@@ -82,7 +85,7 @@ fn all_streamed(args: &Args) -> anyhow::Result<(usize, Vec<String>)> {
     let mut ids = Vec::new();
     for rec in tfrecord::open(&args.records)? {
         let rec = rec.map_err(strajnet::Error::from)?;
-        ids.push(Womd::scenario_id(&rec.payload, rec.index)?);
+        ids.push(Womd::scenario_id(&rec.payload, rec.index).with_context(|| args.records.display().to_string())?);
         check.inc(1);
     }
     check.finish_and_clear();
@@ -131,7 +134,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 let rec = rec.map_err(strajnet::Error::from)?;
                 read += 1;
                 if rec.index == args.index {
-                    batch.push(&scene::sample_from_record(&rec.payload, rec.index, args.preset)?)?;
+                    let sample = scene::sample_from_record(&rec.payload, rec.index, args.preset)
+                        .with_context(|| args.records.display().to_string())?;
+                    batch.push(&sample)?;
                     break;
                 }
             }

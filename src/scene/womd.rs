@@ -177,11 +177,86 @@ impl Checked<'_> {
     }
 }
 
+/// Read a protobuf varint at `*i`.
+fn varint(b: &[u8], i: &mut usize) -> Option<u64> {
+    let mut v = 0u64;
+    for shift in (0..64).step_by(7) {
+        let c = *b.get(*i)?;
+        *i += 1;
+        v |= ((c & 0x7f) as u64) << shift;
+        if c < 0x80 {
+            return Some(v);
+        }
+    }
+    None
+}
+
+/// If `payload` is a serialized WOMD `Scenario` (`scenario.proto`) rather than a `tf.Example`,
+/// its `scenario_id` (empty if it has none).
+///
+/// The test reads the message's top-level fields without decoding them: a `tf.Example` has one
+/// field, 1 (`features`, length-delimited). A `Scenario` record parses as a sequence of
+/// well-formed fields whose known numbers carry their declared wire types (1 `timestamps_seconds`
+/// fixed64 or packed, 2 `tracks`, 5 `scenario_id`, 7 / 8 / 11 / 12 / 13 messages, 4
+/// `objects_of_interest` varint or packed, 6 `sdc_track_index` and 10 `current_time_index`
+/// varints) and holds `tracks` or `scenario_id`.
+pub fn scenario_record_id(payload: &[u8]) -> Option<String> {
+    let (mut i, mut id, mut scenario_fields) = (0usize, None, false);
+    while i < payload.len() {
+        let tag = varint(payload, &mut i)?;
+        let (field, wire) = (tag >> 3, (tag & 7) as u8);
+        let allowed: &[u8] = match field {
+            0 => return None,
+            1 => &[1, 2],
+            2 | 3 | 5 | 7 | 8 | 11 | 12 | 13 => &[2],
+            4 => &[0, 2],
+            6 | 10 => &[0],
+            _ => &[0, 1, 2, 5],
+        };
+        if !allowed.contains(&wire) {
+            return None;
+        }
+        match wire {
+            0 => {
+                varint(payload, &mut i)?;
+            }
+            1 => i = i.checked_add(8).filter(|&e| e <= payload.len())?,
+            5 => i = i.checked_add(4).filter(|&e| e <= payload.len())?,
+            _ => {
+                let len = varint(payload, &mut i)? as usize;
+                let end = i.checked_add(len).filter(|&e| e <= payload.len())?;
+                if field == 5 {
+                    id = Some(String::from_utf8_lossy(&payload[i..end]).into_owned());
+                }
+                i = end;
+            }
+        }
+        scenario_fields |= field == 2 || field == 5;
+    }
+    scenario_fields.then(|| id.unwrap_or_default())
+}
+
+/// Decode the payload as a `tf.Example`, or say what else it is.
+fn decode_example(payload: &[u8], index: usize) -> Result<Example> {
+    if let Some(id) = scenario_record_id(payload) {
+        let id = if id.is_empty() { String::new() } else { format!(" (scenario `{id}`)") };
+        return Err(Error::format(
+            format!("record {index}"),
+            format!(
+                "this is a WOMD `Scenario` record{id}, not a `tf.Example`: strajnet reads the Waymo Open Motion \
+                 Dataset's `tf_example/` files (e.g. `uncompressed/tf_example/validation/validation_tfexample.tfrecord-00000-of-00150`), \
+                 not the `scenario/` ones"
+            ),
+        ));
+    }
+    Example::decode(payload).map_err(|e| Error::other(format!("record {index}"), format!("not a valid tf.Example: {e}")))
+}
+
 impl Womd {
-    /// Decode a serialized `tf.Example`; `index` (the record's position) names it in errors.
+    /// Decode a serialized `tf.Example`; `index` (the record's position) names it in errors. A WOMD
+    /// `Scenario` record is a named error ([`scenario_record_id`]).
     pub fn decode(payload: &[u8], index: usize) -> Result<Womd> {
-        let ex = Example::decode(payload)
-            .map_err(|e| Error::other(format!("record {index}"), format!("not a valid tf.Example: {e}")))?;
+        let ex = decode_example(payload, index)?;
         let c = Checked { index, ex: &ex };
         for (name, ty, n) in schema() {
             c.check(&name, ty, n)?;
@@ -219,8 +294,7 @@ impl Womd {
 
     /// Only the `scenario/id` of a serialized example (checked as in [`Womd::decode`]).
     pub fn scenario_id(payload: &[u8], index: usize) -> Result<String> {
-        let ex = Example::decode(payload)
-            .map_err(|e| Error::other(format!("record {index}"), format!("not a valid tf.Example: {e}")))?;
+        let ex = decode_example(payload, index)?;
         let c = Checked { index, ex: &ex };
         c.check("scenario/id", Ty::Bytes, 1)?;
         match c.kind("scenario/id")? {
