@@ -13,6 +13,7 @@ pub mod config;
 pub mod cpu;
 pub mod engine;
 pub mod error;
+pub mod eval;
 pub mod gpu;
 pub mod io;
 pub mod metrics;

@@ -1,24 +1,14 @@
 //! `strajnet eval`: run the model over Waymo Open Motion TFRecords and score it with the
 //! official occupancy-flow metrics, streaming; shardable over many processes and mergeable
-//! (see docs/metrics.md).
-//!
-//! Three stages overlap, joined by bounded channels so memory does not grow with the number of
-//! records: a reader thread (TFRecord reading, tf.Example decoding, grids and model inputs), the
-//! model on the calling thread (the engine may own a GPU device), and a metrics thread (the seven
-//! metrics per scene, the mergeable sums, the optional submission shard, the progress bar).
+//! (see docs/metrics.md). The pipeline, the shard assignment and the part files are
+//! `strajnet::eval`; this is argument parsing, the weights, the progress bar and printing.
 
 use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
-use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
-use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
-use std::time::Instant;
-use strajnet::config::dims::{OUT, WAYPOINTS};
-use strajnet::config::{resolve_preset, Preset};
-use strajnet::metrics::{self, Aggregate, Prediction, Truth};
-use strajnet::scene::{self, tfrecord};
+use strajnet::config::Preset;
+use strajnet::eval::{self, Hooks, Options, Part, RunInfo, ScoredScene, Shard};
 use strajnet::submit::{self, SubmissionHeader, SubmissionWriter};
-use strajnet::weights::Weights;
 use strajnet::{Backend, Engine};
 
 /// Run the model over every record of the given TFRecord files (plain or gzip) and print the
@@ -26,16 +16,17 @@ use strajnet::{Backend, Engine};
 /// as the official function returns them, averaged over scenes; per waypoint, averaged over the
 /// scenes where that waypoint counts.
 ///
-/// Sharded: `--shard K/N` evaluates records K, K+N, K+2N, ... (counted across all files in the
-/// order given, after --limit) and also writes its mergeable sums as JSON (--out-part);
-/// `strajnet eval --merge PARTS...` combines all N parts into exactly the numbers one process
-/// prints.
+/// Sharded: `--shard K/N` evaluates shard K of N (whole files balanced by size when there are
+/// at least N files, else every n-th record of a file shared by n processes) and also writes
+/// its mergeable sums as JSON (--out-part); `strajnet eval --merge PARTS...` combines all N
+/// parts into exactly the numbers one process prints.
 #[derive(clap::Args)]
 #[command(after_help = "Each scene's seven metrics are computed as Waymo's compute_occupancy_flow_metrics computes them \
 (vehicles); the printed values are their means over scenes, and per waypoint the means over the scenes where that \
-waypoint counts. --shard K/N evaluates records K, K+N, ... (counted across all files in order, after --limit) and \
-writes exact sums to --out-part; `strajnet eval --merge PARTS...` with all N parts prints exactly what one process \
-prints. See docs/metrics.md.")]
+waypoint counts. --shard K/N evaluates shard K of N: with at least N files, whole files balanced by size; with fewer, \
+each file is shared by some processes, which take every n-th record and seek over the others' payloads (gzip files \
+are read through). It writes exact sums to --out-part; `strajnet eval --merge PARTS...` with all N parts prints \
+exactly what one process prints. See docs/metrics.md.")]
 pub struct Args {
     /// TFRecord files of WOMD `tf.Example`s (`tf_example/validation/...`), plain or gzip
     #[arg(required_unless_present = "merge")]
@@ -53,13 +44,13 @@ pub struct Args {
     /// paper (256 grid) or challenge (512 grid); default: the weights file's, else paper
     #[arg(long)]
     pub preset: Option<String>,
-    /// Only the first N records (counted across all files)
+    /// Only the first N records (counted across all files, in order)
     #[arg(long)]
     pub limit: Option<usize>,
     /// Print one JSON object keyed by Waymo's metric names instead of a table
     #[arg(long)]
     pub json: bool,
-    /// Evaluate every N-th record starting at K (0 <= K < N) and write a part file
+    /// Evaluate shard K of N (0 <= K < N) and write a part file
     #[arg(long, value_name = "K/N")]
     pub shard: Option<String>,
     /// Where --shard writes its part [default: eval-part-K-of-N.json]
@@ -87,79 +78,32 @@ pub struct Args {
     pub scene_threads: Option<usize>,
 }
 
-/// What a part file records about the run, so that only parts of one run are merged.
-#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-struct RunInfo {
-    records: Vec<String>,
-    limit: Option<usize>,
-    preset: String,
-    weights: String,
-}
-
-#[derive(Debug, Serialize, Deserialize)]
-struct Part {
-    format: String,
-    shard: usize,
-    shards: usize,
-    run: RunInfo,
-    aggregate: Aggregate,
-}
-
-const PART_FORMAT: &str = "strajnet-eval-part/1";
-
-fn parse_shard(s: &str) -> anyhow::Result<(usize, usize)> {
-    let (k, n) = s.split_once('/').with_context(|| format!("--shard `{s}`: expected K/N, e.g. 3/16"))?;
-    let (k, n): (usize, usize) = (
-        k.trim().parse().with_context(|| format!("--shard `{s}`: K is not a number"))?,
-        n.trim().parse().with_context(|| format!("--shard `{s}`: N is not a number"))?,
-    );
-    if n == 0 || k >= n {
-        bail!("--shard `{s}`: need 0 <= K < N");
-    }
-    Ok((k, n))
-}
-
 pub fn run(args: Args) -> anyhow::Result<()> {
     if !args.merge.is_empty() {
         return merge(&args);
     }
-    let shard = args.shard.as_deref().map(parse_shard).transpose()?;
-    let (k, n) = shard.unwrap_or((0, 1));
+    let shard = args.shard.as_deref().map(Shard::parse).transpose()?;
     let explicit = args.preset.as_deref().map(str::parse::<Preset>).transpose()?;
     let backend: Backend = args.backend.parse()?;
-    let (weights, weights_name) = match &args.weights {
-        Some(p) => {
-            let from_file = Weights::peek_preset(p)?;
-            let preset = resolve_preset(explicit, from_file, None)?;
-            (Weights::load(p, Some(preset))?, p.display().to_string())
-        }
-        None => {
-            let preset = resolve_preset(explicit, None, None)?;
-            eprintln!("note: no --weights; using the deterministic weights of seed {} (scores are not meaningful)", args.seed);
-            (Weights::deterministic(preset, args.seed), format!("deterministic seed {}", args.seed))
-        }
-    };
-    let preset = weights.preset;
-    let parameters = weights.parameter_count();
+    if args.weights.is_none() {
+        eprintln!("note: no --weights; using the deterministic weights of seed {} (scores are not meaningful)", args.seed);
+    }
+    let weights = super::common::load_weights(args.weights.as_ref(), explicit, args.seed, None)?;
+    let weights_name = args.weights.as_ref().map_or(format!("deterministic seed {}", args.seed), |p| p.display().to_string());
+    let (preset, parameters) = (weights.preset, weights.parameter_count());
     let mut engine = Engine::new(weights, backend)?;
-    let run_info = RunInfo {
-        records: args.records.iter().map(|p| p.display().to_string()).collect(),
-        limit: args.limit,
-        preset: preset.name().into(),
-        weights: weights_name,
-    };
+    let scene_threads = args.scene_threads.unwrap_or(if engine.is_gpu() {
+        std::thread::available_parallelism().map_or(1, |c| c.get().saturating_sub(1)).clamp(1, 8)
+    } else {
+        1 // the CPU model already uses every core
+    });
+    if scene_threads == 0 {
+        bail!("--scene-threads must be at least 1");
+    }
+    let opts =
+        Options { files: args.records.clone(), preset, limit: args.limit, shard: shard.unwrap_or(Shard::ALL), scene_threads };
 
-    // The records of this shard, for the progress bar: a quick pass over the framing.
-    let total = count_records(&args.records, args.limit)?;
-    let mine = (0..total).filter(|g| g % n == k).count();
-    let bar = ProgressBar::new(mine as u64);
-    bar.set_style(
-        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {pos}/{len} records  {per_sec}  ETA {eta}  {msg}")
-            .expect("valid template"),
-    );
-    eprintln!("evaluating {mine} of {total} record(s) on {} (preset {preset})", engine.describe());
-
-    let submission = match &args.submit {
+    let mut submission = match &args.submit {
         Some(dir) => {
             let header = SubmissionHeader {
                 account_name: args.account_name.clone().context("--submit needs --account-name")?,
@@ -167,245 +111,91 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 num_model_parameters: submit::format_parameter_count(parameters),
                 ..Default::default()
             };
-            Some(SubmissionWriter::new(dir, header, args.submit_shard.unwrap_or(k))?)
+            Some(SubmissionWriter::new(dir, header, args.submit_shard.unwrap_or(opts.shard.index))?)
         }
         None => None,
     };
 
-    let builders = args.scene_threads.unwrap_or(if engine.is_gpu() {
-        std::thread::available_parallelism().map_or(1, |c| c.get().saturating_sub(1)).clamp(1, 8)
-    } else {
-        1 // the CPU model already uses every core
-    });
-    if builders == 0 {
-        bail!("--scene-threads must be at least 1");
-    }
-
-    // Builder i gets records i, i + W, i + 2W, ... of this shard and hands its scenes back on its
-    // own one-slot channel; the model takes them round-robin, so they arrive in record order and
-    // at most a few scenes are in flight per builder.
-    let started = Instant::now();
-    let (job_txs, job_rxs): (Vec<_>, Vec<_>) = (0..builders).map(|_| sync_channel::<Job>(1)).unzip();
-    let (scene_txs, scene_rxs): (Vec<_>, Vec<_>) =
-        (0..builders).map(|_| sync_channel::<anyhow::Result<scene::SceneSample>>(1)).unzip();
-    let (pred_tx, pred_rx) = sync_channel::<Scored>(2);
-    let (records, limit) = (args.records.clone(), args.limit);
-    let reader = std::thread::spawn(move || read_records(&records, limit, (k, n), job_txs));
-    let builder_threads: Vec<_> =
-        job_rxs.into_iter().zip(scene_txs).map(|(jobs, tx)| std::thread::spawn(move || build_scenes(jobs, preset, tx))).collect();
-    let metrics_bar = bar.clone();
-    let scorer = std::thread::spawn(move || score(pred_rx, submission, metrics_bar));
-
-    // The model, on this thread, in record order. A failure anywhere stops the pipeline:
-    // dropping a channel end makes the stages before and after it finish.
-    let mut model_result = Ok(());
-    let mut model_busy = 0f64;
-    for seq in 0.. {
-        // A closed channel means the reader and that builder are done: no more scenes.
-        let Ok(sample) = scene_rxs[seq % builders].recv() else { break };
-        let step = sample.and_then(|s| {
-            let t = Instant::now();
-            let out = engine.run(&s.inputs).with_context(|| format!("model on scenario {}", s.scenario_id))?;
-            model_busy += t.elapsed().as_secs_f64();
-            Ok(Scored {
-                scenario_id: s.scenario_id,
-                observed: out.observed_occupancy().data,
-                occluded: out.occluded_occupancy().data,
-                flow: out.flow().data,
-                truth: s.truth,
-            })
-        });
-        match step {
-            Ok(scored) => {
-                if pred_tx.send(scored).is_err() {
-                    break; // the scorer failed; its error is reported below
-                }
-            }
-            Err(e) => {
-                model_result = Err(e);
-                break;
-            }
-        }
-    }
-    drop(scene_rxs);
-    drop(pred_tx);
-    let agg = scorer.join().expect("metrics thread panicked");
-    // After a failure the reader and builders may be blocked on full channels; the receivers
-    // are gone now, so they finish.
-    let scenes_busy: f64 = builder_threads.into_iter().map(|t| t.join().expect("scene thread panicked")).sum();
-    let read_result = reader.join().expect("reader thread panicked");
-    bar.finish_and_clear();
-    model_result?;
-    read_result?;
-    let (agg, submitted, metrics_busy) = agg?;
-    let secs = started.elapsed().as_secs_f64();
-    eprintln!(
-        "evaluated {} record(s) in {secs:.1} s ({:.2} records/s); busy: scenes {scenes_busy:.1} s ({builders} thread(s)), model {model_busy:.1} s, metrics {metrics_busy:.1} s",
-        agg.scenes,
-        agg.scenes as f64 / secs.max(1e-9)
+    eprintln!("evaluating shard {} of {} file(s) on {} (preset {preset})", opts.shard, opts.files.len(), engine.describe());
+    let bar = ProgressBar::new(0);
+    bar.set_style(
+        ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {bytes}/{total_bytes}  {msg}")
+            .expect("valid template"),
     );
-    if let Some(path) = submitted {
-        eprintln!("wrote submission shard {}", path.display());
-    }
-
-    if shard.is_some() {
-        let path = args.out_part.clone().unwrap_or_else(|| PathBuf::from(format!("eval-part-{k}-of-{n}.json")));
-        let part = Part { format: PART_FORMAT.into(), shard: k, shards: n, run: run_info, aggregate: agg.clone() };
-        std::fs::write(&path, serde_json::to_string_pretty(&part)?).with_context(|| path.display().to_string())?;
-        eprintln!("wrote part {k}/{n} to {} (merge all parts with `strajnet eval --merge`)", path.display());
-    }
-    print_summary(&agg, args.json)
-}
-
-/// One scene's prediction and truth on its way to the metrics thread.
-struct Scored {
-    scenario_id: String,
-    observed: Vec<f32>,
-    occluded: Vec<f32>,
-    flow: Vec<f32>,
-    truth: scene::Truth,
-}
-
-fn print_summary(agg: &Aggregate, json: bool) -> anyhow::Result<()> {
-    super::metrics::print_summary(&agg.summary(), json)
-}
-
-/// Count the records of the files (up to `limit`) by reading their framing.
-fn count_records(files: &[PathBuf], limit: Option<usize>) -> anyhow::Result<usize> {
-    let mut total = 0;
-    for f in files {
-        for rec in tfrecord::open(f)? {
-            if limit.is_some_and(|l| total >= l) {
-                return Ok(total);
-            }
-            rec.map_err(strajnet::Error::from).with_context(|| format!("counting the records of {}", f.display()))?;
-            total += 1;
+    let started = std::time::Instant::now();
+    let mut on_progress = |p: &eval::Progress| {
+        bar.set_length(p.bytes_total);
+        bar.set_position(p.bytes_done);
+        let rate = p.records as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        bar.set_message(format!("{} records  {rate:.2}/s  {}", p.records, p.scenario_id));
+    };
+    let mut on_scene = |s: &ScoredScene| -> strajnet::Result<()> {
+        match submission.as_mut() {
+            Some(w) => w.add(s.scenario_id, s.observed, s.occluded, s.flow),
+            None => Ok(()),
         }
+    };
+    let hooks = Hooks { progress: Some(&mut on_progress), scene: Some(&mut on_scene) };
+    let report = eval::evaluate(&opts, &mut |inputs| engine.run(inputs), hooks);
+    bar.finish_and_clear();
+    let report = report?;
+    let b = &report.busy;
+    eprintln!(
+        "evaluated {} record(s) in {:.1} s ({:.2} records/s); read {} of {} bytes ({:.1} %); busy: reading {:.1} s, scenes {:.1} s ({} thread(s)), model {:.1} s, metrics {:.1} s",
+        report.records,
+        report.seconds,
+        report.records as f64 / report.seconds.max(1e-9),
+        report.bytes_read,
+        report.bytes_total,
+        100.0 * report.bytes_read as f64 / report.bytes_total.max(1) as f64,
+        b.reading,
+        b.scenes,
+        report.scene_threads,
+        b.model,
+        b.metrics,
+    );
+    if let Some(w) = submission {
+        eprintln!("wrote submission shard {}", w.finish()?.display());
     }
-    Ok(total)
-}
 
-/// One record of this shard on its way to a scene builder.
-struct Job {
-    origin: String,
-    record: tfrecord::Record,
-}
-
-/// Reader stage: the records of this shard, in order, dealt round-robin to the builders (the
-/// other shards' records are read, not built).
-fn read_records(
-    files: &[PathBuf],
-    limit: Option<usize>,
-    (k, n): (usize, usize),
-    builders: Vec<SyncSender<Job>>,
-) -> anyhow::Result<()> {
-    let (mut global, mut seq) = (0usize, 0usize);
-    for f in files {
-        for rec in tfrecord::open(f)? {
-            if limit.is_some_and(|l| global >= l) {
-                return Ok(());
-            }
-            let record = rec.map_err(strajnet::Error::from).with_context(|| f.display().to_string())?;
-            global += 1;
-            if (global - 1) % n != k {
-                continue;
-            }
-            if builders[seq % builders.len()].send(Job { origin: f.display().to_string(), record }).is_err() {
-                return Ok(()); // the pipeline stopped
-            }
-            seq += 1;
-        }
-    }
-    Ok(())
-}
-
-/// Scene stage (one of several threads): decode each record, build its grids and model inputs,
-/// in the order received. Returns the time spent building.
-fn build_scenes(jobs: Receiver<Job>, preset: Preset, tx: SyncSender<anyhow::Result<scene::SceneSample>>) -> f64 {
-    let mut busy = 0f64;
-    for job in jobs {
-        let t = Instant::now();
-        let sample = scene::sample_from_record(&job.record.payload, job.record.index, preset)
-            .map_err(anyhow::Error::from)
-            .with_context(|| job.origin.clone());
-        busy += t.elapsed().as_secs_f64();
-        if tx.send(sample).is_err() {
-            break;
-        }
-    }
-    busy
-}
-
-/// Metrics stage: score every scene, add it to the sums and the submission, tick the bar.
-fn score(
-    rx: Receiver<Scored>,
-    mut submission: Option<SubmissionWriter>,
-    bar: ProgressBar,
-) -> anyhow::Result<(Aggregate, Option<PathBuf>, f64)> {
-    let mut agg = Aggregate::new(WAYPOINTS);
-    let mut busy = 0f64;
-    for s in rx {
-        let started = Instant::now();
-        let t = &s.truth;
-        let truth = Truth {
-            observed_occupancy: &t.observed_occupancy.data,
-            occluded_occupancy: &t.occluded_occupancy.data,
-            flow_origin_occupancy: &t.flow_origin_occupancy.data,
-            flow: &t.flow.data,
+    if let Some(shard) = shard {
+        let path =
+            args.out_part.clone().unwrap_or_else(|| PathBuf::from(format!("eval-part-{}-of-{}.json", shard.index, shard.count)));
+        let part = Part {
+            format: eval::PART_FORMAT.into(),
+            shard: shard.index,
+            shards: shard.count,
+            run: RunInfo {
+                records: args.records.iter().map(|p| p.display().to_string()).collect(),
+                sizes: report.sizes.clone(),
+                limit: args.limit,
+                preset: preset.name().into(),
+                weights: weights_name,
+            },
+            shares: report.shares.clone(),
+            records: report.records,
+            bytes_read: report.bytes_read,
+            aggregate: report.aggregate.clone(),
         };
-        let pred = Prediction { observed_occupancy: &s.observed, occluded_occupancy: &s.occluded, flow: &s.flow };
-        let m = metrics::scene_metrics(&pred, &truth, WAYPOINTS, OUT, OUT)
-            .with_context(|| format!("metrics of scenario {}", s.scenario_id))?;
-        agg.add(&m)?;
-        if let Some(w) = submission.as_mut() {
-            w.add(&s.scenario_id, &s.observed, &s.occluded, &s.flow)?;
-        }
-        busy += started.elapsed().as_secs_f64();
-        bar.set_message(s.scenario_id);
-        bar.inc(1);
+        part.write(&path)?;
+        eprintln!("wrote part {shard} to {} (merge all parts with `strajnet eval --merge`)", path.display());
     }
-    let submitted = submission.map(|w| w.finish()).transpose()?;
-    Ok((agg, submitted, busy))
+    print_summary(&report.aggregate, args.json)
+}
+
+fn print_summary(agg: &strajnet::metrics::Aggregate, json: bool) -> anyhow::Result<()> {
+    super::metrics::print_summary(&agg.summary(), json)
 }
 
 /// `--merge`: combine the parts of one sharded run.
 fn merge(args: &Args) -> anyhow::Result<()> {
     let mut parts = Vec::new();
     for p in &args.merge {
-        let text = std::fs::read_to_string(p).with_context(|| p.display().to_string())?;
-        let part: Part = serde_json::from_str(&text).with_context(|| format!("{}: not an eval part file", p.display()))?;
-        if part.format != PART_FORMAT {
-            bail!("{}: format `{}`, expected `{PART_FORMAT}`", p.display(), part.format);
-        }
-        part.aggregate.validate(&p.display().to_string())?;
-        parts.push((p, part));
+        parts.push((p.display().to_string(), Part::read(p)?));
     }
-    let (first_path, first) = (&parts[0].0, &parts[0].1);
-    let n = first.shards;
-    let mut seen = vec![None; n];
-    for (p, part) in &parts {
-        if part.shards != n {
-            bail!("{} is a part of {} shards, {} of {n}", p.display(), part.shards, first_path.display());
-        }
-        if part.run != first.run {
-            bail!("{} and {} come from different runs:\n  {:?}\n  {:?}", p.display(), first_path.display(), part.run, first.run);
-        }
-        if part.shard >= n {
-            bail!("{}: shard {} of {n}", p.display(), part.shard);
-        }
-        if let Some(other) = seen[part.shard].replace(p) {
-            bail!("shard {}/{n} is given twice: {} and {}", part.shard, other.display(), p.display());
-        }
-    }
-    let missing: Vec<String> = (0..n).filter(|&i| seen[i].is_none()).map(|i| format!("{i}/{n}")).collect();
-    if !missing.is_empty() {
-        bail!("missing part(s) {} (a merge needs all {n})", missing.join(", "));
-    }
-    // The sums are exact, so the order of the parts does not matter.
-    let mut agg = Aggregate::new(first.aggregate.waypoints);
-    for (_, part) in &parts {
-        agg.merge(&part.aggregate)?;
-    }
-    eprintln!("merged {n} part(s): {} scene(s)", agg.scenes);
+    let agg = eval::merge(&parts)?;
+    let (records, bytes): (usize, u64) = parts.iter().fold((0, 0), |(r, b), (_, p)| (r + p.records, b + p.bytes_read));
+    eprintln!("merged {} part(s): {} scene(s), {bytes} bytes read in all", parts.len(), agg.scenes);
+    debug_assert_eq!(records as u64, agg.scenes);
     print_summary(&agg, args.json)
 }

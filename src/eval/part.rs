@@ -1,0 +1,92 @@
+//! The part file of one shard (`eval --shard K/N --out-part FILE`) and the exact merge of all N.
+//!
+//! A part is JSON: `format` ([`PART_FORMAT`]), `shard`, `shards`, `run` ([`RunInfo`]: the record
+//! files, their sizes, the limit, preset and weights, which must be the same in every part),
+//! `shares` (this shard's part of each file it read), `records` (scenes evaluated),
+//! `bytes_read`, and `aggregate` (the metric sums of `metrics::Aggregate`, exact, so the merge
+//! equals one process bit for bit whatever the grouping).
+
+use super::source::FileShare;
+use crate::error::{Error, Result};
+use crate::metrics::Aggregate;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+pub const PART_FORMAT: &str = "strajnet-eval-part/2";
+
+/// What a part records about the run, so that only parts of one run are merged.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunInfo {
+    /// The record files, as given.
+    pub records: Vec<String>,
+    /// Their sizes in bytes (the shard assignment is a function of these and N).
+    pub sizes: Vec<u64>,
+    pub limit: Option<usize>,
+    pub preset: String,
+    pub weights: String,
+}
+
+#[derive(Clone, Debug, Serialize, Deserialize)]
+pub struct Part {
+    pub format: String,
+    pub shard: usize,
+    pub shards: usize,
+    pub run: RunInfo,
+    pub shares: Vec<FileShare>,
+    pub records: usize,
+    pub bytes_read: u64,
+    pub aggregate: Aggregate,
+}
+
+impl Part {
+    pub fn write(&self, path: &Path) -> Result<()> {
+        let text = serde_json::to_string_pretty(self).map_err(|e| Error::other(path.display(), e))?;
+        std::fs::write(path, text).map_err(|e| Error::io(path.display(), e))
+    }
+
+    /// Read and check one part file.
+    pub fn read(path: &Path) -> Result<Part> {
+        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path.display(), e))?;
+        let part: Part =
+            serde_json::from_str(&text).map_err(|e| Error::format(path.display(), format!("not an eval part file ({e})")))?;
+        if part.format != PART_FORMAT {
+            return Err(Error::format(path.display(), format!("format `{}`, expected `{PART_FORMAT}`", part.format)));
+        }
+        if part.shard >= part.shards {
+            return Err(Error::format(path.display(), format!("shard {} of {}", part.shard, part.shards)));
+        }
+        part.aggregate.validate(&path.display().to_string())?;
+        Ok(part)
+    }
+}
+
+/// Merge the parts of one sharded run (`(origin, part)`, any order): every shard exactly
+/// once, all from the same run. The result equals what one process computes.
+pub fn merge(parts: &[(String, Part)]) -> Result<Aggregate> {
+    let Some((first_origin, first)) = parts.first() else { return Err(Error::other("merge", "no part files")) };
+    let n = first.shards;
+    let mut seen: Vec<Option<&str>> = vec![None; n];
+    for (origin, part) in parts {
+        if part.shards != n {
+            return Err(Error::other("merge", format!("{origin} is a part of {} shards, {first_origin} of {n}", part.shards)));
+        }
+        if part.run != first.run {
+            return Err(Error::other(
+                "merge",
+                format!("{origin} and {first_origin} come from different runs:\n  {:?}\n  {:?}", part.run, first.run),
+            ));
+        }
+        if let Some(other) = seen[part.shard].replace(origin) {
+            return Err(Error::other("merge", format!("shard {}/{n} is given twice: {other} and {origin}", part.shard)));
+        }
+    }
+    let missing: Vec<String> = (0..n).filter(|&i| seen[i].is_none()).map(|i| format!("{i}/{n}")).collect();
+    if !missing.is_empty() {
+        return Err(Error::other("merge", format!("missing part(s) {} (a merge needs all {n})", missing.join(", "))));
+    }
+    let mut agg = Aggregate::new(first.aggregate.waypoints);
+    for (_, part) in parts {
+        agg.merge(&part.aggregate)?;
+    }
+    Ok(agg)
+}
