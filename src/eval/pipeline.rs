@@ -235,7 +235,7 @@ fn read_records(
         let outcome = loop {
             let t = Instant::now();
             let item = records.next_record();
-            done.store(base + records.position(), Ordering::Relaxed);
+            done.store(base + records.position().min(sizes[share.file]), Ordering::Relaxed);
             busy += t.elapsed().as_secs_f64();
             let record = match item {
                 None => break Ok(true),
