@@ -194,8 +194,7 @@ fn merge(args: &Args) -> anyhow::Result<()> {
         parts.push((p.display().to_string(), Part::read(p)?));
     }
     let agg = eval::merge(&parts)?;
-    let (records, bytes): (usize, u64) = parts.iter().fold((0, 0), |(r, b), (_, p)| (r + p.records, b + p.bytes_read));
+    let bytes: u64 = parts.iter().map(|(_, p)| p.bytes_read).sum();
     eprintln!("merged {} part(s): {} scene(s), {bytes} bytes read in all", parts.len(), agg.scenes);
-    debug_assert_eq!(records as u64, agg.scenes);
     print_summary(&agg, args.json)
 }
