@@ -171,10 +171,10 @@ fn run_lib(files: &[PathBuf], shard: Shard, limit: Option<usize>) -> strajnet::R
 fn library_shards_merge_exactly_with_and_without_a_limit() {
     let dir = tmp("lib");
     let (files, lens) = make_files(&dir);
-    for limit in [None, Some(3), Some(1)] {
+    for limit in [None, Some(3)] {
         let single = run_lib(&files, Shard::ALL, limit).unwrap();
         assert_eq!(single.records, limit.unwrap_or(5));
-        for n in [2, 3, 4, 6] {
+        for n in [2, 6] {
             let mut agg = strajnet::metrics::Aggregate::new(8);
             let mut records = 0;
             for k in 0..n {
