@@ -31,13 +31,13 @@ pub enum Error {
     },
     /// A file or record is not what it claims to be (not safetensors, truncated, bad gzip, a
     /// corrupt TFRecord record, a protobuf that does not decode, ...).
-    #[error("{origin}{}: {detail}", record.map(|r| format!(": record {r}")).unwrap_or_default())]
+    #[error("{}{detail}", if origin.is_empty() { String::new() } else { format!("{origin}: ") })]
     Format {
-        /// The file (or stream) concerned.
+        /// The file (or stream) concerned (empty where only the record is known).
         origin: String,
         /// The index of the offending record within it, where the file is a sequence of records.
         record: Option<u64>,
-        /// What is wrong.
+        /// What is wrong (naming the record where there is one).
         detail: String,
     },
     /// One model input tensor is wrong (missing, wrong shape or dtype, non-finite values, ...).
@@ -108,9 +108,10 @@ impl Error {
     pub fn format(origin: impl fmt::Display, detail: impl fmt::Display) -> Self {
         Error::Format { origin: origin.to_string(), record: None, detail: detail.to_string() }
     }
-    /// Record `record` of `origin` is malformed.
+    /// Record `record` of `origin` is malformed (`origin` may be empty, to be filled in by
+    /// [`Error::with_origin`] where the file is known).
     pub fn record(origin: impl fmt::Display, record: u64, detail: impl fmt::Display) -> Self {
-        Error::Format { origin: origin.to_string(), record: Some(record), detail: detail.to_string() }
+        Error::Format { origin: origin.to_string(), record: Some(record), detail: format!("record {record}: {detail}") }
     }
     /// A named tensor of a file is wrong.
     pub fn tensor(name: impl fmt::Display, problem: impl fmt::Display) -> Self {
@@ -123,6 +124,16 @@ impl Error {
     /// A weight is wrong.
     pub fn weight(tensor: impl fmt::Display, problem: impl fmt::Display) -> Self {
         Error::Weight { tensor: tensor.to_string(), problem: problem.to_string() }
+    }
+    /// The same error with `origin` filled in where a [`Error::Format`] did not know its file
+    /// (a record decoded from bytes knows only its index).
+    pub fn with_origin(self, origin: impl fmt::Display) -> Self {
+        match self {
+            Error::Format { origin: o, record, detail } if o.is_empty() => {
+                Error::Format { origin: origin.to_string(), record, detail }
+            }
+            e => e,
+        }
     }
     /// A failure of a pipeline stage, with its context.
     pub fn other(context: impl fmt::Display, message: impl fmt::Display) -> Self {

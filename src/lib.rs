@@ -7,14 +7,16 @@
 //! the public entry points are [`Model`] (loaded once, shared) and [`Session`] (one per thread).
 //! Around it: [`weights`] (schema, validation, deterministic init, TensorFlow checkpoint
 //! import), [`Inputs`] / [`Outputs`], [`scene`] (Waymo Open Motion records to model inputs and
-//! truth), [`metrics`] (the official occupancy-flow metrics), [`render`] (pictures) and
-//! [`submit`] (challenge submissions).
+//! truth), [`metrics`] (the official occupancy-flow metrics), [`render`] (pictures),
+//! [`submit`] (challenge submissions) and [`eval`] (streaming, sharded evaluation).
 
 pub(crate) mod alloc;
 pub mod config;
 pub(crate) mod cpu;
 pub mod engine;
 pub mod error;
+#[cfg(feature = "eval")]
+pub mod eval;
 pub(crate) mod exec;
 #[cfg(feature = "gpu")]
 pub mod gpu;

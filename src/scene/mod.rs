@@ -101,9 +101,10 @@ pub fn sample_from_womd(w: &womd::Womd, index: usize, preset: Preset) -> Result<
 /// Stream samples from a TFRecord file (plain or gzip), one record at a time.
 pub fn samples(path: &Path, preset: Preset) -> Result<impl Iterator<Item = Result<SceneSample>>> {
     let reader = tfrecord::open(path)?;
+    let origin = path.display().to_string();
     Ok(reader.map(move |rec| {
         let rec = rec?;
-        sample_from_record(&rec.payload, rec.index, preset)
+        sample_from_record(&rec.payload, rec.index, preset).map_err(|e| e.with_origin(&origin))
     }))
 }
 

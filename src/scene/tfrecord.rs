@@ -77,7 +77,7 @@ impl std::error::Error for TfRecordError {}
 
 impl From<TfRecordError> for crate::error::Error {
     fn from(e: TfRecordError) -> Self {
-        crate::error::Error::format(&e.origin, e.detail())
+        crate::error::Error::Format { origin: e.origin.clone(), record: Some(e.index as u64), detail: e.detail() }
     }
 }
 
