@@ -26,6 +26,7 @@ impl Default for PrHistogram {
 
 /// The bucket of a probability: `max(ceil(p * 99) - 1, 0)` in f32 after clipping `p` to
 /// [0, 1], so p = 0 lands in bucket 0 and p = 1 in bucket 98 (bucket 99 stays empty).
+#[inline]
 pub fn bucket(p: f32) -> usize {
     let p = p.clamp(0.0, 1.0);
     ((p * (NUM_THRESHOLDS - 1) as f32).ceil() - 1.0).max(0.0) as usize
@@ -42,12 +43,10 @@ impl PrHistogram {
         }
     }
 
-    /// Count every cell of two equally long slices.
+    /// Count every cell of two equally long slices (as [`PrHistogram::add`] on each).
     pub fn add_all(&mut self, truth: &[f32], pred: &[f32]) {
         debug_assert_eq!(truth.len(), pred.len());
-        for (&t, &p) in truth.iter().zip(pred) {
-            self.add(t, p);
-        }
+        count_cells(&mut self.positives, &mut self.negatives, truth, pred);
     }
 
     /// Keras' `interpolate_pr_auc` over the accumulated counts.
@@ -79,6 +78,31 @@ impl PrHistogram {
     }
 }
 
+/// The counting loop of [`PrHistogram::add_all`], also compiled for wider instruction sets
+/// (`ceil` is one instruction with SSE4.1). Four interleaved histograms, summed at the end,
+/// keep runs of cells in one bucket from waiting on each other's increments.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn count_cells(positives: &mut [u32; NUM_THRESHOLDS], negatives: &mut [u32; NUM_THRESHOLDS], truth: &[f32], pred: &[f32]) {
+    // [lane][negative 0 / positive 1][bucket]
+    let mut h = [[[0u32; NUM_THRESHOLDS]; 2]; 4];
+    let (t4, p4) = (truth.chunks_exact(4), pred.chunks_exact(4));
+    let (t_rest, p_rest) = (t4.remainder(), p4.remainder());
+    for (t, p) in t4.zip(p4) {
+        for lane in 0..4 {
+            h[lane][(t[lane] != 0.0) as usize][bucket(p[lane])] += 1;
+        }
+    }
+    for (&t, &p) in t_rest.iter().zip(p_rest) {
+        h[0][(t != 0.0) as usize][bucket(p)] += 1;
+    }
+    for lane in &h {
+        for b in 0..NUM_THRESHOLDS {
+            negatives[b] += lane[0][b];
+            positives[b] += lane[1][b];
+        }
+    }
+}
+
 /// The PR-AUC of one grid: `truth != 0` are the positives, `pred` are probabilities.
 pub fn pr_auc(truth: &[f32], pred: &[f32]) -> f32 {
     let mut h = PrHistogram::default();
@@ -98,6 +122,25 @@ mod tests {
         assert_eq!(bucket(1.0), 98);
         assert_eq!(bucket(2.0), 98);
         assert_eq!(bucket(-1.0), 0);
+    }
+
+    #[test]
+    fn add_all_counts_as_add() {
+        let mut state = 7u32;
+        let mut next = || {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for n in [0, 1, 3, 4, 5, 1001] {
+            let truth: Vec<f32> = (0..n).map(|_| (next() < 0.3) as u8 as f32).collect();
+            let pred: Vec<f32> = (0..n).map(|i| if i % 5 == 0 { 0.25 } else { next() * 1.2 - 0.1 }).collect();
+            let (mut one, mut all) = (PrHistogram::default(), PrHistogram::default());
+            for (&t, &p) in truth.iter().zip(&pred) {
+                one.add(t, p);
+            }
+            all.add_all(&truth, &pred);
+            assert_eq!(one, all, "n = {n}");
+        }
     }
 
     #[test]

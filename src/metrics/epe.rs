@@ -13,7 +13,7 @@ pub fn flow_epe(true_flow: &[f32], pred_flow: &[f32]) -> f32 {
             count += 1;
         }
     }
-    // TF sums both in f32 (tree reduction, see iou::mean_f32) and divides with divide_no_nan.
+    // TF sums both in f32 (tree reduction, see iou::soft_iou) and divides with divide_no_nan.
     if count == 0 {
         0.0
     } else {

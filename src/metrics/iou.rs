@@ -1,28 +1,69 @@
 //! Soft IoU as Waymo's `_compute_occupancy_soft_iou`: `I / (mean(p) + mean(t) - I)` with
 //! `I = mean(p * t)`, and 0 where the divisor is 0 (`tf.math.divide_no_nan`).
 
-/// f32 mean of a sequence as TensorFlow's `reduce_mean` returns it. TF sums f32 with a tree
+/// Soft IoU of one grid (any length; both slices equally long).
+///
+/// The means are f32 means as TensorFlow's `reduce_mean` returns them. TF sums f32 with a tree
 /// reduction whose result is within rounding of the exact sum; summing in f64 and rounding once
 /// to f32 gives that exact sum (a plain f32 running sum of 65,536 cells would drift by ~1e-5).
-pub(crate) fn mean_f32(values: impl Iterator<Item = f32>, n: usize) -> f32 {
-    let sum: f64 = values.map(f64::from).sum();
-    sum as f32 / n as f32
-}
-
-/// Soft IoU of one grid (any length; both slices equally long).
 pub fn soft_iou(truth: &[f32], pred: &[f32]) -> f32 {
     debug_assert_eq!(truth.len(), pred.len());
     let n = truth.len();
     if n == 0 {
         return 0.0;
     }
-    let intersection = mean_f32(truth.iter().zip(pred).map(|(&t, &p)| p * t), n);
-    let true_mean = mean_f32(truth.iter().copied(), n);
-    let pred_mean = mean_f32(pred.iter().copied(), n);
+    // Three f64 sums, each in cell order from -0.0 (where `Sum` for f64 starts), in one pass:
+    // three independent chains of additions rather than three passes over the grid.
+    let (mut sum_i, mut sum_t, mut sum_p) = (-0f64, -0f64, -0f64);
+    for (&t, &p) in truth.iter().zip(pred) {
+        sum_i += f64::from(p * t);
+        sum_t += f64::from(t);
+        sum_p += f64::from(p);
+    }
+    let (intersection, true_mean, pred_mean) = (sum_i as f32 / n as f32, sum_t as f32 / n as f32, sum_p as f32 / n as f32);
     let union = pred_mean + true_mean - intersection;
     if union == 0.0 {
         0.0
     } else {
         intersection / union
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The three means as three separate f64 sums (the formulation the one-pass loop keeps).
+    fn mean_f32(values: impl Iterator<Item = f32>, n: usize) -> f32 {
+        let sum: f64 = values.map(f64::from).sum();
+        sum as f32 / n as f32
+    }
+
+    fn three_pass(truth: &[f32], pred: &[f32]) -> f32 {
+        let n = truth.len();
+        let intersection = mean_f32(truth.iter().zip(pred).map(|(&t, &p)| p * t), n);
+        let union = mean_f32(pred.iter().copied(), n) + mean_f32(truth.iter().copied(), n) - intersection;
+        if union == 0.0 {
+            0.0
+        } else {
+            intersection / union
+        }
+    }
+
+    #[test]
+    fn one_pass_equals_three_sums() {
+        let mut state = 99u32;
+        let mut next = || {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for n in [1, 2, 7, 4096, 65536] {
+            let truth: Vec<f32> = (0..n).map(|_| (next() < 0.05) as u8 as f32).collect();
+            let pred: Vec<f32> = (0..n).map(|_| next().powi(3)).collect();
+            assert_eq!(soft_iou(&truth, &pred).to_bits(), three_pass(&truth, &pred).to_bits(), "n = {n}");
+        }
+        let zeros = vec![-0.0f32; 16];
+        assert_eq!(soft_iou(&zeros, &zeros).to_bits(), three_pass(&zeros, &zeros).to_bits());
+        assert_eq!(soft_iou(&[1.0, 0.0], &[0.5, 0.25]), 0.4);
     }
 }

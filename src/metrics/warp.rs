@@ -12,17 +12,46 @@
 
 /// Warp `origin` (`h*w`, row-major) by `flow` (`h*w*2`, interleaved dx, dy in cells):
 /// output cell (row, col) is `origin` sampled at `(x, y) = (col + dx, row + dy)`.
+///
+/// The result equals [`sample`] at every cell, bit for bit (the same f32 operations); it reads
+/// a zero-padded copy of the origin instead of testing every corner against the border.
 pub fn flow_warp(origin: &[f32], flow: &[f32], h: usize, w: usize) -> Vec<f32> {
     assert_eq!(origin.len(), h * w, "flow_warp: origin must hold h*w values");
     assert_eq!(flow.len(), h * w * 2, "flow_warp: flow must hold h*w*2 values");
+    // The twice-padded image of `sample`: padded (r, c) is original (r - 2, c - 2), else 0.
+    let pw = w + 4;
+    let mut padded = vec![0f32; (h + 4) * pw];
+    for r in 0..h {
+        padded[(r + 2) * pw + 2..][..w].copy_from_slice(&origin[r * w..][..w]);
+    }
     let mut out = vec![0f32; h * w];
+    warp_padded(&padded, flow, h, w, &mut out);
+    out
+}
+
+/// The loop of [`flow_warp`], compiled for wider instruction sets too (`floor` is one
+/// instruction with SSE4.1; no fused multiply-add is formed, so the results do not change).
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn warp_padded(padded: &[f32], flow: &[f32], h: usize, w: usize, out: &mut [f32]) {
+    let pw = w + 4;
+    let (x_max, y_max) = ((w + 2) as f32, (h + 2) as f32);
     for row in 0..h {
-        for col in 0..w {
-            let f = &flow[(row * w + col) * 2..][..2];
-            out[row * w + col] = sample(origin, h, w, col as f32 + f[0], row as f32 + f[1]);
+        let flow_row = &flow[row * w * 2..][..w * 2];
+        let out_row = &mut out[row * w..][..w];
+        for (col, (o, f)) in out_row.iter_mut().zip(flow_row.chunks_exact(2)).enumerate() {
+            let (x, y) = (col as f32 + f[0], row as f32 + f[1]);
+            // As in `sample`: coordinates in the padded image, floors clamped to it, weights to [0, 1].
+            let (xp, yp) = ((x + 1.0) + 1.0, (y + 1.0) + 1.0);
+            let fx = xp.floor().max(0.0).min(x_max);
+            let fy = yp.floor().max(0.0).min(y_max);
+            let (ax, ay) = ((xp - fx).clamp(0.0, 1.0), (yp - fy).clamp(0.0, 1.0));
+            let (x0, y0) = (fx as usize, fy as usize);
+            let (t, b) = (&padded[y0 * pw + x0..][..2], &padded[(y0 + 1) * pw + x0..][..2]);
+            let top = ax * (t[1] - t[0]) + t[0];
+            let bottom = ax * (b[1] - b[0]) + b[0];
+            *o = ay * (bottom - top) + top;
         }
     }
-    out
 }
 
 /// Bilinear sample of `origin` at (x, y) with the zero border, computed as the two paddings and
@@ -70,6 +99,35 @@ mod tests {
                 let want = if c + 1 < w { origin[r * w + c + 1] } else { 0.0 };
                 assert_eq!(out[r * w + c], want);
             }
+        }
+    }
+
+    #[test]
+    fn equals_sample_at_every_cell() {
+        // Irregular flows (fractions, borders, far outside, exact integers, NaN-free extremes).
+        let (h, w) = (9, 13);
+        let origin: Vec<f32> = (0..h * w).map(|i| ((i * 37) % 11) as f32 / 10.0).collect();
+        let mut state = 12345u32;
+        let mut next = || {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for scale in [0.3f32, 2.0, 9.0, 40.0, 1e6] {
+            let flow: Vec<f32> = (0..h * w * 2).map(|_| (next() - 0.5) * scale).collect();
+            let got = flow_warp(&origin, &flow, h, w);
+            for r in 0..h {
+                for c in 0..w {
+                    let (dx, dy) = (flow[(r * w + c) * 2], flow[(r * w + c) * 2 + 1]);
+                    let want = sample(&origin, h, w, c as f32 + dx, r as f32 + dy);
+                    assert_eq!(got[r * w + c].to_bits(), want.to_bits(), "cell ({r}, {c}), scale {scale}");
+                }
+            }
+        }
+        let big = vec![f32::INFINITY, f32::NEG_INFINITY].repeat(h * w);
+        let got = flow_warp(&origin, &big, h, w);
+        for (i, v) in got.iter().enumerate() {
+            let (r, c) = (i / w, i % w);
+            assert_eq!(v.to_bits(), sample(&origin, h, w, c as f32 + f32::INFINITY, r as f32 - f32::INFINITY).to_bits());
         }
     }
 

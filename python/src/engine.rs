@@ -1,0 +1,148 @@
+//! `strajnet.Engine`: the model, loaded once, run on dicts of numpy arrays.
+//!
+//! Every use of the library's engine API (`strajnet::Engine`, `Backend`, weights loading) is in
+//! this file, so that the move to `Model` / `Session` touches nothing else.
+
+use crate::convert::{f32_array, tensor_file};
+use crate::errors::{guarded, lib, to_py};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use std::path::PathBuf;
+use std::sync::Mutex;
+use strajnet::config::resolve_preset;
+use strajnet::io::{Inputs, Outputs, ACTORS, MAP_IMAGE, OCCL_ACTORS, OGM, VEC_FLOW};
+use strajnet::weights::Weights;
+use strajnet::{Backend, Engine, Preset};
+
+/// The `input.*` names the model reads.
+pub const INPUT_NAMES: [&str; 5] = [OGM, MAP_IMAGE, VEC_FLOW, ACTORS, OCCL_ACTORS];
+
+/// Weights as `strajnet run` loads them (src/cli/common.rs `load_weights`, without an input
+/// grid): a safetensors file or TF checkpoint with its preset (`preset` overrides the file's
+/// metadata), or the deterministic weights of `seed` for `preset` (default paper).
+fn load_weights(path: Option<PathBuf>, preset: Option<Preset>, seed: u64) -> strajnet::Result<Weights> {
+    match path {
+        Some(p) => {
+            let chosen = preset.or(Weights::peek_preset(&p)?);
+            Weights::load(&p, chosen)
+        }
+        None => Ok(Weights::deterministic(resolve_preset(preset, None, None)?, seed)),
+    }
+}
+
+/// The model on one backend. Calls from several Python threads are serialised (each waits,
+/// without the GIL, for the one before).
+#[pyclass(name = "Engine", module = "strajnet._strajnet", frozen)]
+pub struct PyEngine {
+    engine: Mutex<Engine>,
+    preset: Preset,
+    description: String,
+    weights: String,
+    parameters: usize,
+}
+
+#[pymethods]
+impl PyEngine {
+    #[new]
+    #[pyo3(signature = (weights=None, preset=None, seed=1, backend="auto", precision="f32"))]
+    fn new(
+        py: Python<'_>,
+        weights: Option<PathBuf>,
+        preset: Option<&str>,
+        seed: u64,
+        backend: &str,
+        precision: &str,
+    ) -> PyResult<Self> {
+        if precision != "f32" {
+            return Err(PyValueError::new_err(format!(
+                "precision `{precision}` is not available (this build supports only \"f32\"; the f16 GPU mode is not built yet)"
+            )));
+        }
+        let preset: Option<Preset> = preset.map(str::parse).transpose().map_err(to_py)?;
+        let backend: Backend = backend.parse().map_err(to_py)?;
+        let (engine, unused, origin, parameters) = py.detach(|| {
+            lib(|| {
+                let w = load_weights(weights, preset, seed)?;
+                let (unused, origin, parameters) = (w.unused.clone(), w.origin.clone(), w.parameter_count());
+                Ok((Engine::new(w, backend)?, unused, origin, parameters))
+            })
+        })?;
+        if !unused.is_empty() {
+            let msg = format!(
+                "{} tensor(s) in {origin} are not used by preset `{}`: {}{}",
+                unused.len(),
+                engine.preset(),
+                unused.iter().take(8).cloned().collect::<Vec<_>>().join(", "),
+                if unused.len() > 8 { ", ..." } else { "" }
+            );
+            let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
+            PyErr::warn(py, &category, &std::ffi::CString::new(msg).unwrap_or_default(), 1)?;
+        }
+        Ok(PyEngine {
+            preset: engine.preset(),
+            description: engine.describe(),
+            engine: Mutex::new(engine),
+            weights: origin,
+            parameters,
+        })
+    }
+
+    /// One forward pass on the `input.*` arrays of `inputs` (other keys are ignored).
+    fn run<'py>(&self, py: Python<'py>, inputs: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyDict>> {
+        let file = tensor_file(inputs, &INPUT_NAMES, "the inputs")?;
+        let (logits, observed, occluded, flow) = py.detach(|| {
+            guarded(|| {
+                let inputs = Inputs::from_file(&file).map_err(to_py)?;
+                drop(file);
+                let mut engine = self.engine.lock().map_err(|_| {
+                    PyRuntimeError::new_err("this Engine failed with an internal error earlier; create a new one")
+                })?;
+                let out: Outputs = engine.run(&inputs).map_err(to_py)?;
+                drop(engine);
+                let (observed, occluded, flow) = (out.observed_occupancy(), out.occluded_occupancy(), out.flow());
+                Ok((out.logits, observed, occluded, flow))
+            })
+        })?;
+        let d = PyDict::new(py);
+        d.set_item("output.logits", f32_array(py, logits)?)?;
+        d.set_item("output.observed_occupancy", f32_array(py, observed)?)?;
+        d.set_item("output.occluded_occupancy", f32_array(py, occluded)?)?;
+        d.set_item("output.flow", f32_array(py, flow)?)?;
+        Ok(d)
+    }
+
+    /// `paper` or `challenge`.
+    #[getter]
+    fn preset(&self) -> &'static str {
+        self.preset.name()
+    }
+
+    /// The input grid side G of the preset (256 or 512).
+    #[getter]
+    fn grid(&self) -> usize {
+        self.preset.grid()
+    }
+
+    /// `cpu` or the GPU adapter.
+    #[getter]
+    fn device(&self) -> &str {
+        &self.description
+    }
+
+    /// Where the weights came from.
+    #[getter]
+    fn weights(&self) -> &str {
+        &self.weights
+    }
+
+    /// Trainable parameters of the loaded weights.
+    #[getter]
+    fn parameters(&self) -> usize {
+        self.parameters
+    }
+
+    fn __repr__(&self) -> String {
+        format!("strajnet.Engine(preset={:?}, device={:?}, weights={:?})", self.preset.name(), self.description, self.weights)
+    }
+}
