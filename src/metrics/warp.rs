@@ -123,7 +123,7 @@ mod tests {
                 }
             }
         }
-        let big = vec![f32::INFINITY, f32::NEG_INFINITY].repeat(h * w);
+        let big = [f32::INFINITY, f32::NEG_INFINITY].repeat(h * w);
         let got = flow_warp(&origin, &big, h, w);
         for (i, v) in got.iter().enumerate() {
             let (r, c) = (i / w, i % w);
