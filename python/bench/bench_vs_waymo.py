@@ -124,9 +124,14 @@ def main():
         scenes = list(strajnet.read_scenes(records))
         return scenes, (time.perf_counter() - t0) / len(scenes)
 
+    def ours_grids():
+        t0 = time.perf_counter()
+        grids = list(strajnet.waypoint_grids(records))
+        return grids, (time.perf_counter() - t0) / len(grids)
+
     scenes, _ = ours_scenes()  # warm-up
     grids = [waymo_truth(r) for r in raw]  # warm-up, and the truth for the metrics
-    ours_t, waymo_t, authors_t = [], [], []
+    ours_t, ours_g, waymo_t, authors_t = [], [], [], []
     processor = None
     if args.strajnet_src and "authors" not in skip:
         processor = authors_processor(args.strajnet_src, config)
@@ -134,6 +139,8 @@ def main():
     for _ in range(args.rounds):
         scenes, per_scene = ours_scenes()
         ours_t.extend([per_scene] * n)
+        truth_only, per_scene = ours_grids()
+        ours_g.extend([per_scene] * n)
         for r in raw:
             if "grids" not in skip:
                 t0 = time.perf_counter()
@@ -144,8 +151,11 @@ def main():
                 authors_scene(processor, waymo_parse, r)
                 authors_t.append(time.perf_counter() - t0)
 
-    # Equality of the truth with Waymo's grids, cell for cell.
+    # Equality of the truth with Waymo's grids, cell for cell (read_scenes and waypoint_grids).
     worst = 0
+    for s, t in zip(scenes, truth_only):
+        for name in ["truth.observed_occupancy", "truth.occluded_occupancy", "truth.flow_origin_occupancy", "truth.flow"]:
+            worst = max(worst, int(np.count_nonzero(s[name] != t[name])))
     for s, g in zip(scenes, grids):
         v = g.vehicles
         for ours, theirs in [
@@ -159,13 +169,15 @@ def main():
         worst = max(worst, int(np.count_nonzero(s["truth.flow"][0] != flow)))
     print("\nscenes (per scene)")
     print(f"  strajnet.read_scenes (inputs + truth)   {span(ours_t)}")
+    print(f"  strajnet.waypoint_grids (truth only)    {span(ours_g)}")
     if waymo_t:
         print(f"  Waymo's grids (truth only)              {span(waymo_t)}")
-        print(f"  -> read_scenes is {statistics.median(waymo_t) / statistics.median(ours_t):.1f}x faster than Waymo's grids")
+        print(f"  -> read_scenes is {statistics.median(waymo_t) / statistics.median(ours_t):.1f}x faster than Waymo's grids, "
+              f"waypoint_grids {statistics.median(waymo_t) / statistics.median(ours_g):.1f}x")
     if authors_t:
         print(f"  authors' preprocessing (inputs + truth) {span(authors_t)}")
         print(f"  -> read_scenes is {statistics.median(authors_t) / statistics.median(ours_t):.1f}x faster than the authors' preprocessing")
-    print(f"  truth vs Waymo's grids: {worst} differing cells/values (worst tensor of {n} scene(s))")
+    print(f"  truth (both) vs Waymo's grids: {worst} differing cells/values (worst tensor of {n} scene(s))")
     if processor is not None:
         compare_inputs(scenes, authors_check)
 

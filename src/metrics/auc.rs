@@ -28,8 +28,14 @@ impl Default for PrHistogram {
 /// [0, 1], so p = 0 lands in bucket 0 and p = 1 in bucket 98 (bucket 99 stays empty).
 #[inline]
 pub fn bucket(p: f32) -> usize {
+    bucket_value(p) as usize
+}
+
+/// The bucket as an f32, always a whole number in 0..=98 (a NaN lands in 0: `max` ignores it).
+#[inline]
+fn bucket_value(p: f32) -> f32 {
     let p = p.clamp(0.0, 1.0);
-    ((p * (NUM_THRESHOLDS - 1) as f32).ceil() - 1.0).max(0.0) as usize
+    ((p * (NUM_THRESHOLDS - 1) as f32).ceil() - 1.0).max(0.0)
 }
 
 impl PrHistogram {
@@ -79,17 +85,25 @@ impl PrHistogram {
 }
 
 /// The counting loop of [`PrHistogram::add_all`], also compiled for wider instruction sets
-/// (`ceil` is one instruction with SSE4.1). Four interleaved histograms, summed at the end,
-/// keep runs of cells in one bucket from waiting on each other's increments.
+/// (`ceil` is one instruction with SSE4.1). Cells go in blocks of 8 whose buckets are computed
+/// side by side (the same f32 operations as [`bucket`], lane by lane, so they vectorise), and
+/// into four interleaved histograms, summed at the end, so that runs of cells in one bucket do
+/// not wait on each other's increments.
 #[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
 fn count_cells(positives: &mut [u32; NUM_THRESHOLDS], negatives: &mut [u32; NUM_THRESHOLDS], truth: &[f32], pred: &[f32]) {
     // [lane][negative 0 / positive 1][bucket]
     let mut h = [[[0u32; NUM_THRESHOLDS]; 2]; 4];
-    let (t4, p4) = (truth.chunks_exact(4), pred.chunks_exact(4));
-    let (t_rest, p_rest) = (t4.remainder(), p4.remainder());
-    for (t, p) in t4.zip(p4) {
-        for lane in 0..4 {
-            h[lane][(t[lane] != 0.0) as usize][bucket(p[lane])] += 1;
+    let (t8, p8) = (truth.chunks_exact(8), pred.chunks_exact(8));
+    let (t_rest, p_rest) = (t8.remainder(), p8.remainder());
+    for (t, p) in t8.zip(p8) {
+        let mut b = [0u32; 8];
+        for lane in 0..8 {
+            // SAFETY: `bucket_value` is a whole number in 0..=98 (never NaN or infinite), so the
+            // conversion is exact; unchecked, it is one instruction and the block vectorises.
+            b[lane] = unsafe { bucket_value(p[lane]).to_int_unchecked::<u32>() };
+        }
+        for lane in 0..8 {
+            h[lane % 4][(t[lane] != 0.0) as usize][b[lane] as usize] += 1;
         }
     }
     for (&t, &p) in t_rest.iter().zip(p_rest) {
@@ -122,6 +136,8 @@ mod tests {
         assert_eq!(bucket(1.0), 98);
         assert_eq!(bucket(2.0), 98);
         assert_eq!(bucket(-1.0), 0);
+        assert_eq!(bucket(f32::NAN), 0);
+        assert_eq!(bucket(f32::INFINITY), 98);
     }
 
     #[test]
@@ -133,7 +149,14 @@ mod tests {
         };
         for n in [0, 1, 3, 4, 5, 1001] {
             let truth: Vec<f32> = (0..n).map(|_| (next() < 0.3) as u8 as f32).collect();
-            let pred: Vec<f32> = (0..n).map(|i| if i % 5 == 0 { 0.25 } else { next() * 1.2 - 0.1 }).collect();
+            let pred: Vec<f32> = (0..n)
+                .map(|i| match i % 11 {
+                    0 => 0.25,
+                    3 => f32::NAN,
+                    7 => [0.0, 1.0, -0.0, 1.0 / 99.0, 2.0 / 99.0, f32::INFINITY][i % 6],
+                    _ => next() * 1.2 - 0.1,
+                })
+                .collect();
             let (mut one, mut all) = (PrHistogram::default(), PrHistogram::default());
             for (&t, &p) in truth.iter().zip(&pred) {
                 one.add(t, p);

@@ -163,7 +163,10 @@ fn check(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize)
         if data.len() != len {
             return Err(Error::tensor(name, format!("{} values, expected {len} ({waypoints} waypoints of {h}x{w})", data.len())));
         }
-        if let Some(i) = data.iter().position(|v| !v.is_finite() || (probability && !(0.0..=1.0).contains(v))) {
+        let bad = |v: &f32| !v.is_finite() | (probability & !(0.0..=1.0).contains(v));
+        // A branch-free scan of blocks first (it vectorises); the position only on a failure.
+        let all_good = data.chunks(1024).all(|c| !c.iter().fold(false, |any_bad, v| any_bad | bad(v)));
+        if let Some(i) = if all_good { None } else { data.iter().position(bad) } {
             let what = if probability { "not a probability in [0, 1]" } else { "not finite" };
             return Err(Error::tensor(name, format!("value {} at flat index {i} is {what}", data[i])));
         }

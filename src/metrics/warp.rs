@@ -18,6 +18,7 @@
 pub fn flow_warp(origin: &[f32], flow: &[f32], h: usize, w: usize) -> Vec<f32> {
     assert_eq!(origin.len(), h * w, "flow_warp: origin must hold h*w values");
     assert_eq!(flow.len(), h * w * 2, "flow_warp: flow must hold h*w*2 values");
+    assert!(h.max(w) < i32::MAX as usize / 2, "flow_warp: a {h}x{w} grid is too large");
     // The twice-padded image of `sample`: padded (r, c) is original (r - 2, c - 2), else 0.
     let pw = w + 4;
     let mut padded = vec![0f32; (h + 4) * pw];
@@ -31,25 +32,55 @@ pub fn flow_warp(origin: &[f32], flow: &[f32], h: usize, w: usize) -> Vec<f32> {
 
 /// The loop of [`flow_warp`], compiled for wider instruction sets too (`floor` is one
 /// instruction with SSE4.1; no fused multiply-add is formed, so the results do not change).
+/// Cells go in blocks of 8 whose coordinates, weights and interpolations are computed side by
+/// side, lane by lane with the operations of [`sample`], so that they vectorise.
 #[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
 fn warp_padded(padded: &[f32], flow: &[f32], h: usize, w: usize, out: &mut [f32]) {
+    const L: usize = 8;
     let pw = w + 4;
     let (x_max, y_max) = ((w + 2) as f32, (h + 2) as f32);
+    // As in `sample`: coordinates in the padded image, floors clamped to it, weights to [0, 1].
+    // The clamped floors are whole numbers in 0..=w+2 (a NaN becomes 0: `max` ignores it).
+    let axis = |q: f32, max: f32| -> (f32, f32) {
+        let floor = q.floor().max(0.0).min(max);
+        (floor, (q - floor).clamp(0.0, 1.0))
+    };
+    let lerp = |a: f32, t: f32, b: f32| a * (b - t) + t;
     for row in 0..h {
         let flow_row = &flow[row * w * 2..][..w * 2];
         let out_row = &mut out[row * w..][..w];
-        for (col, (o, f)) in out_row.iter_mut().zip(flow_row.chunks_exact(2)).enumerate() {
-            let (x, y) = (col as f32 + f[0], row as f32 + f[1]);
-            // As in `sample`: coordinates in the padded image, floors clamped to it, weights to [0, 1].
-            let (xp, yp) = ((x + 1.0) + 1.0, (y + 1.0) + 1.0);
-            let fx = xp.floor().max(0.0).min(x_max);
-            let fy = yp.floor().max(0.0).min(y_max);
-            let (ax, ay) = ((xp - fx).clamp(0.0, 1.0), (yp - fy).clamp(0.0, 1.0));
-            let (x0, y0) = (fx as usize, fy as usize);
-            let (t, b) = (&padded[y0 * pw + x0..][..2], &padded[(y0 + 1) * pw + x0..][..2]);
-            let top = ax * (t[1] - t[0]) + t[0];
-            let bottom = ax * (b[1] - b[0]) + b[0];
-            *o = ay * (bottom - top) + top;
+        let (blocks, rest) = (w / L * L, w % L);
+        for c0 in (0..blocks).step_by(L) {
+            let f = &flow_row[2 * c0..][..2 * L];
+            let (mut at, mut ax, mut ay) = ([0usize; L], [0f32; L], [0f32; L]);
+            for l in 0..L {
+                let (x, y) = ((c0 + l) as f32 + f[2 * l], row as f32 + f[2 * l + 1]);
+                let (fx, wx) = axis((x + 1.0) + 1.0, x_max);
+                let (fy, wy) = axis((y + 1.0) + 1.0, y_max);
+                // SAFETY: `axis` gives whole numbers in 0..=h+2 and 0..=w+2 (never NaN or
+                // infinite; `flow_warp` asserts the sizes fit), so the conversions are exact.
+                let (ix, iy) = unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
+                at[l] = iy as usize * pw + ix as usize;
+                (ax[l], ay[l]) = (wx, wy);
+            }
+            let (mut tl, mut tr, mut bl, mut br) = ([0f32; L], [0f32; L], [0f32; L], [0f32; L]);
+            for l in 0..L {
+                let (t, b) = (&padded[at[l]..][..2], &padded[at[l] + pw..][..2]);
+                (tl[l], tr[l], bl[l], br[l]) = (t[0], t[1], b[0], b[1]);
+            }
+            let o = &mut out_row[c0..][..L];
+            for l in 0..L {
+                let (top, bottom) = (lerp(ax[l], tl[l], tr[l]), lerp(ax[l], bl[l], br[l]));
+                o[l] = lerp(ay[l], top, bottom);
+            }
+        }
+        for col in blocks..blocks + rest {
+            let (x, y) = (col as f32 + flow_row[2 * col], row as f32 + flow_row[2 * col + 1]);
+            let (fx, ax) = axis((x + 1.0) + 1.0, x_max);
+            let (fy, ay) = axis((y + 1.0) + 1.0, y_max);
+            let at = fy as usize * pw + fx as usize;
+            let (t, b) = (&padded[at..][..2], &padded[at + pw..][..2]);
+            out_row[col] = lerp(ay, lerp(ax, t[0], t[1]), lerp(ax, b[0], b[1]));
         }
     }
 }
@@ -104,30 +135,34 @@ mod tests {
 
     #[test]
     fn equals_sample_at_every_cell() {
-        // Irregular flows (fractions, borders, far outside, exact integers, NaN-free extremes).
-        let (h, w) = (9, 13);
-        let origin: Vec<f32> = (0..h * w).map(|i| ((i * 37) % 11) as f32 / 10.0).collect();
+        // Irregular flows (fractions, borders, far outside, exact integers, infinities, NaN), on
+        // grids with and without a partial block of 8 columns.
         let mut state = 12345u32;
         let mut next = || {
             state = state.wrapping_mul(1664525).wrapping_add(1013904223);
             (state >> 8) as f32 / (1u32 << 24) as f32
         };
-        for scale in [0.3f32, 2.0, 9.0, 40.0, 1e6] {
-            let flow: Vec<f32> = (0..h * w * 2).map(|_| (next() - 0.5) * scale).collect();
-            let got = flow_warp(&origin, &flow, h, w);
-            for r in 0..h {
-                for c in 0..w {
-                    let (dx, dy) = (flow[(r * w + c) * 2], flow[(r * w + c) * 2 + 1]);
-                    let want = sample(&origin, h, w, c as f32 + dx, r as f32 + dy);
-                    assert_eq!(got[r * w + c].to_bits(), want.to_bits(), "cell ({r}, {c}), scale {scale}");
+        for (h, w) in [(9, 13), (5, 16), (3, 7), (1, 1)] {
+            let origin: Vec<f32> = (0..h * w).map(|i| ((i * 37) % 11) as f32 / 10.0).collect();
+            for scale in [0.3f32, 2.0, 9.0, 40.0, 1e6, f32::INFINITY] {
+                let flow: Vec<f32> = (0..h * w * 2)
+                    .map(|i| match i % 13 {
+                        5 => f32::NAN,
+                        9 => 1.0,
+                        _ => (next() - 0.5) * scale,
+                    })
+                    .collect();
+                let got = flow_warp(&origin, &flow, h, w);
+                for r in 0..h {
+                    for c in 0..w {
+                        let (dx, dy) = (flow[(r * w + c) * 2], flow[(r * w + c) * 2 + 1]);
+                        let want = sample(&origin, h, w, c as f32 + dx, r as f32 + dy);
+                        let g = got[r * w + c];
+                        let same = g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan());
+                        assert!(same, "{h}x{w}, cell ({r}, {c}), scale {scale}: {g} vs {want}");
+                    }
                 }
             }
-        }
-        let big = [f32::INFINITY, f32::NEG_INFINITY].repeat(h * w);
-        let got = flow_warp(&origin, &big, h, w);
-        for (i, v) in got.iter().enumerate() {
-            let (r, c) = (i / w, i % w);
-            assert_eq!(v.to_bits(), sample(&origin, h, w, c as f32 + f32::INFINITY, r as f32 - f32::INFINITY).to_bits());
         }
     }
 
