@@ -12,17 +12,77 @@
 
 /// Warp `origin` (`h*w`, row-major) by `flow` (`h*w*2`, interleaved dx, dy in cells):
 /// output cell (row, col) is `origin` sampled at `(x, y) = (col + dx, row + dy)`.
+///
+/// The result equals [`sample`] at every cell, bit for bit (the same f32 operations); it reads
+/// a zero-padded copy of the origin instead of testing every corner against the border.
 pub fn flow_warp(origin: &[f32], flow: &[f32], h: usize, w: usize) -> Vec<f32> {
     assert_eq!(origin.len(), h * w, "flow_warp: origin must hold h*w values");
     assert_eq!(flow.len(), h * w * 2, "flow_warp: flow must hold h*w*2 values");
+    assert!(h.max(w) < i32::MAX as usize / 2, "flow_warp: a {h}x{w} grid is too large");
+    // The twice-padded image of `sample`: padded (r, c) is original (r - 2, c - 2), else 0.
+    let pw = w + 4;
+    let mut padded = vec![0f32; (h + 4) * pw];
+    for r in 0..h {
+        padded[(r + 2) * pw + 2..][..w].copy_from_slice(&origin[r * w..][..w]);
+    }
     let mut out = vec![0f32; h * w];
+    warp_padded(&padded, flow, h, w, &mut out);
+    out
+}
+
+/// The loop of [`flow_warp`], compiled for wider instruction sets too (`floor` is one
+/// instruction with SSE4.1; no fused multiply-add is formed, so the results do not change).
+/// Cells go in blocks of 8 whose coordinates, weights and interpolations are computed side by
+/// side, lane by lane with the operations of [`sample`], so that they vectorise.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn warp_padded(padded: &[f32], flow: &[f32], h: usize, w: usize, out: &mut [f32]) {
+    const L: usize = 8;
+    let pw = w + 4;
+    let (x_max, y_max) = ((w + 2) as f32, (h + 2) as f32);
+    // As in `sample`: coordinates in the padded image, floors clamped to it, weights to [0, 1].
+    // The clamped floors are whole numbers in 0..=w+2 (a NaN becomes 0: `max` ignores it).
+    let axis = |q: f32, max: f32| -> (f32, f32) {
+        let floor = q.floor().max(0.0).min(max);
+        (floor, (q - floor).clamp(0.0, 1.0))
+    };
+    let lerp = |a: f32, t: f32, b: f32| a * (b - t) + t;
     for row in 0..h {
-        for col in 0..w {
-            let f = &flow[(row * w + col) * 2..][..2];
-            out[row * w + col] = sample(origin, h, w, col as f32 + f[0], row as f32 + f[1]);
+        let flow_row = &flow[row * w * 2..][..w * 2];
+        let out_row = &mut out[row * w..][..w];
+        let (blocks, rest) = (w / L * L, w % L);
+        for c0 in (0..blocks).step_by(L) {
+            let f = &flow_row[2 * c0..][..2 * L];
+            let (mut at, mut ax, mut ay) = ([0usize; L], [0f32; L], [0f32; L]);
+            for l in 0..L {
+                let (x, y) = ((c0 + l) as f32 + f[2 * l], row as f32 + f[2 * l + 1]);
+                let (fx, wx) = axis((x + 1.0) + 1.0, x_max);
+                let (fy, wy) = axis((y + 1.0) + 1.0, y_max);
+                // SAFETY: `axis` gives whole numbers in 0..=h+2 and 0..=w+2 (never NaN or
+                // infinite; `flow_warp` asserts the sizes fit), so the conversions are exact.
+                let (ix, iy) = unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
+                at[l] = iy as usize * pw + ix as usize;
+                (ax[l], ay[l]) = (wx, wy);
+            }
+            let (mut tl, mut tr, mut bl, mut br) = ([0f32; L], [0f32; L], [0f32; L], [0f32; L]);
+            for l in 0..L {
+                let (t, b) = (&padded[at[l]..][..2], &padded[at[l] + pw..][..2]);
+                (tl[l], tr[l], bl[l], br[l]) = (t[0], t[1], b[0], b[1]);
+            }
+            let o = &mut out_row[c0..][..L];
+            for l in 0..L {
+                let (top, bottom) = (lerp(ax[l], tl[l], tr[l]), lerp(ax[l], bl[l], br[l]));
+                o[l] = lerp(ay[l], top, bottom);
+            }
+        }
+        for col in blocks..blocks + rest {
+            let (x, y) = (col as f32 + flow_row[2 * col], row as f32 + flow_row[2 * col + 1]);
+            let (fx, ax) = axis((x + 1.0) + 1.0, x_max);
+            let (fy, ay) = axis((y + 1.0) + 1.0, y_max);
+            let at = fy as usize * pw + fx as usize;
+            let (t, b) = (&padded[at..][..2], &padded[at + pw..][..2]);
+            out_row[col] = lerp(ay, lerp(ax, t[0], t[1]), lerp(ax, b[0], b[1]));
         }
     }
-    out
 }
 
 /// Bilinear sample of `origin` at (x, y) with the zero border, computed as the two paddings and
@@ -69,6 +129,39 @@ mod tests {
             for c in 0..w {
                 let want = if c + 1 < w { origin[r * w + c + 1] } else { 0.0 };
                 assert_eq!(out[r * w + c], want);
+            }
+        }
+    }
+
+    #[test]
+    fn equals_sample_at_every_cell() {
+        // Irregular flows (fractions, borders, far outside, exact integers, infinities, NaN), on
+        // grids with and without a partial block of 8 columns.
+        let mut state = 12345u32;
+        let mut next = || {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for (h, w) in [(9, 13), (5, 16), (3, 7), (1, 1)] {
+            let origin: Vec<f32> = (0..h * w).map(|i| ((i * 37) % 11) as f32 / 10.0).collect();
+            for scale in [0.3f32, 2.0, 9.0, 40.0, 1e6, f32::INFINITY] {
+                let flow: Vec<f32> = (0..h * w * 2)
+                    .map(|i| match i % 13 {
+                        5 => f32::NAN,
+                        9 => 1.0,
+                        _ => (next() - 0.5) * scale,
+                    })
+                    .collect();
+                let got = flow_warp(&origin, &flow, h, w);
+                for r in 0..h {
+                    for c in 0..w {
+                        let (dx, dy) = (flow[(r * w + c) * 2], flow[(r * w + c) * 2 + 1]);
+                        let want = sample(&origin, h, w, c as f32 + dx, r as f32 + dy);
+                        let g = got[r * w + c];
+                        let same = g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan());
+                        assert!(same, "{h}x{w}, cell ({r}, {c}), scale {scale}: {g} vs {want}");
+                    }
+                }
             }
         }
     }
