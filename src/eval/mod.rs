@@ -13,8 +13,10 @@
 //!
 //! ```no_run
 //! use strajnet::eval::{evaluate, Hooks, Options, Shard};
+//! use strajnet::{Model, ModelOptions, Preset, Weights};
 //! # fn main() -> strajnet::Result<()> {
-//! # let mut engine = strajnet::Engine::new(strajnet::weights::Weights::deterministic(strajnet::Preset::Paper, 1), strajnet::Backend::Cpu)?;
+//! let model = Model::load(Weights::deterministic(Preset::Paper, 1), &ModelOptions::default())?;
+//! let mut session = model.session()?;
 //! let opts = Options {
 //!     files: vec!["validation_tfexample.tfrecord-00000-of-00150".into()],
 //!     preset: strajnet::Preset::Paper,
@@ -22,7 +24,7 @@
 //!     shard: Shard::ALL,
 //!     scene_threads: 1,
 //! };
-//! let report = evaluate(&opts, &mut |inputs| engine.run(inputs), Hooks::default())?;
+//! let report = evaluate(&opts, &mut |inputs| session.run(inputs), Hooks::default())?;
 //! println!("{}", report.aggregate.summary().to_table());
 //! # Ok(()) }
 //! ```
