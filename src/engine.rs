@@ -61,7 +61,7 @@ impl Model {
             Ok(Box::new(CpuModel::new(prepared.clone(), options.threads)?))
         };
         if options.precision != Precision::F32 {
-            return Err(Error::Config(format!("precision {:?} is not supported yet (only f32)", options.precision)));
+            return Err(Error::Config("precision f16 is not supported yet (only f32)".into()));
         }
         #[cfg(feature = "gpu")]
         let (exec, load_times): (Box<dyn ExecModel>, _) = {

@@ -40,6 +40,17 @@ pub enum Error {
         /// What is wrong (naming the record where there is one).
         detail: String,
     },
+    /// A record of a file decodes but its content is not what the pipeline needs (a missing or
+    /// mis-sized feature, no self-driving car, ...).
+    #[error("{}record {record}: {problem}", if origin.is_empty() { String::new() } else { format!("{origin}: ") })]
+    Record {
+        /// The file concerned (empty where only the record is known).
+        origin: String,
+        /// The index of the record within the file.
+        record: u64,
+        /// What is wrong with its content.
+        problem: String,
+    },
     /// One model input tensor is wrong (missing, wrong shape or dtype, non-finite values, ...).
     #[error("input `{tensor}`: {problem}")]
     Input {
@@ -113,6 +124,10 @@ impl Error {
     pub fn record(origin: impl fmt::Display, record: u64, detail: impl fmt::Display) -> Self {
         Error::Format { origin: origin.to_string(), record: Some(record), detail: format!("record {record}: {detail}") }
     }
+    /// Record `record` of `origin` decodes but its content is wrong (`origin` may be empty).
+    pub fn bad_record(origin: impl fmt::Display, record: u64, problem: impl fmt::Display) -> Self {
+        Error::Record { origin: origin.to_string(), record, problem: problem.to_string() }
+    }
     /// A named tensor of a file is wrong.
     pub fn tensor(name: impl fmt::Display, problem: impl fmt::Display) -> Self {
         Error::Tensor { name: name.to_string(), problem: problem.to_string() }
@@ -125,12 +140,15 @@ impl Error {
     pub fn weight(tensor: impl fmt::Display, problem: impl fmt::Display) -> Self {
         Error::Weight { tensor: tensor.to_string(), problem: problem.to_string() }
     }
-    /// The same error with `origin` filled in where a [`Error::Format`] did not know its file
-    /// (a record decoded from bytes knows only its index).
+    /// The same error with `origin` filled in where a [`Error::Format`] or [`Error::Record`]
+    /// did not know its file (a record decoded from bytes knows only its index).
     pub fn with_origin(self, origin: impl fmt::Display) -> Self {
         match self {
             Error::Format { origin: o, record, detail } if o.is_empty() => {
                 Error::Format { origin: origin.to_string(), record, detail }
+            }
+            Error::Record { origin: o, record, problem } if o.is_empty() => {
+                Error::Record { origin: origin.to_string(), record, problem }
             }
             e => e,
         }

@@ -31,19 +31,17 @@ pub fn to_py_in(e: strajnet::Error, context: &str) -> PyErr {
 }
 
 fn exception(e: &strajnet::Error, msg: String) -> PyErr {
+    use strajnet::Error;
+    if let Error::Io { cause, .. } = e {
+        return io_exception(cause, msg);
+    }
     let mut source = std::error::Error::source(e);
     while let Some(s) = source {
         if let Some(io) = s.downcast_ref::<std::io::Error>() {
-            return match io.kind() {
-                std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(msg),
-                std::io::ErrorKind::PermissionDenied => PyPermissionError::new_err(msg),
-                std::io::ErrorKind::IsADirectory => PyIsADirectoryError::new_err(msg),
-                _ => PyOSError::new_err(msg),
-            };
+            return io_exception(io, msg);
         }
         source = s.source();
     }
-    use strajnet::Error;
     if matches!(e, Error::Io { .. } | Error::Format { .. }) {
         PyOSError::new_err(msg)
     } else if matches!(
@@ -53,6 +51,16 @@ fn exception(e: &strajnet::Error, msg: String) -> PyErr {
         PyRuntimeError::new_err(msg)
     } else {
         PyValueError::new_err(msg)
+    }
+}
+
+/// The `OSError` subclass of an I/O error's kind.
+fn io_exception(io: &std::io::Error, msg: String) -> PyErr {
+    match io.kind() {
+        std::io::ErrorKind::NotFound => PyFileNotFoundError::new_err(msg),
+        std::io::ErrorKind::PermissionDenied => PyPermissionError::new_err(msg),
+        std::io::ErrorKind::IsADirectory => PyIsADirectoryError::new_err(msg),
+        _ => PyOSError::new_err(msg),
     }
 }
 

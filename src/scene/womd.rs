@@ -118,7 +118,7 @@ struct Checked<'a> {
 
 impl Checked<'_> {
     fn err(&self, name: &str, problem: impl std::fmt::Display) -> Error {
-        Error::record("", self.index as u64, format!("feature `{name}`: {problem}"))
+        Error::bad_record("", self.index as u64, format!("feature `{name}`: {problem}"))
     }
     fn kind(&self, name: &str) -> Result<&Kind> {
         self.ex
@@ -309,8 +309,8 @@ impl Womd {
         let sdcs: Vec<usize> = (0..AGENTS).filter(|&a| self.is_sdc[a] == 1).collect();
         match sdcs[..] {
             [a] => Ok(a),
-            [] => Err(Error::record("", index as u64, "feature `state/is_sdc`: no agent is the SDC")),
-            _ => Err(Error::record(
+            [] => Err(Error::bad_record("", index as u64, "feature `state/is_sdc`: no agent is the SDC")),
+            _ => Err(Error::bad_record(
                 "",
                 index as u64,
                 format!("feature `state/is_sdc`: {} agents are marked as the SDC (slots {sdcs:?})", sdcs.len()),
