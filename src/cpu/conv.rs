@@ -9,7 +9,8 @@
 //! row are computed and dropped.
 
 use super::act;
-use super::dense::epilogue;
+use super::dense::{act_residual, epilogue};
+use super::kernel::{self, Seg};
 use super::matmul::{matmul, matmul_strided, Parallelism};
 use super::workspace::{Scratch, Workspace};
 use crate::model::Act;
@@ -73,6 +74,70 @@ fn scatter(acc: &[f32], h: usize, w: usize, co: usize, bias: &[f32], out: &mut [
     }
 }
 
+/// A stride-1 kernel for [`conv_out_row`]: tap `(ti, tj)` (`ti < kh`, `tj < kw`) of output
+/// pixel `(r, c)` reads input pixel `(r + dr0 + ti, c + dc0 + tj)` (zero outside the image) and
+/// weight rows `b0 + (ti*kw + tj)*Cin ..`.
+struct Taps {
+    kh: usize,
+    kw: usize,
+    dr0: isize,
+    dc0: isize,
+    b0: usize,
+}
+
+/// One output row `r` of a conv on the image `x [H,W,Cin]` with the AVX-512 kernel, reading
+/// the image in place: pixels whose taps all fall inside the image share one product with one
+/// segment per kernel row (the `kw` taps of a kernel row are contiguous); the border pixels get
+/// one segment per tap inside the image. Output pixel `c` goes to `out[at(c)..+co]`, bias added.
+#[allow(clippy::too_many_arguments)]
+fn conv_out_row(
+    x: &[f32],
+    h: usize,
+    w: usize,
+    ci: usize,
+    r: usize,
+    t: &Taps,
+    wt: &[f32],
+    ldb: usize,
+    bias: &[f32],
+    co: usize,
+    out: &mut [f32],
+    at: impl Fn(usize) -> usize,
+) {
+    let (hi, wi) = (h as isize, w as isize);
+    let rows: Vec<(usize, isize)> =
+        (0..t.kh).map(|ti| (ti, r as isize + t.dr0 + ti as isize)).filter(|&(_, rr)| rr >= 0 && rr < hi).collect();
+    // interior: c + dc0 >= 0 and c + dc0 + kw - 1 <= w - 1
+    let c_lo = (-t.dc0).clamp(0, wi);
+    let c_hi = (wi - t.dc0 - t.kw as isize + 1).clamp(c_lo, wi);
+    let base = |c: isize| ((r as isize * wi + c) * ci as isize) as usize;
+    if c_hi > c_lo {
+        let segs: Vec<Seg> = rows
+            .iter()
+            .map(|&(ti, rr)| Seg { a: ((rr - r as isize) * wi + t.dc0) * ci as isize, b: t.b0 + ti * t.kw * ci, k: t.kw * ci })
+            .collect();
+        kernel::gemm_rows((c_hi - c_lo) as usize, co, x, base(c_lo), ci, &segs, wt, ldb, Some(bias), out, |i| {
+            at(c_lo as usize + i)
+        });
+    }
+    for c in (0..c_lo).chain(c_hi.max(c_lo)..wi) {
+        let mut segs = Vec::new();
+        for &(ti, rr) in &rows {
+            for tj in 0..t.kw {
+                let col = c + t.dc0 + tj as isize;
+                if col >= 0 && col < wi {
+                    segs.push(Seg {
+                        a: ((rr - r as isize) * wi + col - c) * ci as isize,
+                        b: t.b0 + (ti * t.kw + tj) * ci,
+                        k: ci,
+                    });
+                }
+            }
+        }
+        kernel::gemm_rows(1, co, x, base(c), ci, &segs, wt, ldb, Some(bias), out, |_| at(c as usize));
+    }
+}
+
 /// Nearest Up2 + 3x3 conv on `x [N,H,W,Cin]` with phase kernels `[2,2,2,2,Cin,Cout]`.
 #[allow(clippy::too_many_arguments)]
 pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usize, a: Act, out: &mut [f32], ws: &Workspace) {
@@ -81,6 +146,23 @@ pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usiz
     let n: usize = shape[..k - 3].iter().product();
     let (ho, wo) = (2 * h, 2 * w);
     let per = ci * co;
+    if kernel::available() {
+        // One task per low-resolution row: output rows 2r and 2r+1, all four phases.
+        out[..n * ho * wo * co].par_chunks_mut(2 * wo * co).enumerate().for_each(|(task, orows)| {
+            let (img, r) = (task / h, task % h);
+            let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
+            for pr in 0..2 {
+                for pc in 0..2 {
+                    // Phase (pr, pc) reads rows r-1+pr+ti, columns c-1+pc+tj; B rows of tap
+                    // (ti, tj) start at ((phase*2 + ti)*2 + tj)*Cin.
+                    let taps = Taps { kh: 2, kw: 2, dr0: pr as isize - 1, dc0: pc as isize - 1, b0: (pr * 2 + pc) * 4 * ci };
+                    conv_out_row(ximg, h, w, ci, r, &taps, wp, co, bias, co, orows, |c| (pr * wo + 2 * c + pc) * co);
+                }
+            }
+            act::apply_slice(a, orows);
+        });
+        return;
+    }
     out[..n * ho * wo * co].par_chunks_mut(ho * wo * co).enumerate().for_each(|(img, oimg)| {
         let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
         let mut acc = ws.take(h * (w + 2) * co);
@@ -156,11 +238,29 @@ pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, 
     let n: usize = shape[..k - 3].iter().product();
     let per = ci * co;
     let out = &mut out[..n * h * w * co];
+    if narrow(co) && kernel::available() {
+        out.par_chunks_mut(w * co).enumerate().for_each(|(task, orow)| {
+            let (img, r) = (task / h, task % h);
+            kernel::conv3x3_narrow_row(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, wt, bias, co, r, orow);
+            act::apply_slice(a, orow);
+        });
+        return;
+    }
     if narrow(co) {
         out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
             let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
             conv3x3_narrow(&xp, h, w, ci, wt, bias, co, oimg, ws);
             act::apply_slice(a, oimg);
+        });
+        return;
+    }
+    if kernel::available() {
+        out.par_chunks_mut(w * co).enumerate().for_each(|(task, orow)| {
+            let (img, r) = (task / h, task % h);
+            let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
+            let taps = Taps { kh: 3, kw: 3, dr0: -1, dc0: -1, b0: 0 };
+            conv_out_row(ximg, h, w, ci, r, &taps, wt, co, bias, co, orow, |c| c * co);
+            act::apply_slice(a, orow);
         });
         return;
     }
@@ -190,6 +290,37 @@ pub fn time_conv(
     let (b, h, w, ci) = (shape[0], shape[1], shape[2], shape[3]);
     let px = h * w;
     let steps = keff.len() / (ci * co);
+    if kernel::available() {
+        // Tasks of up to 256 pixels of one (batch, step) image.
+        let per_task = 256.min(px);
+        let tasks_per_img = px.div_ceil(per_task);
+        let out = &mut out[..b * steps * px * co];
+        let mut chunks: Vec<&mut [f32]> = Vec::with_capacity(b * steps * tasks_per_img);
+        for img in out.chunks_mut(px * co) {
+            chunks.extend(img.chunks_mut(per_task * co));
+        }
+        chunks.into_par_iter().enumerate().for_each(|(task, o)| {
+            let (bt, p0) = (task / tasks_per_img, (task % tasks_per_img) * per_task);
+            let (bi, t) = (bt / steps, bt % steps);
+            let m = o.len() / co;
+            let seg = [Seg { a: 0, b: 0, k: ci }];
+            kernel::gemm_rows(
+                m,
+                co,
+                x,
+                (bi * px + p0) * ci,
+                ci,
+                &seg,
+                &keff[t * ci * co..(t + 1) * ci * co],
+                co,
+                Some(bias),
+                o,
+                |i| i * co,
+            );
+            act_residual(o, a, residual.map(|r| &r[(bt * px + p0) * co..(bt * px + p0 + m) * co]));
+        });
+        return;
+    }
     out[..b * steps * px * co].par_chunks_mut(px * co).enumerate().for_each(|(bt, o)| {
         let (bi, t) = (bt / steps, bt % steps);
         matmul(px, co, ci, &x[bi * px * ci..], ci, &keff[t * ci * co..], co, o, co, false, Parallelism::None);

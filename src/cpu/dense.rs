@@ -1,6 +1,7 @@
 //! Dense layers and layer norm (MODEL.md section 1).
 
 use super::act;
+use super::kernel::{self, Seg};
 use super::matmul::{all_threads, matmul};
 use crate::model::Act;
 use rayon::prelude::*;
@@ -9,8 +10,29 @@ use rayon::prelude::*;
 #[allow(clippy::too_many_arguments)]
 pub fn dense(x: &[f32], w: &[f32], k: usize, n: usize, bias: Option<&[f32]>, act: Act, residual: Option<&[f32]>, y: &mut [f32]) {
     let rows = x.len() / k;
+    if kernel::available() {
+        // Blocks of rows, at least 4 per thread where the rows allow (tiles of 8 rows).
+        let per = rows.div_ceil(4 * rayon::current_num_threads()).next_multiple_of(8).clamp(8, 256);
+        let seg = [Seg { a: 0, b: 0, k }];
+        y[..rows * n].par_chunks_mut(per * n).enumerate().for_each(|(blk, yb)| {
+            let m = yb.len() / n;
+            kernel::gemm_rows(m, n, x, blk * per * k, k, &seg, w, n, bias, yb, |i| i * n);
+            act_residual(yb, act, residual.map(|r| &r[blk * per * n..blk * per * n + m * n]));
+        });
+        return;
+    }
     matmul(rows, n, k, x, k, w, n, y, n, false, all_threads());
     epilogue(y, n, bias, act, residual);
+}
+
+/// The activation, then the residual, on `y` (bias already added), in the calling thread.
+pub fn act_residual(y: &mut [f32], act: Act, residual: Option<&[f32]>) {
+    act::apply_slice(act, y);
+    if let Some(r) = residual {
+        for (v, &rr) in y.iter_mut().zip(r) {
+            *v += rr;
+        }
+    }
 }
 
 /// Bias, activation, residual on rows of width `n`.

@@ -11,6 +11,7 @@ pub mod act;
 pub mod attention;
 pub mod conv;
 pub mod dense;
+pub mod kernel;
 pub mod layout;
 pub mod matmul;
 pub(crate) mod workspace;

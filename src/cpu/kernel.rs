@@ -1,0 +1,400 @@
+//! The CPU path's own AVX-512 matrix kernel: register-tiled products `C = A·B + bias` where each
+//! row of `A` is a list of segments ([`Seg`]) read at fixed offsets from a row base. With one
+//! segment it is a plain product (dense layers, TimeConv); with one segment per kernel row it is
+//! an implicit-GEMM convolution that reads the image in place (no im2col, no padded copy):
+//! horizontally adjacent taps of one kernel row are adjacent in an NHWC image, so a kernel row is
+//! one contiguous run of `taps * Cin` values.
+//!
+//! The microkernel keeps an `MR x 16*NV` tile of `C` in registers (at most 24 of the 32 zmm
+//! registers), broadcasts one value of `A` per row and step and reads `NV` vectors of `B` per
+//! step. `B` is read in place, row-major with any row stride (the weights' own layout, or a
+//! [`Packed`] copy aligned to cache lines). Columns past `n` are masked, never read or written.
+//!
+//! Where AVX-512 is missing ([`available`] is false) the callers use the `gemm` crate instead.
+
+/// One contiguous run of the reduction axis: `A` values `row_base + a .. + k`, multiplied with
+/// `B` rows `b .. b + k`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct Seg {
+    pub a: isize,
+    pub b: usize,
+    pub k: usize,
+}
+
+/// Whether this CPU runs the kernel (AVX-512 F).
+pub fn available() -> bool {
+    #[cfg(target_arch = "x86_64")]
+    {
+        std::is_x86_feature_detected!("avx512f")
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    {
+        false
+    }
+}
+
+/// Columns per panel (a multiple of 16) for an output `n` columns wide: one panel when `n`
+/// fits four vectors, else panels of 48 or 64 columns, whichever leaves no ragged tail (64 when
+/// neither does).
+pub fn panel_width(n: usize) -> usize {
+    let v = n.div_ceil(16);
+    if v <= 4 {
+        16 * v
+    } else if n % 64 == 0 {
+        64
+    } else if n % 48 == 0 {
+        48
+    } else {
+        64
+    }
+}
+
+/// Rows of the register tile for a panel of `nv` vectors (`MR * NV <= 24` accumulators).
+pub fn tile_rows(nv: usize) -> usize {
+    match nv {
+        1 | 2 => 8,
+        3 => 8,
+        _ => 6,
+    }
+}
+
+/// A weight matrix `[k, n]` copied once into a 64-byte aligned buffer with row stride
+/// `ld` (`n` rounded up to 16, zero-padded), so that every vector load of `B` is one cache line.
+#[derive(Debug)]
+pub struct Packed {
+    buf: Vec<f32>,
+    off: usize,
+    pub k: usize,
+    pub n: usize,
+    pub ld: usize,
+}
+
+impl Packed {
+    pub fn new(data: &[f32], k: usize, n: usize) -> Packed {
+        assert_eq!(data.len(), k * n, "Packed: {k}x{n} from {} values", data.len());
+        let ld = n.div_ceil(16) * 16;
+        let mut buf = vec![0.0f32; k * ld + 16];
+        let off = (16 - (buf.as_ptr() as usize / 4) % 16) % 16;
+        for r in 0..k {
+            buf[off + r * ld..off + r * ld + n].copy_from_slice(&data[r * n..(r + 1) * n]);
+        }
+        Packed { buf, off, k, n, ld }
+    }
+
+    pub fn data(&self) -> &[f32] {
+        &self.buf[self.off..self.off + self.k * self.ld]
+    }
+
+    /// Bytes held.
+    pub fn bytes(&self) -> usize {
+        4 * self.buf.len()
+    }
+}
+
+/// `C[i, 0..n] = bias + sum over segs of A[i, seg] · B[seg rows, 0..n]` for rows `i < m`, where
+/// row `i` of `A` starts at `a[a0 + i*lda]` and is written to `c[crow(i)..+n]`.
+///
+/// Bounds are checked here (once per call, not per element): every segment read of every row
+/// lies in `a`, every `B` row in `b`, every output row in `c`.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_rows(
+    m: usize,
+    n: usize,
+    a: &[f32],
+    a0: usize,
+    lda: usize,
+    segs: &[Seg],
+    b: &[f32],
+    ldb: usize,
+    bias: Option<&[f32]>,
+    c: &mut [f32],
+    crow: impl Fn(usize) -> usize,
+) {
+    if m == 0 || n == 0 {
+        return;
+    }
+    assert!(available(), "kernel::gemm_rows needs AVX-512");
+    for s in segs {
+        let lo = a0 as isize + s.a;
+        let hi = a0 as isize + s.a + ((m - 1) * lda) as isize + s.k as isize;
+        assert!(lo >= 0 && hi as usize <= a.len(), "kernel: A segment {s:?} out of bounds");
+        assert!(s.k == 0 || (s.b + s.k - 1) * ldb + n <= b.len(), "kernel: B rows {s:?} out of bounds");
+    }
+    if let Some(bi) = bias {
+        assert!(bi.len() >= n);
+    }
+    let nr = panel_width(n);
+    let mut rows = [0usize; 8];
+    for j0 in (0..n).step_by(nr) {
+        let w = nr.min(n - j0);
+        let nv = w.div_ceil(16);
+        let mr_max = tile_rows(nv);
+        let mask: u16 = if w % 16 == 0 { 0xFFFF } else { (1u16 << (w % 16)) - 1 };
+        let mut i0 = 0;
+        while i0 < m {
+            let mr = mr_max.min(m - i0);
+            for (i, r) in rows[..mr].iter_mut().enumerate() {
+                *r = crow(i0 + i) + j0;
+                assert!(*r + w <= c.len(), "kernel: output row out of bounds");
+            }
+            // SAFETY: the asserts above bound every access of A, B, bias and C; AVX-512 F is
+            // present (asserted).
+            unsafe {
+                let ap = a.as_ptr().add(a0 + i0 * lda);
+                let bp = b.as_ptr().add(j0);
+                let biasp = bias.map_or(std::ptr::null(), |x| x.as_ptr().add(j0));
+                let cp = c.as_mut_ptr();
+                #[cfg(target_arch = "x86_64")]
+                x86::dispatch(mr, nv, ap, lda, segs, bp, ldb, biasp, cp, &rows[..mr], mask);
+                #[cfg(not(target_arch = "x86_64"))]
+                unreachable!("{ap:?}{bp:?}{biasp:?}{cp:?}{mask}");
+            }
+            i0 += mr;
+        }
+    }
+}
+
+/// Output row `r` of a 3x3 `same` conv with very few output channels (`co <= 4`, the 2-channel
+/// heads) on `x [H,W,Cin]` with `W [9*Cin, co]`: each output is a dot product over the 9 taps
+/// and `Cin`, vectorised over `Cin` (16 lanes) for 4 pixels at a time and reduced at the end,
+/// so no lane is wasted on padding columns. `out` is the row `[W, co]`.
+#[allow(clippy::too_many_arguments)]
+pub fn conv3x3_narrow_row(
+    x: &[f32],
+    h: usize,
+    w: usize,
+    ci: usize,
+    wt: &[f32],
+    bias: &[f32],
+    co: usize,
+    r: usize,
+    out: &mut [f32],
+) {
+    assert!(available() && (1..=4).contains(&co), "kernel::conv3x3_narrow_row: co {co}");
+    assert!(x.len() >= h * w * ci && wt.len() >= 9 * ci * co && bias.len() >= co && out.len() >= w * co && r < h);
+    // Weights per output channel, tap-major: wo[o][t*ci + c] = wt[(t*ci + c)*co + o].
+    let mut wo = vec![0.0f32; co * 9 * ci];
+    for o in 0..co {
+        for e in 0..9 * ci {
+            wo[o * 9 * ci + e] = wt[e * co + o];
+        }
+    }
+    // SAFETY: AVX-512 F is present; the kernel reads pixels of `x` inside the image only (rows
+    // r-1..r+1 clipped, columns clipped at the borders) and writes `out[..w*co]`.
+    #[cfg(target_arch = "x86_64")]
+    unsafe {
+        match co {
+            1 => x86::narrow_row::<1>(x, h, w, ci, &wo, bias, r, out),
+            2 => x86::narrow_row::<2>(x, h, w, ci, &wo, bias, r, out),
+            3 => x86::narrow_row::<3>(x, h, w, ci, &wo, bias, r, out),
+            _ => x86::narrow_row::<4>(x, h, w, ci, &wo, bias, r, out),
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use super::Seg;
+    use std::arch::x86_64::*;
+
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn dispatch(
+        mr: usize,
+        nv: usize,
+        a: *const f32,
+        lda: usize,
+        segs: &[Seg],
+        b: *const f32,
+        ldb: usize,
+        bias: *const f32,
+        c: *mut f32,
+        rows: &[usize],
+        mask: u16,
+    ) {
+        macro_rules! by_mr {
+            ($nv:literal) => {
+                match mr {
+                    1 => ukr::<1, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
+                    2 => ukr::<2, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
+                    3 => ukr::<3, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
+                    4 => ukr::<4, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
+                    5 => ukr::<5, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
+                    6 => ukr::<6, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
+                    7 => ukr::<7, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
+                    8 => ukr::<8, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
+                    _ => unreachable!("tile rows {mr}"),
+                }
+            };
+        }
+        match nv {
+            1 => by_mr!(1),
+            2 => by_mr!(2),
+            3 => by_mr!(3),
+            4 => by_mr!(4),
+            _ => unreachable!("tile vectors {nv}"),
+        }
+    }
+
+    /// [`super::conv3x3_narrow_row`] for `CO` output channels; `wo [CO][9*ci]`.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    pub(super) unsafe fn narrow_row<const CO: usize>(
+        x: &[f32],
+        h: usize,
+        w: usize,
+        ci: usize,
+        wo: &[f32],
+        bias: &[f32],
+        r: usize,
+        out: &mut [f32],
+    ) {
+        const P: usize = 4;
+        let nb = ci.div_ceil(16);
+        let tail: u16 = if ci % 16 == 0 { 0xFFFF } else { (1u16 << (ci % 16)) - 1 };
+        let mask = |b: usize| if b + 1 == nb { tail } else { 0xFFFF };
+        let xp = x.as_ptr();
+        let wp = wo.as_ptr();
+        let rows: Vec<usize> = (0..3).filter(|&ti| r + ti >= 1 && r + ti <= h).collect();
+        // P pixels c0..c0+P, all taps inside horizontally (c0 >= 1, c0 + P <= w - 1).
+        let mut c = 0usize;
+        while c < w {
+            let full = c >= 1 && c + P < w;
+            let np = if full { P } else { 1 };
+            let mut acc = [[_mm512_setzero_ps(); CO]; P];
+            for &ti in &rows {
+                let rr = r + ti - 1;
+                for tj in 0..3 {
+                    if !full && (c + tj < 1 || c + tj > w) {
+                        continue;
+                    }
+                    let t = ti * 3 + tj;
+                    for b in 0..nb {
+                        let m = mask(b);
+                        let mut wv = [_mm512_setzero_ps(); CO];
+                        for (o, v) in wv.iter_mut().enumerate() {
+                            *v = _mm512_maskz_loadu_ps(m, wp.add(o * 9 * ci + t * ci + 16 * b));
+                        }
+                        for (p, a) in acc.iter_mut().enumerate().take(np) {
+                            let col = c + p + tj - 1;
+                            let xv = _mm512_maskz_loadu_ps(m, xp.add((rr * w + col) * ci + 16 * b));
+                            for (o, ao) in a.iter_mut().enumerate() {
+                                *ao = _mm512_fmadd_ps(xv, wv[o], *ao);
+                            }
+                        }
+                    }
+                }
+            }
+            for (p, a) in acc.iter().enumerate().take(np) {
+                for o in 0..CO {
+                    out[(c + p) * CO + o] = _mm512_reduce_add_ps(a[o]) + bias[o];
+                }
+            }
+            c += np;
+        }
+    }
+
+    /// The `MR x 16*NV` register tile; the last vector of each row is masked by `mask`.
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn ukr<const MR: usize, const NV: usize>(
+        a: *const f32,
+        lda: usize,
+        segs: &[Seg],
+        b: *const f32,
+        ldb: usize,
+        bias: *const f32,
+        c: *mut f32,
+        rows: &[usize],
+        mask: u16,
+    ) {
+        let mut acc = [[_mm512_setzero_ps(); NV]; MR];
+        for s in segs {
+            let ap = a.offset(s.a);
+            let mut bp = b.add(s.b * ldb);
+            for k in 0..s.k {
+                let mut bv = [_mm512_setzero_ps(); NV];
+                for (j, v) in bv.iter_mut().enumerate() {
+                    *v = if j + 1 < NV { _mm512_loadu_ps(bp.add(16 * j)) } else { _mm512_maskz_loadu_ps(mask, bp.add(16 * j)) };
+                }
+                for (i, row) in acc.iter_mut().enumerate() {
+                    let av = _mm512_set1_ps(*ap.add(i * lda + k));
+                    for (r, v) in row.iter_mut().zip(&bv) {
+                        *r = _mm512_fmadd_ps(av, *v, *r);
+                    }
+                }
+                bp = bp.add(ldb);
+            }
+        }
+        let mut bias_v = [_mm512_setzero_ps(); NV];
+        if !bias.is_null() {
+            for (j, v) in bias_v.iter_mut().enumerate() {
+                *v = if j + 1 < NV { _mm512_loadu_ps(bias.add(16 * j)) } else { _mm512_maskz_loadu_ps(mask, bias.add(16 * j)) };
+            }
+        }
+        for (i, row) in acc.iter().enumerate() {
+            let cp = c.add(rows[i]);
+            for j in 0..NV {
+                let v = _mm512_add_ps(row[j], bias_v[j]);
+                if j + 1 < NV {
+                    _mm512_storeu_ps(cp.add(16 * j), v);
+                } else {
+                    _mm512_mask_storeu_ps(cp.add(16 * j), mask, v);
+                }
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rnd(seed: &mut u64) -> f32 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+    }
+
+    /// Random shapes with ragged rows, columns and segments against a naive reference, with
+    /// the weights in place (odd row strides) and packed.
+    #[test]
+    fn matches_naive_on_awkward_sizes() {
+        if !available() {
+            return;
+        }
+        let mut seed = 11u64;
+        for &(m, n, lda) in
+            &[(1, 1, 7), (3, 5, 9), (13, 17, 40), (8, 48, 33), (17, 64, 20), (9, 100, 50), (20, 130, 31), (7, 288, 19)]
+        {
+            let segs = [Seg { a: 0, b: 0, k: 5 }, Seg { a: 11, b: 5, k: 3 }, Seg { a: 2, b: 8, k: 0 }, Seg { a: 4, b: 8, k: 6 }];
+            let kt = 14;
+            let a: Vec<f32> = (0..(m - 1) * lda + 40).map(|_| rnd(&mut seed)).collect();
+            let bw: Vec<f32> = (0..kt * n).map(|_| rnd(&mut seed)).collect();
+            let bias: Vec<f32> = (0..n).map(|_| rnd(&mut seed)).collect();
+            let ldc = n + 3;
+            let want: Vec<f32> = (0..m * n)
+                .map(|e| {
+                    let (i, j) = (e / n, e % n);
+                    let mut s = 0.0f64;
+                    for sg in &segs {
+                        for t in 0..sg.k {
+                            s += a[(i * lda) as usize + sg.a as usize + t] as f64 * bw[(sg.b + t) * n + j] as f64;
+                        }
+                    }
+                    (s + bias[j] as f64) as f32
+                })
+                .collect();
+            let packed = Packed::new(&bw, kt, n);
+            for (b, ldb) in [(&bw[..], n), (packed.data(), packed.ld)] {
+                let mut c = vec![f32::NAN; m * ldc];
+                gemm_rows(m, n, &a, 0, lda, &segs, b, ldb, Some(&bias), &mut c, |i| i * ldc);
+                for i in 0..m {
+                    for j in 0..n {
+                        let (g, w) = (c[i * ldc + j], want[i * n + j]);
+                        assert!((g - w).abs() < 1e-5, "{m}x{n}: ({i},{j}) {g} vs {w}");
+                    }
+                    assert!(c[i * ldc + n..(i + 1) * ldc].iter().all(|v| v.is_nan()), "{m}x{n}: wrote past column n");
+                }
+            }
+        }
+    }
+}
