@@ -4,14 +4,18 @@ use crate::model::Act;
 
 /// `e^x` in f32 for every finite input, written so that loops over slices vectorise (no
 /// libm call): Cody-Waite reduction `x = n ln2 + r`, |r| <= ln2/2, a degree-6 polynomial for
-/// `e^r`, and `2^n` built from the exponent bits. Within 2 ulp of the exact value.
+/// `e^r`, and `2^n` built from the exponent bits. Within 2 ulp of the exact value where that is
+/// a normal number; exactly 0 below -87.3, where `e^x` is subnormal or rounds to 0 (so masked
+/// softmax entries, `exp(-1e10)`, are 0 as in TF, and never feed subnormal operands, which cost
+/// a microcode assist per operation on many x86 cores, into the products after them).
 #[inline(always)]
 pub fn exp(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
     const LN2_HI: f32 = 0.693_145_75;
     const LN2_LO: f32 = 1.428_606_8e-6;
-    // Below -87.3 e^x is subnormal; clamp so that 2^n stays a normal number (the result is
-    // then ~1e-38, which every use here treats as 0).
+    // Below -87.3 e^x is subnormal: compute on the clamped value (2^n stays a normal number)
+    // and return 0 there.
+    let tiny = x < -87.3;
     let x = x.clamp(-87.3, 88.7);
     // round-to-nearest via the 1.5 * 2^23 trick (vectorises, unlike f32::round)
     let magic = 12_582_912.0f32;
@@ -22,7 +26,11 @@ pub fn exp(x: f32) -> f32 {
     let r = (x - n * LN2_HI) - n * LN2_LO;
     let p = 1.0 + r * (1.0 + r * (0.5 + r * (0.166_666_67 + r * (0.041_666_668 + r * (0.008_333_452 + r * 0.001_388_89)))));
     let scale = f32::from_bits(((n_int + 127) << 23) as u32);
-    p * scale
+    if tiny {
+        0.0
+    } else {
+        p * scale
+    }
 }
 
 /// GELU, tanh approximation; the constant is f32(sqrt(2/pi)).
@@ -118,6 +126,10 @@ mod tests {
         }
         assert!(worst < 3.0 * f32::EPSILON as f64, "exp worst relative error {worst:e}");
         assert_eq!(exp(0.0), 1.0);
+        for x in [-87.31f32, -100.0, -1e10, f32::MIN] {
+            assert_eq!(exp(x), 0.0, "exp({x}) is 0, never subnormal");
+        }
+        assert!(exp(-87.3).is_normal());
     }
     #[test]
     fn activations() {

@@ -138,9 +138,20 @@ fn conv_out_row(
     }
 }
 
-/// Nearest Up2 + 3x3 conv on `x [N,H,W,Cin]` with phase kernels `[2,2,2,2,Cin,Cout]`.
+/// Nearest Up2 + 3x3 conv on `x [N,H,W,Cin]` with phase kernels `[2,2,2,2,Cin,Cout]` (rows of
+/// `ldw` values: `Cout`, or a packed copy's row stride on the AVX-512 path).
 #[allow(clippy::too_many_arguments)]
-pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usize, a: Act, out: &mut [f32], ws: &Workspace) {
+pub fn up_conv3x3(
+    x: &[f32],
+    shape: &[usize],
+    wp: &[f32],
+    ldw: usize,
+    bias: &[f32],
+    co: usize,
+    a: Act,
+    out: &mut [f32],
+    ws: &Workspace,
+) {
     let k = shape.len();
     let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
     let n: usize = shape[..k - 3].iter().product();
@@ -156,13 +167,14 @@ pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usiz
                     // Phase (pr, pc) reads rows r-1+pr+ti, columns c-1+pc+tj; B rows of tap
                     // (ti, tj) start at ((phase*2 + ti)*2 + tj)*Cin.
                     let taps = Taps { kh: 2, kw: 2, dr0: pr as isize - 1, dc0: pc as isize - 1, b0: (pr * 2 + pc) * 4 * ci };
-                    conv_out_row(ximg, h, w, ci, r, &taps, wp, co, bias, co, orows, |c| (pr * wo + 2 * c + pc) * co);
+                    conv_out_row(ximg, h, w, ci, r, &taps, wp, ldw, bias, co, orows, |c| (pr * wo + 2 * c + pc) * co);
                 }
             }
             act::apply_slice(a, orows);
         });
         return;
     }
+    assert_eq!(ldw, co, "the gemm-crate path reads unpacked weights");
     out[..n * ho * wo * co].par_chunks_mut(ho * wo * co).enumerate().for_each(|(img, oimg)| {
         let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
         let mut acc = ws.take(h * (w + 2) * co);
@@ -230,15 +242,26 @@ fn conv3x3_narrow(
     }
 }
 
-/// 3x3 `same` conv on `x [N,H,W,Cin]` with `W [9*Cin,Cout]`.
+/// 3x3 `same` conv on `x [N,H,W,Cin]` with `W [9*Cin,Cout]` (rows of `ldw` values).
 #[allow(clippy::too_many_arguments)]
-pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, a: Act, out: &mut [f32], ws: &Workspace) {
+pub fn conv3x3(
+    x: &[f32],
+    shape: &[usize],
+    wt: &[f32],
+    ldw: usize,
+    bias: &[f32],
+    co: usize,
+    a: Act,
+    out: &mut [f32],
+    ws: &Workspace,
+) {
     let k = shape.len();
     let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
     let n: usize = shape[..k - 3].iter().product();
     let per = ci * co;
     let out = &mut out[..n * h * w * co];
     if narrow(co) && kernel::available() {
+        assert_eq!(ldw, co, "narrow convs read unpacked weights");
         out.par_chunks_mut(w * co).enumerate().for_each(|(task, orow)| {
             let (img, r) = (task / h, task % h);
             kernel::conv3x3_narrow_row(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, wt, bias, co, r, orow);
@@ -259,11 +282,12 @@ pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, 
             let (img, r) = (task / h, task % h);
             let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
             let taps = Taps { kh: 3, kw: 3, dr0: -1, dc0: -1, b0: 0 };
-            conv_out_row(ximg, h, w, ci, r, &taps, wt, co, bias, co, orow, |c| c * co);
+            conv_out_row(ximg, h, w, ci, r, &taps, wt, ldw, bias, co, orow, |c| c * co);
             act::apply_slice(a, orow);
         });
         return;
     }
+    assert_eq!(ldw, co, "the gemm-crate path reads unpacked weights");
     out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
         let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
         let rows: Vec<KernelRow> = (0..3)
@@ -276,11 +300,14 @@ pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, 
     });
 }
 
-/// TimeConv on a repeated input: `y[b,t] = act(x[b]·Keff[t] + bias) (+ r[b,t])`.
+/// TimeConv on a repeated input: `y[b,t] = act(x[b]·Keff[t] + bias) (+ r[b,t])`; `Keff [8,C,Co]`
+/// with rows of `ldk` values.
+#[allow(clippy::too_many_arguments)]
 pub fn time_conv(
     x: &[f32],
     shape: &[usize],
     keff: &[f32],
+    ldk: usize,
     bias: &[f32],
     co: usize,
     a: Act,
@@ -289,7 +316,7 @@ pub fn time_conv(
 ) {
     let (b, h, w, ci) = (shape[0], shape[1], shape[2], shape[3]);
     let px = h * w;
-    let steps = keff.len() / (ci * co);
+    let steps = keff.len() / (ci * ldk);
     if kernel::available() {
         // Tasks of up to 256 pixels of one (batch, step) image.
         let per_task = 256.min(px);
@@ -321,6 +348,7 @@ pub fn time_conv(
         });
         return;
     }
+    assert_eq!(ldk, co, "the gemm-crate path reads unpacked weights");
     out[..b * steps * px * co].par_chunks_mut(px * co).enumerate().for_each(|(bt, o)| {
         let (bi, t) = (bt / steps, bt % steps);
         matmul(px, co, ci, &x[bi * px * ci..], ci, &keff[t * ci * co..], co, o, co, false, Parallelism::None);

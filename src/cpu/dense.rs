@@ -6,9 +6,20 @@ use super::matmul::{all_threads, matmul};
 use crate::model::Act;
 use rayon::prelude::*;
 
-/// `y = act(x·W + b) (+ r)` over every leading row of `x [rows, k]`, into `y [rows, n]`.
+/// `y = act(x·W + b) (+ r)` over every leading row of `x [rows, k]`, into `y [rows, n]`; `W`
+/// has rows of `ldw` values (`n`, or a packed copy's row stride on the AVX-512 path).
 #[allow(clippy::too_many_arguments)]
-pub fn dense(x: &[f32], w: &[f32], k: usize, n: usize, bias: Option<&[f32]>, act: Act, residual: Option<&[f32]>, y: &mut [f32]) {
+pub fn dense(
+    x: &[f32],
+    w: &[f32],
+    ldw: usize,
+    k: usize,
+    n: usize,
+    bias: Option<&[f32]>,
+    act: Act,
+    residual: Option<&[f32]>,
+    y: &mut [f32],
+) {
     let rows = x.len() / k;
     if kernel::available() {
         // Blocks of rows, at least 4 per thread where the rows allow (tiles of 8 rows).
@@ -16,11 +27,12 @@ pub fn dense(x: &[f32], w: &[f32], k: usize, n: usize, bias: Option<&[f32]>, act
         let seg = [Seg { a: 0, b: 0, k }];
         y[..rows * n].par_chunks_mut(per * n).enumerate().for_each(|(blk, yb)| {
             let m = yb.len() / n;
-            kernel::gemm_rows(m, n, x, blk * per * k, k, &seg, w, n, bias, yb, |i| i * n);
+            kernel::gemm_rows(m, n, x, blk * per * k, k, &seg, w, ldw, bias, yb, |i| i * n);
             act_residual(yb, act, residual.map(|r| &r[blk * per * n..blk * per * n + m * n]));
         });
         return;
     }
+    assert_eq!(ldw, n, "the gemm-crate path reads unpacked weights");
     matmul(rows, n, k, x, k, w, n, y, n, false, all_threads());
     epilogue(y, n, bias, act, residual);
 }

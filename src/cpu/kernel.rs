@@ -65,7 +65,6 @@ pub struct Packed {
     buf: Vec<f32>,
     off: usize,
     pub k: usize,
-    pub n: usize,
     pub ld: usize,
 }
 
@@ -78,16 +77,11 @@ impl Packed {
         for r in 0..k {
             buf[off + r * ld..off + r * ld + n].copy_from_slice(&data[r * n..(r + 1) * n]);
         }
-        Packed { buf, off, k, n, ld }
+        Packed { buf, off, k, ld }
     }
 
     pub fn data(&self) -> &[f32] {
         &self.buf[self.off..self.off + self.k * self.ld]
-    }
-
-    /// Bytes held.
-    pub fn bytes(&self) -> usize {
-        4 * self.buf.len()
     }
 }
 

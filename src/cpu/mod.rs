@@ -22,7 +22,7 @@ use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTi
 use crate::model::{Graph, Op, TensorId, TensorKind};
 use crate::tensors::Array;
 use std::collections::HashMap;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use workspace::Workspace;
 
@@ -40,21 +40,25 @@ impl<'a> From<&'a Array> for View<'a> {
 }
 
 /// Evaluate one op on its inputs (in the node's input order) into `out`, which holds exactly the
-/// node's output (`out_shape`); every element of `out` is written.
-pub(crate) fn eval_op(op: &Op, inputs: &[View], out: &mut [f32], ws: &Workspace) {
+/// node's output (`out_shape`); every element of `out` is written. `packed`: the weight operand
+/// (input 1) of a matrix-product op as a [`kernel::Packed`] copy, read instead of `inputs[1]`.
+pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernel::Packed>, out: &mut [f32], ws: &Workspace) {
     let x = inputs[0];
     let xs = x.shape;
     let last = |a: View| *a.shape.last().unwrap();
+    // The product ops' weight operand: (data, row stride).
+    let wmat = || packed.map_or_else(|| (inputs[1].data, last(inputs[1])), |p| (p.data(), p.ld));
     match op {
         Op::Dense { act, bias, residual } => {
             let w = inputs[1];
+            let (wd, ld) = wmat();
             let mut i = 2;
             let b = bias.then(|| {
                 i += 1;
                 inputs[2].data
             });
             let r = residual.then(|| inputs[i].data);
-            dense::dense(x.data, w.data, w.shape[0], w.shape[1], b, *act, r, out)
+            dense::dense(x.data, wd, ld, w.shape[0], w.shape[1], b, *act, r, out)
         }
         Op::LayerNorm { eps, act } => dense::layer_norm(x.data, last(x), inputs[1].data, inputs[2].data, *eps, *act, out),
         Op::Add { broadcast } => layout::add(x.data, xs, inputs[1].data, *broadcast, out),
@@ -93,12 +97,19 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], out: &mut [f32], ws: &Workspace)
             attention::masked_attention(q.data, k.data, v.data, qm, km.data, groups, n, m, *heads, *head_dim, out)
         }
         Op::MaxPool { axis } => layout::max_pool(x.data, xs, *axis, out),
-        Op::UpConv3x3 { act } => conv::up_conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *act, out, ws),
-        Op::Conv3x3 { act } => conv::conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *act, out, ws),
+        Op::UpConv3x3 { act } => {
+            let (wd, ld) = wmat();
+            conv::up_conv3x3(x.data, xs, wd, ld, inputs[2].data, last(inputs[1]), *act, out, ws)
+        }
+        Op::Conv3x3 { act } => {
+            let (wd, ld) = wmat();
+            conv::conv3x3(x.data, xs, wd, ld, inputs[2].data, last(inputs[1]), *act, out, ws)
+        }
         Op::TimeConv { act, residual } => conv::time_conv(
             x.data,
             xs,
-            inputs[1].data,
+            wmat().0,
+            wmat().1,
             inputs[2].data,
             last(inputs[1]),
             *act,
@@ -131,9 +142,16 @@ impl PreparedWeights {
     }
 }
 
-/// The CPU backend's shared part: prepared weights and, optionally, its own thread pool.
+/// Packed copies of the weights the AVX-512 kernel multiplies with ([`kernel::Packed`]), by
+/// tensor name: made once per model, when the first plan that uses a weight is made, and shared
+/// by all its sessions (bounded by the model's weights).
+type PackCache = Arc<Mutex<HashMap<String, Arc<kernel::Packed>>>>;
+
+/// The CPU backend's shared part: prepared weights, their packed copies and, optionally, its own
+/// thread pool.
 pub(crate) struct CpuModel {
     weights: Arc<PreparedWeights>,
+    packs: PackCache,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
@@ -152,7 +170,7 @@ impl CpuModel {
                     .map_err(|e| Error::Config(format!("cannot start {n} CPU threads: {e}")))?,
             )),
         };
-        Ok(CpuModel { weights, pool })
+        Ok(CpuModel { weights, packs: PackCache::default(), pool })
     }
 
     fn threads(&self) -> usize {
@@ -172,6 +190,7 @@ impl ExecModel for CpuModel {
     fn session(&self) -> Result<Box<dyn ExecSession>> {
         Ok(Box::new(CpuSession {
             weights: self.weights.clone(),
+            packs: self.packs.clone(),
             pool: self.pool.clone(),
             plans: PlanCache::new(4),
             workspace: Workspace::new(),
@@ -190,17 +209,35 @@ enum Home {
     Slot(usize),
 }
 
-/// A graph planned for the CPU: where every tensor lives, and the slot buffers.
+/// A graph planned for the CPU: where every tensor lives, the slot buffers, and the packed weight
+/// operand of each product node.
 struct CpuPlan {
     homes: Vec<Home>,
     weights: Arc<PreparedWeights>,
     weight_names: Vec<String>,
+    packed: Vec<Option<Arc<kernel::Packed>>>,
     buffers: Vec<Vec<f32>>,
     capture: Vec<TensorId>,
 }
 
+/// The weight of `node` that the AVX-512 kernel reads as the right-hand matrix of its products
+/// (a graph weight, not a fed tensor), when the kernel runs here.
+fn packable(graph: &Graph, node: &crate::model::Node) -> Option<TensorId> {
+    if !kernel::available() {
+        return None;
+    }
+    let w = *node.inputs.get(1)?;
+    let wide = graph.tensors[w].shape.last().is_some_and(|&n| n > 4);
+    let product = match node.op {
+        Op::Dense { .. } | Op::TimeConv { .. } | Op::UpConv3x3 { .. } => true,
+        Op::Conv3x3 { .. } => wide,
+        _ => false,
+    };
+    (product && matches!(graph.tensors[w].kind, TensorKind::Weight { .. })).then_some(w)
+}
+
 impl CpuPlan {
-    fn new(graph: &Graph, weights: &Arc<PreparedWeights>, capture: Capture) -> Result<CpuPlan> {
+    fn new(graph: &Graph, weights: &Arc<PreparedWeights>, packs: &PackCache, capture: Capture) -> Result<CpuPlan> {
         let keep = capture.tensors(graph);
         let live = Liveness::of(graph, &keep);
         let slots = plan_slots(graph, &live);
@@ -220,8 +257,28 @@ impl CpuPlan {
                 TensorKind::Activation => Home::Slot(slots.slot_of[t].expect("every activation has a slot")),
             });
         }
+        let mut packed = Vec::with_capacity(graph.nodes.len());
+        for node in &graph.nodes {
+            packed.push(match packable(graph, node) {
+                None => None,
+                Some(w) => {
+                    let td = &graph.tensors[w];
+                    let mut cache = packs.lock().unwrap_or_else(|e| e.into_inner());
+                    let p = match cache.get(&td.name) {
+                        Some(p) => p.clone(),
+                        None => {
+                            let n = *td.shape.last().expect("a weight matrix");
+                            let p = Arc::new(kernel::Packed::new(&weights.get(&td.name)?.data, td.numel() / n, n));
+                            cache.insert(td.name.clone(), p.clone());
+                            p
+                        }
+                    };
+                    Some(p)
+                }
+            });
+        }
         let buffers = slots.size.iter().map(|&n| vec![0.0f32; n as usize]).collect();
-        Ok(CpuPlan { homes, weights: weights.clone(), weight_names, buffers, capture: keep })
+        Ok(CpuPlan { homes, weights: weights.clone(), weight_names, packed, buffers, capture: keep })
     }
 }
 
@@ -233,6 +290,7 @@ fn plan_slots(graph: &Graph, live: &Liveness) -> Slots {
 /// One stream of CPU runs: plans (with their activation buffers) and kernel scratch.
 pub(crate) struct CpuSession {
     weights: Arc<PreparedWeights>,
+    packs: PackCache,
     pool: Option<Arc<rayon::ThreadPool>>,
     plans: PlanCache<CpuPlan>,
     workspace: Workspace,
@@ -241,7 +299,8 @@ pub(crate) struct CpuSession {
 impl ExecSession for CpuSession {
     fn run(&mut self, graph: &Arc<Graph>, feeds: &[&Array], capture: Capture, profile: bool) -> Result<RunOutput> {
         let weights = self.weights.clone();
-        let plan = self.plans.get_or_try_insert(graph, capture, || CpuPlan::new(graph, &weights, capture))?;
+        let packs = &self.packs;
+        let plan = self.plans.get_or_try_insert(graph, capture, || CpuPlan::new(graph, &weights, packs, capture))?;
         let ws = &self.workspace;
         match &self.pool {
             Some(pool) => pool.install(|| run_plan(plan, graph, feeds, ws, profile)),
@@ -285,7 +344,7 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace,
                 }
             };
             let ins: Vec<View> = node.inputs.iter().map(|&t| View { data: data(t), shape: &graph.tensors[t].shape }).collect();
-            eval_op(&node.op, &ins, &mut out_buf[..graph.tensors[out_t].numel()], ws);
+            eval_op(&node.op, &ins, plan.packed[i].as_deref(), &mut out_buf[..graph.tensors[out_t].numel()], ws);
         }
         plan.buffers[os] = out_buf;
         node_seconds[i] = start.elapsed().as_secs_f64();
