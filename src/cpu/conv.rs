@@ -10,7 +10,7 @@
 
 use super::act;
 use super::dense::{act_residual, epilogue};
-use super::kernel::{self, Seg};
+use super::kernel::{self, Epilogue, Seg, SharedOut};
 use super::matmul::{matmul, matmul_strided, Parallelism};
 use super::workspace::{Scratch, Workspace};
 use crate::model::Act;
@@ -85,56 +85,104 @@ struct Taps {
     b0: usize,
 }
 
-/// One output row `r` of a conv on the image `x [H,W,Cin]` with the AVX-512 kernel, reading
-/// the image in place: pixels whose taps all fall inside the image share one product with one
-/// segment per kernel row (the `kw` taps of a kernel row are contiguous); the border pixels get
-/// one segment per tap inside the image. Output pixel `c` goes to `out[at(c)..+co]`, bias added.
+/// The valid tap range `[lo, hi)` along one axis for output coordinate `r`: taps `t < k` read
+/// input `r + d0 + t`, inside `0..len`.
+fn tap_range(r: usize, d0: isize, k: usize, len: usize) -> (usize, usize) {
+    let lo = (-(r as isize + d0)).clamp(0, k as isize) as usize;
+    let hi = (len as isize - r as isize - d0).clamp(lo as isize, k as isize) as usize;
+    (lo, hi)
+}
+
+/// A stride-1 conv on `n` images `x [H,W,Cin]` with the AVX-512 kernel, reading the images in
+/// place (no padded copy, no im2col). `phases` holds one [`Taps`] per output phase (one for a
+/// plain conv, four for Up2 + conv); output pixel `(phase, r, c)` of image `img` goes to
+/// `out[img*out_img + at(phase, r, c)..+co]`. One task per (image, phase, band of rows); in a
+/// task, the pixels whose taps are all inside the image run row by row, one segment per kernel
+/// row, and the border columns run down the column in tiles of rows with the same valid kernel
+/// rows. Bias and ELU are fused into the stores; another activation runs after.
 #[allow(clippy::too_many_arguments)]
-fn conv_out_row(
+fn conv_kernel(
     x: &[f32],
-    h: usize,
-    w: usize,
-    ci: usize,
-    r: usize,
-    t: &Taps,
+    n: usize,
+    (h, w, ci): (usize, usize, usize),
+    phases: &[Taps],
     wt: &[f32],
-    ldb: usize,
+    ldw: usize,
     bias: &[f32],
     co: usize,
+    a: Act,
     out: &mut [f32],
-    at: impl Fn(usize) -> usize,
+    out_img: usize,
+    at: impl Fn(usize, usize, usize) -> usize + Sync,
 ) {
-    let (hi, wi) = (h as isize, w as isize);
-    let rows: Vec<(usize, isize)> =
-        (0..t.kh).map(|ti| (ti, r as isize + t.dr0 + ti as isize)).filter(|&(_, rr)| rr >= 0 && rr < hi).collect();
-    // interior: c + dc0 >= 0 and c + dc0 + kw - 1 <= w - 1
-    let c_lo = (-t.dc0).clamp(0, wi);
-    let c_hi = (wi - t.dc0 - t.kw as isize + 1).clamp(c_lo, wi);
-    let base = |c: isize| ((r as isize * wi + c) * ci as isize) as usize;
-    if c_hi > c_lo {
-        let segs: Vec<Seg> = rows
-            .iter()
-            .map(|&(ti, rr)| Seg { a: ((rr - r as isize) * wi + t.dc0) * ci as isize, b: t.b0 + ti * t.kw * ci, k: t.kw * ci })
-            .collect();
-        kernel::gemm_rows((c_hi - c_lo) as usize, co, x, base(c_lo), ci, &segs, wt, ldb, Some(bias), out, |i| {
-            at(c_lo as usize + i)
-        });
-    }
-    for c in (0..c_lo).chain(c_hi.max(c_lo)..wi) {
-        let mut segs = Vec::new();
-        for &(ti, rr) in &rows {
-            for tj in 0..t.kw {
-                let col = c + t.dc0 + tj as isize;
-                if col >= 0 && col < wi {
-                    segs.push(Seg {
-                        a: ((rr - r as isize) * wi + col - c) * ci as isize,
-                        b: t.b0 + (ti * t.kw + tj) * ci,
-                        k: ci,
-                    });
-                }
+    let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: None };
+    let per_img = phases.len();
+    let bands = 16usize.div_ceil(n * per_img).clamp(1, h);
+    let band_rows = h.div_ceil(bands);
+    let shared = SharedOut::new(&mut out[..n * out_img]);
+    (0..n * per_img * bands).into_par_iter().for_each(|task| {
+        let (img, ph, band) = (task / (per_img * bands), (task / bands) % per_img, task % bands);
+        let t = &phases[ph];
+        let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
+        let (r0, r1) = (band * band_rows, ((band + 1) * band_rows).min(h));
+        let rows_of = |r: usize| tap_range(r, t.dr0, t.kh, h);
+        let segs = |(ti_lo, ti_hi): (usize, usize), (tj_lo, tj_hi): (usize, usize)| -> Vec<Seg> {
+            (ti_lo..ti_hi)
+                .map(|ti| Seg {
+                    a: ((t.dr0 + ti as isize) * w as isize + t.dc0 + tj_lo as isize) * ci as isize,
+                    b: t.b0 + (ti * t.kw + tj_lo) * ci,
+                    k: (tj_hi - tj_lo) * ci,
+                })
+                .collect()
+        };
+        let interior: Vec<usize> = (0..w).filter(|&c| tap_range(c, t.dc0, t.kw, w) == (0, t.kw)).collect();
+        let (c_lo, c_hi) = (interior.first().copied().unwrap_or(0), interior.last().map_or(0, |c| c + 1));
+        for r in r0..r1 {
+            let sg = segs(rows_of(r), (0, t.kw));
+            // SAFETY: tasks write disjoint output pixels (their own image, phase and rows).
+            unsafe {
+                kernel::gemm_shared(
+                    c_hi - c_lo,
+                    co,
+                    ximg,
+                    |i| (r * w + c_lo + i) * ci,
+                    &sg,
+                    wt,
+                    ldw,
+                    epi,
+                    shared,
+                    |i| img * out_img + at(ph, r, c_lo + i),
+                );
             }
         }
-        kernel::gemm_rows(1, co, x, base(c), ci, &segs, wt, ldb, Some(bias), out, |_| at(c as usize));
+        for c in (0..c_lo).chain(c_hi.max(c_lo)..w) {
+            let cols = tap_range(c, t.dc0, t.kw, w);
+            let mut r = r0;
+            while r < r1 {
+                let rows = rows_of(r);
+                let e = (r + 1..r1).find(|&e| rows_of(e) != rows).unwrap_or(r1);
+                let sg = segs(rows, cols);
+                // SAFETY: as above.
+                unsafe {
+                    kernel::gemm_shared(
+                        e - r,
+                        co,
+                        ximg,
+                        |i| ((r + i) * w + c) * ci,
+                        &sg,
+                        wt,
+                        ldw,
+                        epi,
+                        shared,
+                        |i| img * out_img + at(ph, r + i, c),
+                    );
+                }
+                r = e;
+            }
+        }
+    });
+    if !matches!(a, Act::None | Act::Elu) {
+        out[..n * out_img].par_chunks_mut(1 << 14).for_each(|o| act::apply_slice(a, o));
     }
 }
 
@@ -158,19 +206,12 @@ pub fn up_conv3x3(
     let (ho, wo) = (2 * h, 2 * w);
     let per = ci * co;
     if kernel::available() {
-        // One task per low-resolution row: output rows 2r and 2r+1, all four phases.
-        out[..n * ho * wo * co].par_chunks_mut(2 * wo * co).enumerate().for_each(|(task, orows)| {
-            let (img, r) = (task / h, task % h);
-            let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
-            for pr in 0..2 {
-                for pc in 0..2 {
-                    // Phase (pr, pc) reads rows r-1+pr+ti, columns c-1+pc+tj; B rows of tap
-                    // (ti, tj) start at ((phase*2 + ti)*2 + tj)*Cin.
-                    let taps = Taps { kh: 2, kw: 2, dr0: pr as isize - 1, dc0: pc as isize - 1, b0: (pr * 2 + pc) * 4 * ci };
-                    conv_out_row(ximg, h, w, ci, r, &taps, wp, ldw, bias, co, orows, |c| (pr * wo + 2 * c + pc) * co);
-                }
-            }
-            act::apply_slice(a, orows);
+        // Phase (pr, pc) reads rows r-1+pr+ti, columns c-1+pc+tj; the B rows of tap (ti, tj)
+        // start at ((phase*2 + ti)*2 + tj)*Cin.
+        let phases: Vec<Taps> =
+            (0..4).map(|p| Taps { kh: 2, kw: 2, dr0: (p / 2) as isize - 1, dc0: (p % 2) as isize - 1, b0: p * 4 * ci }).collect();
+        conv_kernel(x, n, (h, w, ci), &phases, wp, ldw, bias, co, a, out, ho * wo * co, |p, r, c| {
+            ((2 * r + p / 2) * wo + 2 * c + p % 2) * co
         });
         return;
     }
@@ -278,13 +319,8 @@ pub fn conv3x3(
         return;
     }
     if kernel::available() {
-        out.par_chunks_mut(w * co).enumerate().for_each(|(task, orow)| {
-            let (img, r) = (task / h, task % h);
-            let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
-            let taps = Taps { kh: 3, kw: 3, dr0: -1, dc0: -1, b0: 0 };
-            conv_out_row(ximg, h, w, ci, r, &taps, wt, ldw, bias, co, orow, |c| c * co);
-            act::apply_slice(a, orow);
-        });
+        let taps = [Taps { kh: 3, kw: 3, dr0: -1, dc0: -1, b0: 0 }];
+        conv_kernel(x, n, (h, w, ci), &taps, wt, ldw, bias, co, a, out, h * w * co, |_, r, c| (r * w + c) * co);
         return;
     }
     assert_eq!(ldw, co, "the gemm-crate path reads unpacked weights");
@@ -331,20 +367,14 @@ pub fn time_conv(
             let (bi, t) = (bt / steps, bt % steps);
             let m = o.len() / co;
             let seg = [Seg { a: 0, b: 0, k: ci }];
-            kernel::gemm_rows(
-                m,
-                co,
-                x,
-                (bi * px + p0) * ci,
-                ci,
-                &seg,
-                &keff[t * ci * co..(t + 1) * ci * co],
-                co,
-                Some(bias),
-                o,
-                |i| i * co,
-            );
-            act_residual(o, a, residual.map(|r| &r[(bt * px + p0) * co..(bt * px + p0 + m) * co]));
+            let res = residual.map(|r| &r[(bt * px + p0) * co..(bt * px + p0 + m) * co]);
+            let fused = matches!(a, Act::None | Act::Elu);
+            let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: res.filter(|_| fused) };
+            let kt = &keff[t * ci * ldk..(t + 1) * ci * ldk];
+            kernel::gemm_rows(m, co, x, (bi * px + p0) * ci, ci, &seg, kt, ldk, epi, o, |i| i * co);
+            if !fused {
+                act_residual(o, a, res);
+            }
         });
         return;
     }

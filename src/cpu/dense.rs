@@ -1,7 +1,7 @@
 //! Dense layers and layer norm (MODEL.md section 1).
 
 use super::act;
-use super::kernel::{self, Seg};
+use super::kernel::{self, Epilogue, Seg};
 use super::matmul::{all_threads, matmul};
 use crate::model::Act;
 use rayon::prelude::*;
@@ -25,10 +25,17 @@ pub fn dense(
         // Blocks of rows, at least 4 per thread where the rows allow (tiles of 8 rows).
         let per = rows.div_ceil(4 * rayon::current_num_threads()).next_multiple_of(8).clamp(8, 256);
         let seg = [Seg { a: 0, b: 0, k }];
+        // ELU and the residual are fused into the kernel's store; other activations follow it
+        // on the block while it is in cache.
+        let fused = matches!(act, Act::None | Act::Elu);
         y[..rows * n].par_chunks_mut(per * n).enumerate().for_each(|(blk, yb)| {
             let m = yb.len() / n;
-            kernel::gemm_rows(m, n, x, blk * per * k, k, &seg, w, ldw, bias, yb, |i| i * n);
-            act_residual(yb, act, residual.map(|r| &r[blk * per * n..blk * per * n + m * n]));
+            let res = residual.map(|r| &r[blk * per * n..blk * per * n + m * n]);
+            let epi = Epilogue { bias, elu: act == Act::Elu, residual: res.filter(|_| fused) };
+            kernel::gemm_rows(m, n, x, blk * per * k, k, &seg, w, ldw, epi, yb, |i| i * n);
+            if !fused {
+                act_residual(yb, act, res);
+            }
         });
         return;
     }

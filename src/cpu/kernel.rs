@@ -85,11 +85,40 @@ impl Packed {
     }
 }
 
-/// `C[i, 0..n] = bias + sum over segs of A[i, seg] · B[seg rows, 0..n]` for rows `i < m`, where
-/// row `i` of `A` starts at `a[a0 + i*lda]` and is written to `c[crow(i)..+n]`.
+/// What the kernel does to a tile before it stores it: `act(acc + bias) + residual`, where the
+/// activation is ELU or none (others run after the kernel) and the residual has the output's
+/// layout (row `i` read at the offset row `i` is written to).
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Epilogue<'a> {
+    pub bias: Option<&'a [f32]>,
+    pub elu: bool,
+    pub residual: Option<&'a [f32]>,
+}
+
+/// `C[i, 0..n] = epilogue(sum over segs of A[i, seg] · B[seg rows, 0..n])` for rows `i < m`,
+/// where row `i` of `A` starts at `a[arow(i)]` and is written to `c[crow(i)..+n]` (row-major
+/// `B` with row stride `ldb`).
 ///
-/// Bounds are checked here (once per call, not per element): every segment read of every row
-/// lies in `a`, every `B` row in `b`, every output row in `c`.
+/// Bounds are checked here (once per row, not per element): every segment read of every row
+/// lies in `a`, every `B` row in `b`, every output row in `c` (and the residual).
+#[allow(clippy::too_many_arguments)]
+pub fn gemm(
+    m: usize,
+    n: usize,
+    a: &[f32],
+    arow: impl Fn(usize) -> usize,
+    segs: &[Seg],
+    b: &[f32],
+    ldb: usize,
+    epi: Epilogue,
+    c: &mut [f32],
+    crow: impl Fn(usize) -> usize,
+) {
+    // SAFETY: `c` is borrowed mutably for the call, so nothing else writes it.
+    unsafe { gemm_raw(m, n, a, arow, segs, b, ldb, epi, c.as_mut_ptr(), c.len(), crow) }
+}
+
+/// [`gemm`] for one row block of a row-major `[rows, k] · [k, n]` product (`lda = k`).
 #[allow(clippy::too_many_arguments)]
 pub fn gemm_rows(
     m: usize,
@@ -100,25 +129,78 @@ pub fn gemm_rows(
     segs: &[Seg],
     b: &[f32],
     ldb: usize,
-    bias: Option<&[f32]>,
+    epi: Epilogue,
     c: &mut [f32],
+    crow: impl Fn(usize) -> usize,
+) {
+    gemm(m, n, a, |i| a0 + i * lda, segs, b, ldb, epi, c, crow)
+}
+
+/// An output buffer that concurrent tasks write at disjoint places (the phases of an Up2 conv
+/// interleave their pixels).
+#[derive(Clone, Copy)]
+pub struct SharedOut {
+    ptr: *mut f32,
+    len: usize,
+}
+
+// SAFETY: only used through `gemm_shared`, whose callers write disjoint elements.
+unsafe impl Send for SharedOut {}
+unsafe impl Sync for SharedOut {}
+
+impl SharedOut {
+    pub fn new(out: &mut [f32]) -> SharedOut {
+        SharedOut { ptr: out.as_mut_ptr(), len: out.len() }
+    }
+}
+
+/// [`gemm`] into a [`SharedOut`].
+///
+/// # Safety
+/// No other thread may read or write the output rows `crow(i)..+n` during the call, and the
+/// buffer `out` was made from must outlive it.
+#[allow(clippy::too_many_arguments)]
+pub unsafe fn gemm_shared(
+    m: usize,
+    n: usize,
+    a: &[f32],
+    arow: impl Fn(usize) -> usize,
+    segs: &[Seg],
+    b: &[f32],
+    ldb: usize,
+    epi: Epilogue,
+    c: SharedOut,
+    crow: impl Fn(usize) -> usize,
+) {
+    gemm_raw(m, n, a, arow, segs, b, ldb, epi, c.ptr, c.len, crow)
+}
+
+#[allow(clippy::too_many_arguments)]
+unsafe fn gemm_raw(
+    m: usize,
+    n: usize,
+    a: &[f32],
+    arow: impl Fn(usize) -> usize,
+    segs: &[Seg],
+    b: &[f32],
+    ldb: usize,
+    epi: Epilogue,
+    c: *mut f32,
+    c_len: usize,
     crow: impl Fn(usize) -> usize,
 ) {
     if m == 0 || n == 0 {
         return;
     }
-    assert!(available(), "kernel::gemm_rows needs AVX-512");
+    assert!(available(), "kernel::gemm needs AVX-512");
     for s in segs {
-        let lo = a0 as isize + s.a;
-        let hi = a0 as isize + s.a + ((m - 1) * lda) as isize + s.k as isize;
-        assert!(lo >= 0 && hi as usize <= a.len(), "kernel: A segment {s:?} out of bounds");
         assert!(s.k == 0 || (s.b + s.k - 1) * ldb + n <= b.len(), "kernel: B rows {s:?} out of bounds");
     }
-    if let Some(bi) = bias {
+    if let Some(bi) = epi.bias {
         assert!(bi.len() >= n);
     }
     let nr = panel_width(n);
-    let mut rows = [0usize; 8];
+    let (mut ar, mut cr) = ([0usize; 8], [0usize; 8]);
     for j0 in (0..n).step_by(nr) {
         let w = nr.min(n - j0);
         let nv = w.div_ceil(16);
@@ -127,22 +209,38 @@ pub fn gemm_rows(
         let mut i0 = 0;
         while i0 < m {
             let mr = mr_max.min(m - i0);
-            for (i, r) in rows[..mr].iter_mut().enumerate() {
-                *r = crow(i0 + i) + j0;
-                assert!(*r + w <= c.len(), "kernel: output row out of bounds");
+            for i in 0..mr {
+                ar[i] = arow(i0 + i);
+                cr[i] = crow(i0 + i) + j0;
+                for s in segs {
+                    let lo = ar[i] as isize + s.a;
+                    assert!(lo >= 0 && lo as usize + s.k <= a.len(), "kernel: A segment {s:?} of row {} out of bounds", i0 + i);
+                }
+                assert!(cr[i] + w <= c_len, "kernel: output row out of bounds");
+                if let Some(r) = epi.residual {
+                    assert!(cr[i] + w <= r.len(), "kernel: residual row out of bounds");
+                }
             }
-            // SAFETY: the asserts above bound every access of A, B, bias and C; AVX-512 F is
-            // present (asserted).
-            unsafe {
-                let ap = a.as_ptr().add(a0 + i0 * lda);
-                let bp = b.as_ptr().add(j0);
-                let biasp = bias.map_or(std::ptr::null(), |x| x.as_ptr().add(j0));
-                let cp = c.as_mut_ptr();
-                #[cfg(target_arch = "x86_64")]
-                x86::dispatch(mr, nv, ap, lda, segs, bp, ldb, biasp, cp, &rows[..mr], mask);
-                #[cfg(not(target_arch = "x86_64"))]
-                unreachable!("{ap:?}{bp:?}{biasp:?}{cp:?}{mask}");
+            // SAFETY: the asserts above bound every access of A, B, bias, residual and C;
+            // AVX-512 F is present (asserted).
+            #[cfg(target_arch = "x86_64")]
+            {
+                let t = x86::Tile {
+                    a: a.as_ptr(),
+                    arow: &ar[..mr],
+                    b: b.as_ptr().add(j0),
+                    ldb,
+                    bias: epi.bias.map_or(std::ptr::null(), |x| x.as_ptr().add(j0)),
+                    elu: epi.elu,
+                    res: epi.residual.map_or(std::ptr::null(), |x| x.as_ptr()),
+                    c,
+                    crow: &cr[..mr],
+                    mask,
+                };
+                x86::dispatch(mr, nv, segs, &t);
             }
+            #[cfg(not(target_arch = "x86_64"))]
+            unreachable!("{c:?}{mask}");
             i0 += mr;
         }
     }
@@ -190,44 +288,6 @@ pub fn conv3x3_narrow_row(
 mod x86 {
     use super::Seg;
     use std::arch::x86_64::*;
-
-    #[allow(clippy::too_many_arguments)]
-    pub(super) unsafe fn dispatch(
-        mr: usize,
-        nv: usize,
-        a: *const f32,
-        lda: usize,
-        segs: &[Seg],
-        b: *const f32,
-        ldb: usize,
-        bias: *const f32,
-        c: *mut f32,
-        rows: &[usize],
-        mask: u16,
-    ) {
-        macro_rules! by_mr {
-            ($nv:literal) => {
-                match mr {
-                    1 => ukr::<1, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
-                    2 => ukr::<2, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
-                    3 => ukr::<3, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
-                    4 => ukr::<4, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
-                    5 => ukr::<5, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
-                    6 => ukr::<6, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
-                    7 => ukr::<7, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
-                    8 => ukr::<8, $nv>(a, lda, segs, b, ldb, bias, c, rows, mask),
-                    _ => unreachable!("tile rows {mr}"),
-                }
-            };
-        }
-        match nv {
-            1 => by_mr!(1),
-            2 => by_mr!(2),
-            3 => by_mr!(3),
-            4 => by_mr!(4),
-            _ => unreachable!("tile vectors {nv}"),
-        }
-    }
 
     /// [`super::conv3x3_narrow_row`] for `CO` output channels; `wo [CO][9*ci]`.
     #[target_feature(enable = "avx512f")]
@@ -287,53 +347,118 @@ mod x86 {
         }
     }
 
+    /// One register tile: `A` rows at `a + arow[i]`, output (and residual) rows at
+    /// `c + crow[i]`, `B` and the bias already offset to the panel.
+    pub(super) struct Tile<'t> {
+        pub a: *const f32,
+        pub arow: &'t [usize],
+        pub b: *const f32,
+        pub ldb: usize,
+        pub bias: *const f32,
+        pub elu: bool,
+        pub res: *const f32,
+        pub c: *mut f32,
+        pub crow: &'t [usize],
+        pub mask: u16,
+    }
+
+    pub(super) unsafe fn dispatch(mr: usize, nv: usize, segs: &[Seg], t: &Tile) {
+        macro_rules! by_mr {
+            ($nv:literal) => {
+                match mr {
+                    1 => ukr::<1, $nv>(segs, t),
+                    2 => ukr::<2, $nv>(segs, t),
+                    3 => ukr::<3, $nv>(segs, t),
+                    4 => ukr::<4, $nv>(segs, t),
+                    5 => ukr::<5, $nv>(segs, t),
+                    6 => ukr::<6, $nv>(segs, t),
+                    7 => ukr::<7, $nv>(segs, t),
+                    8 => ukr::<8, $nv>(segs, t),
+                    _ => unreachable!("tile rows {mr}"),
+                }
+            };
+        }
+        match nv {
+            1 => by_mr!(1),
+            2 => by_mr!(2),
+            3 => by_mr!(3),
+            4 => by_mr!(4),
+            _ => unreachable!("tile vectors {nv}"),
+        }
+    }
+
+    /// ELU with exactly the operations of the scalar [`crate::cpu::act::elu`] (the same exp
+    /// reduction and polynomial, no fused multiply-adds), so the results are bitwise equal.
+    #[target_feature(enable = "avx512f")]
+    #[inline]
+    pub(super) unsafe fn elu(x: __m512) -> __m512 {
+        let c = |v: f32| _mm512_set1_ps(v);
+        let tiny = _mm512_cmp_ps_mask::<_CMP_LT_OQ>(x, c(-87.3));
+        let xc = _mm512_max_ps(_mm512_min_ps(x, c(88.7)), c(-87.3));
+        let magic = c(12_582_912.0);
+        let t = _mm512_add_ps(_mm512_mul_ps(xc, c(std::f32::consts::LOG2_E)), magic);
+        let n = _mm512_sub_ps(t, magic);
+        let n_int = _mm512_sub_epi32(_mm512_castps_si512(t), _mm512_castps_si512(magic));
+        let r = _mm512_sub_ps(_mm512_sub_ps(xc, _mm512_mul_ps(n, c(0.693_145_75))), _mm512_mul_ps(n, c(1.428_606_8e-6)));
+        // 1 + r*(1 + r*(0.5 + r*(c3 + r*(c4 + r*(c5 + r*c6))))), innermost first
+        let mut p = _mm512_mul_ps(r, c(0.001_388_89));
+        for k in [0.008_333_452f32, 0.041_666_668, 0.166_666_67, 0.5, 1.0] {
+            p = _mm512_mul_ps(r, _mm512_add_ps(c(k), p));
+        }
+        let p = _mm512_add_ps(c(1.0), p);
+        let scale = _mm512_castsi512_ps(_mm512_slli_epi32::<23>(_mm512_add_epi32(n_int, _mm512_set1_epi32(127))));
+        let e = _mm512_maskz_mov_ps(!tiny, _mm512_mul_ps(p, scale));
+        let neg = _mm512_sub_ps(e, c(1.0));
+        let pos = _mm512_cmp_ps_mask::<_CMP_GT_OQ>(x, _mm512_setzero_ps());
+        _mm512_mask_blend_ps(pos, neg, x)
+    }
+
     /// The `MR x 16*NV` register tile; the last vector of each row is masked by `mask`.
     #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn ukr<const MR: usize, const NV: usize>(
-        a: *const f32,
-        lda: usize,
-        segs: &[Seg],
-        b: *const f32,
-        ldb: usize,
-        bias: *const f32,
-        c: *mut f32,
-        rows: &[usize],
-        mask: u16,
-    ) {
+    unsafe fn ukr<const MR: usize, const NV: usize>(segs: &[Seg], t: &Tile) {
         let mut acc = [[_mm512_setzero_ps(); NV]; MR];
+        let mut ap = [std::ptr::null::<f32>(); MR];
         for s in segs {
-            let ap = a.offset(s.a);
-            let mut bp = b.add(s.b * ldb);
+            for (i, p) in ap.iter_mut().enumerate() {
+                *p = t.a.add(t.arow[i]).offset(s.a);
+            }
+            let mut bp = t.b.add(s.b * t.ldb);
             for k in 0..s.k {
                 let mut bv = [_mm512_setzero_ps(); NV];
                 for (j, v) in bv.iter_mut().enumerate() {
-                    *v = if j + 1 < NV { _mm512_loadu_ps(bp.add(16 * j)) } else { _mm512_maskz_loadu_ps(mask, bp.add(16 * j)) };
+                    *v = if j + 1 < NV { _mm512_loadu_ps(bp.add(16 * j)) } else { _mm512_maskz_loadu_ps(t.mask, bp.add(16 * j)) };
                 }
-                for (i, row) in acc.iter_mut().enumerate() {
-                    let av = _mm512_set1_ps(*ap.add(i * lda + k));
+                for (row, p) in acc.iter_mut().zip(&ap) {
+                    let av = _mm512_set1_ps(*p.add(k));
                     for (r, v) in row.iter_mut().zip(&bv) {
                         *r = _mm512_fmadd_ps(av, *v, *r);
                     }
                 }
-                bp = bp.add(ldb);
+                bp = bp.add(t.ldb);
             }
         }
         let mut bias_v = [_mm512_setzero_ps(); NV];
-        if !bias.is_null() {
+        if !t.bias.is_null() {
             for (j, v) in bias_v.iter_mut().enumerate() {
-                *v = if j + 1 < NV { _mm512_loadu_ps(bias.add(16 * j)) } else { _mm512_maskz_loadu_ps(mask, bias.add(16 * j)) };
+                *v = if j + 1 < NV {
+                    _mm512_loadu_ps(t.bias.add(16 * j))
+                } else {
+                    _mm512_maskz_loadu_ps(t.mask, t.bias.add(16 * j))
+                };
             }
         }
         for (i, row) in acc.iter().enumerate() {
-            let cp = c.add(rows[i]);
-            for j in 0..NV {
-                let v = _mm512_add_ps(row[j], bias_v[j]);
-                if j + 1 < NV {
-                    _mm512_storeu_ps(cp.add(16 * j), v);
-                } else {
-                    _mm512_mask_storeu_ps(cp.add(16 * j), mask, v);
+            let cp = t.c.add(t.crow[i]);
+            for (j, (&v, &bj)) in row.iter().zip(&bias_v).enumerate() {
+                let m = if j + 1 < NV { 0xFFFF } else { t.mask };
+                let mut v = _mm512_add_ps(v, bj);
+                if t.elu {
+                    v = elu(v);
                 }
+                if !t.res.is_null() {
+                    v = _mm512_add_ps(v, _mm512_maskz_loadu_ps(m, t.res.add(t.crow[i] + 16 * j)));
+                }
+                _mm512_mask_storeu_ps(cp.add(16 * j), m, v);
             }
         }
     }
@@ -342,6 +467,54 @@ mod x86 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fused ELU is bitwise the scalar one, on both sides of 0 and through the exp clamp.
+    #[test]
+    fn fused_elu_is_the_scalar_elu() {
+        if !available() {
+            return;
+        }
+        let xs: Vec<f32> =
+            (0..4000).map(|i| (i as f32 - 2000.0) * 0.0517).chain([-1e10, -87.31, -87.3, 0.0, -0.0, 1e-30]).collect();
+        for chunk in xs.chunks(16) {
+            let mut v = [0f32; 16];
+            v[..chunk.len()].copy_from_slice(chunk);
+            // SAFETY: AVX-512 F is present.
+            let got: [f32; 16] = unsafe {
+                use std::arch::x86_64::*;
+                std::mem::transmute(x86::elu(_mm512_loadu_ps(v.as_ptr())))
+            };
+            for (g, &x) in got.iter().zip(&v) {
+                assert_eq!(g.to_bits(), crate::cpu::act::elu(x).to_bits(), "elu({x})");
+            }
+        }
+    }
+
+    /// Rows gathered at arbitrary offsets, with the fused ELU and residual.
+    #[test]
+    fn gathered_rows_with_elu_and_residual() {
+        if !available() {
+            return;
+        }
+        let mut seed = 5u64;
+        let (m, n, k) = (11, 37, 9);
+        let a: Vec<f32> = (0..400).map(|_| rnd(&mut seed)).collect();
+        let b: Vec<f32> = (0..k * n).map(|_| rnd(&mut seed)).collect();
+        let bias: Vec<f32> = (0..n).map(|_| rnd(&mut seed)).collect();
+        let res: Vec<f32> = (0..m * 2 * n).map(|_| rnd(&mut seed)).collect();
+        let arow = |i: usize| (i * 37) % 300;
+        let crow = |i: usize| (m - 1 - i) * 2 * n;
+        let mut c = vec![0f32; m * 2 * n];
+        let epi = Epilogue { bias: Some(&bias), elu: true, residual: Some(&res) };
+        gemm(m, n, &a, arow, &[Seg { a: 3, b: 0, k }], &b, n, epi, &mut c, crow);
+        for i in 0..m {
+            for j in 0..n {
+                let s: f32 = (0..k).map(|t| a[arow(i) + 3 + t] * b[t * n + j]).sum::<f32>() + bias[j];
+                let want = crate::cpu::act::elu(s) + res[crow(i) + j];
+                assert!((c[crow(i) + j] - want).abs() < 1e-5, "({i},{j})");
+            }
+        }
+    }
 
     fn rnd(seed: &mut u64) -> f32 {
         *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
@@ -380,7 +553,8 @@ mod tests {
             let packed = Packed::new(&bw, kt, n);
             for (b, ldb) in [(&bw[..], n), (packed.data(), packed.ld)] {
                 let mut c = vec![f32::NAN; m * ldc];
-                gemm_rows(m, n, &a, 0, lda, &segs, b, ldb, Some(&bias), &mut c, |i| i * ldc);
+                let epi = Epilogue { bias: Some(&bias), ..Default::default() };
+                gemm_rows(m, n, &a, 0, lda, &segs, b, ldb, epi, &mut c, |i| i * ldc);
                 for i in 0..m {
                     for j in 0..n {
                         let (g, w) = (c[i * ldc + j], want[i * n + j]);
