@@ -3,7 +3,9 @@
 //! [`attend`]: logits by a matrix product, an op-specific bias, softmax, then the value product.
 
 use super::act::{bilinear_zero_border, exp};
+use super::kernel::{self, Epilogue, Seg, SharedOut};
 use super::matmul::{matmul_strided, Parallelism};
+use super::workspace::Workspace;
 use rayon::prelude::*;
 
 /// Numerically stable softmax in place.
@@ -62,7 +64,17 @@ fn region(r: usize, s: usize, w: usize, shift: usize) -> usize {
 }
 
 /// Window attention on `qkv [B,S,S,3C]` with `rpe [225,heads]`; output `[B,S,S,C]`, unshifted.
-pub fn window_attention(qkv: &[f32], shape: &[usize], rpe: &[f32], heads: usize, win: usize, shift: usize, y: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+pub fn window_attention(
+    qkv: &[f32],
+    shape: &[usize],
+    rpe: &[f32],
+    heads: usize,
+    win: usize,
+    shift: usize,
+    y: &mut [f32],
+    ws: &Workspace,
+) {
     let (b, s, c3) = (shape[0], shape[1], shape[3]);
     let c = c3 / 3;
     let d = c / heads;
@@ -86,6 +98,53 @@ pub fn window_attention(qkv: &[f32], shape: &[usize], rpe: &[f32], heads: usize,
         let col = (wc * win + i % win + shift) % s;
         (bi * s + r) * s + col
     };
+    if kernel::available() {
+        let out = SharedOut::new(&mut y[..b * s * s * c]);
+        (0..b * nw * nw).into_par_iter().for_each(|w_id| {
+            let (bi, wr, wc) = (w_id / (nw * nw), (w_id / nw) % nw, w_id % nw);
+            let toks: Vec<usize> = (0..n).map(|i| orig(bi, wr, wc, i)).collect();
+            // The window's q (scaled, as the reference), k transposed ([C, n]: B of q·kᵀ) and v.
+            let mut q = ws.take(n * c);
+            let mut kt = ws.take(c * n);
+            let mut v = ws.take(n * c);
+            for (i, &t) in toks.iter().enumerate() {
+                let row = &qkv[t * c3..(t + 1) * c3];
+                for e in 0..c {
+                    q[i * c + e] = row[e] * scale;
+                    kt[e * n + i] = row[c + e];
+                }
+                v[i * c..(i + 1) * c].copy_from_slice(&row[2 * c..]);
+            }
+            let labels: Vec<usize> = (0..n)
+                .map(|i| 3 * region(wr * win + i / win, s, win, shift) + region(wc * win + i % win, s, win, shift))
+                .collect();
+            let masked = shift > 0 && labels.iter().any(|&l| l != labels[0]);
+            let mut logits = ws.take(n * n);
+            for h in 0..heads {
+                let seg = [Seg { a: 0, b: 0, k: d }];
+                kernel::gemm_rows(n, n, &q, h * d, c, &seg, &kt[h * d * n..], n, Epilogue::default(), &mut logits, |i| i * n);
+                let hb = &bias[h * n * n..(h + 1) * n * n];
+                for i in 0..n {
+                    let row = &mut logits[i * n..(i + 1) * n];
+                    for (j, l) in row.iter_mut().enumerate() {
+                        *l += hb[i * n + j];
+                        if masked && labels[i] != labels[j] {
+                            *l += -100.0;
+                        }
+                    }
+                    softmax(row);
+                }
+                let seg = [Seg { a: 0, b: 0, k: n }];
+                // SAFETY: each window writes its own tokens' rows, each head its own columns.
+                unsafe {
+                    kernel::gemm_shared(n, d, &logits, |i| i * n, &seg, &v[h * d..], c, Epilogue::default(), out, |i| {
+                        toks[i] * c + h * d
+                    });
+                }
+            }
+        });
+        return;
+    }
     let results: Vec<(usize, Vec<f32>)> = (0..b * nw * nw)
         .into_par_iter()
         .map(|w_id| {
@@ -157,9 +216,52 @@ pub fn masked_attention(
     heads: usize,
     d: usize,
     out: &mut [f32],
+    ws: &Workspace,
 ) {
     let hd = heads * d;
     let scale = 1.0 / (d as f32).sqrt();
+    if kernel::available() {
+        // Tasks of (group, head, block of up to 64 queries).
+        let qb = 64.min(n);
+        let blocks = n.div_ceil(qb);
+        let o = SharedOut::new(&mut out[..groups * n * hd]);
+        (0..groups * heads * blocks).into_par_iter().for_each(|task| {
+            let (g, h, blk) = (task / (heads * blocks), (task / blocks) % heads, task % blocks);
+            let (i0, rows) = (blk * qb, qb.min(n - blk * qb));
+            let mut qs = ws.take(rows * d);
+            for i in 0..rows {
+                for e in 0..d {
+                    qs[i * d + e] = q[(g * n + i0 + i) * hd + h * d + e] * scale;
+                }
+            }
+            let mut kt = ws.take(d * m);
+            for j in 0..m {
+                for e in 0..d {
+                    kt[e * m + j] = k[(g * m + j) * hd + h * d + e];
+                }
+            }
+            let km = &kmask[g * m..(g + 1) * m];
+            let mut logits = ws.take(rows * m);
+            let seg = [Seg { a: 0, b: 0, k: d }];
+            kernel::gemm_rows(rows, m, &qs, 0, d, &seg, &kt, m, Epilogue::default(), &mut logits, |i| i * m);
+            for i in 0..rows {
+                let qmi = qmask.map_or(1.0, |qm| qm[g * n + i0 + i]);
+                let row = &mut logits[i * m..(i + 1) * m];
+                for (l, &kmj) in row.iter_mut().zip(km) {
+                    *l += (-1e10f32) * (1.0 - qmi * kmj);
+                }
+                softmax(row);
+            }
+            let seg = [Seg { a: 0, b: 0, k: m }];
+            // SAFETY: tasks write disjoint (query rows, head columns).
+            unsafe {
+                kernel::gemm_shared(rows, d, &logits, |i| i * m, &seg, &v[g * m * hd + h * d..], hd, Epilogue::default(), o, |i| {
+                    (g * n + i0 + i) * hd + h * d
+                });
+            }
+        });
+        return;
+    }
     out[..groups * n * hd].par_chunks_mut(n * hd).enumerate().for_each(|(g, og)| {
         let qg: Vec<f32> = q[g * n * hd..(g + 1) * n * hd].iter().map(|x| x * scale).collect();
         let (kg, vg) = (&k[g * m * hd..(g + 1) * m * hd], &v[g * m * hd..(g + 1) * m * hd]);

@@ -65,7 +65,7 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernel::Packed>,
         Op::Patchify { p } => layout::patchify(x.data, xs, *p, out),
         Op::Window { top, left, h, w } => layout::window(x.data, xs, *top, *left, *h, *w, out),
         Op::WindowAttention { heads, window, shift } => {
-            attention::window_attention(x.data, xs, inputs[1].data, *heads, *window, *shift, out)
+            attention::window_attention(x.data, xs, inputs[1].data, *heads, *window, *shift, out, ws)
         }
         Op::MergeGather => layout::merge_gather(x.data, xs, out),
         Op::GroupedConv3x3 { groups } => {
@@ -94,7 +94,7 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernel::Packed>,
             let n = q.shape[q.shape.len() - 2];
             let m = k.shape[k.shape.len() - 2];
             let groups = q.data.len() / (n * heads * head_dim);
-            attention::masked_attention(q.data, k.data, v.data, qm, km.data, groups, n, m, *heads, *head_dim, out)
+            attention::masked_attention(q.data, k.data, v.data, qm, km.data, groups, n, m, *heads, *head_dim, out, ws)
         }
         Op::MaxPool { axis } => layout::max_pool(x.data, xs, *axis, out),
         Op::UpConv3x3 { act } => {
