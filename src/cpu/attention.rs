@@ -137,9 +137,18 @@ pub fn window_attention(
                 let seg = [Seg { a: 0, b: 0, k: n }];
                 // SAFETY: each window writes its own tokens' rows, each head its own columns.
                 unsafe {
-                    kernel::gemm_shared(n, d, &logits, |i| i * n, &seg, &v[h * d..], c, Epilogue::default(), out, |i| {
-                        toks[i] * c + h * d
-                    });
+                    kernel::gemm_shared(
+                        n,
+                        d,
+                        &logits,
+                        |i| i * n,
+                        &seg,
+                        &v[h * d..],
+                        c,
+                        Epilogue::default(),
+                        out,
+                        |i| toks[i] * c + h * d,
+                    );
                 }
             }
         });
@@ -255,9 +264,18 @@ pub fn masked_attention(
             let seg = [Seg { a: 0, b: 0, k: m }];
             // SAFETY: tasks write disjoint (query rows, head columns).
             unsafe {
-                kernel::gemm_shared(rows, d, &logits, |i| i * m, &seg, &v[g * m * hd + h * d..], hd, Epilogue::default(), o, |i| {
-                    (g * n + i0 + i) * hd + h * d
-                });
+                kernel::gemm_shared(
+                    rows,
+                    d,
+                    &logits,
+                    |i| i * m,
+                    &seg,
+                    &v[g * m * hd + h * d..],
+                    hd,
+                    Epilogue::default(),
+                    o,
+                    |i| (g * n + i0 + i) * hd + h * d,
+                );
             }
         });
         return;
@@ -319,6 +337,66 @@ pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32
         let (bi, g) = (bg / heads, bg % heads);
         for i in 0..t {
             y[(bi * t + i) * c + g * d..][..d].copy_from_slice(&out[i * d..(i + 1) * d]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rnd(seed: &mut u64, n: usize) -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((*seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+            })
+            .collect()
+    }
+
+    /// Masked MHA against the definition (section 1) in f64, with rows that have no valid key
+    /// (uniform averages), ragged query blocks (70 queries) and a head size of 42.
+    #[test]
+    fn masked_attention_matches_the_definition() {
+        let ws = Workspace::new();
+        let mut seed = 21u64;
+        let (groups, n, m, heads, d) = (2, 70, 9, 3, 42);
+        let hd = heads * d;
+        let q = rnd(&mut seed, groups * n * hd);
+        let k = rnd(&mut seed, groups * m * hd);
+        let v = rnd(&mut seed, groups * m * hd);
+        let qmask: Vec<f32> = (0..groups * n).map(|i| (i % 5 != 0) as u8 as f32).collect();
+        let kmask: Vec<f32> = (0..groups * m).map(|i| (i % 3 != 1 && i >= m) as u8 as f32).collect();
+        let mut got = vec![f32::NAN; groups * n * hd];
+        masked_attention(&q, &k, &v, Some(&qmask), &kmask, groups, n, m, heads, d, &mut got, &ws);
+        let scale = 1.0 / (d as f64).sqrt();
+        for g in 0..groups {
+            for h in 0..heads {
+                for i in 0..n {
+                    let logits: Vec<f64> = (0..m)
+                        .map(|j| {
+                            let dot: f64 = (0..d)
+                                .map(|e| q[(g * n + i) * hd + h * d + e] as f64 * scale * k[(g * m + j) * hd + h * d + e] as f64)
+                                .sum();
+                            // adding -1e10 in f32 absorbs the logit: a fully masked row is uniform
+                            let valid = qmask[g * n + i] * kmask[g * m + j];
+                            if valid == 0.0 {
+                                -1e10
+                            } else {
+                                dot
+                            }
+                        })
+                        .collect();
+                    let mx = logits.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                    let ex: Vec<f64> = logits.iter().map(|l| (l - mx).exp()).collect();
+                    let sum: f64 = ex.iter().sum();
+                    for e in 0..d {
+                        let want: f64 = (0..m).map(|j| ex[j] / sum * v[(g * m + j) * hd + h * d + e] as f64).sum();
+                        let g_ = got[(g * n + i) * hd + h * d + e] as f64;
+                        assert!((g_ - want).abs() < 1e-5, "group {g} head {h} query {i} channel {e}: {g_} vs {want}");
+                    }
+                }
+            }
         }
     }
 }

@@ -437,3 +437,119 @@ pub fn group_project(x: &[f32], shape: &[usize], p: &[f32], groups: usize, o: us
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Transform;
+    use crate::tensors::Array;
+
+    fn rnd(seed: &mut u64, n: usize) -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((*seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+            })
+            .collect()
+    }
+
+    /// `same` 3x3 conv, straight from the definition (MODEL.md section 1), in f64.
+    fn naive_conv3x3(x: &[f32], n: usize, h: usize, w: usize, ci: usize, k: &[f32], b: &[f32], co: usize) -> Vec<f32> {
+        let mut out = vec![0f32; n * h * w * co];
+        for img in 0..n {
+            for r in 0..h {
+                for c in 0..w {
+                    for o in 0..co {
+                        let mut s = b[o] as f64;
+                        for i in 0..3 {
+                            for j in 0..3 {
+                                let (rr, cc) = (r as isize + i as isize - 1, c as isize + j as isize - 1);
+                                if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
+                                    continue;
+                                }
+                                for e in 0..ci {
+                                    let xv = x[((img * h + rr as usize) * w + cc as usize) * ci + e] as f64;
+                                    s += xv * k[((i * 3 + j) * ci + e) * co + o] as f64;
+                                }
+                            }
+                        }
+                        out[((img * h + r) * w + c) * co + o] = s as f32;
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn close(got: &[f32], want: &[f32], what: &str) {
+        assert_eq!(got.len(), want.len());
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()), "{what}: element {i}: {g} vs {w}");
+        }
+    }
+
+    /// The 3x3 conv (wide and 2-channel) and Up2 + 3x3 conv (through the phase kernels of
+    /// `prepare`) against the definition, on awkward sizes: 1-pixel images, odd widths,
+    /// channel counts that are not multiples of 16.
+    #[test]
+    fn convs_match_the_definition() {
+        let ws = Workspace::new();
+        let mut seed = 3u64;
+        for &(n, h, w, ci, co) in &[(1, 1, 1, 3, 5), (2, 3, 7, 19, 37), (1, 5, 2, 16, 2), (2, 9, 11, 33, 48), (1, 4, 13, 20, 70)]
+        {
+            let x = rnd(&mut seed, n * h * w * ci);
+            let k = rnd(&mut seed, 9 * ci * co);
+            let b = rnd(&mut seed, co);
+            let shape = [n, h, w, ci];
+            let mut got = vec![f32::NAN; n * h * w * co];
+            conv3x3(&x, &shape, &k, co, &b, co, Act::None, &mut got, &ws);
+            close(&got, &naive_conv3x3(&x, n, h, w, ci, &k, &b, co), &format!("conv3x3 {shape:?} -> {co}"));
+            if co <= 4 {
+                continue;
+            }
+            // Up2 + conv = conv of the nearest-upsampled image.
+            let (ho, wo) = (2 * h, 2 * w);
+            let mut up = vec![0f32; n * ho * wo * ci];
+            for img in 0..n {
+                for r in 0..ho {
+                    for c in 0..wo {
+                        let src = ((img * h + r / 2) * w + c / 2) * ci;
+                        up[((img * ho + r) * wo + c) * ci..][..ci].copy_from_slice(&x[src..src + ci]);
+                    }
+                }
+            }
+            let phases = crate::model::prepare::transform(&Array::new(&[3, 3, ci, co], k.clone()), Transform::UpPhases);
+            let mut got = vec![f32::NAN; n * ho * wo * co];
+            up_conv3x3(&x, &shape, &phases, co, &b, co, Act::Elu, &mut got, &ws);
+            let want: Vec<f32> = naive_conv3x3(&up, n, ho, wo, ci, &k, &b, co).into_iter().map(act::elu).collect();
+            close(&got, &want, &format!("up_conv3x3 {shape:?} -> {co}"));
+        }
+    }
+
+    /// TimeConv with the fused ELU and residual against the definition.
+    #[test]
+    fn time_conv_matches_the_definition() {
+        let mut seed = 9u64;
+        let (b, h, w, ci, co) = (2, 3, 5, 21, 40);
+        let x = rnd(&mut seed, b * h * w * ci);
+        let keff = rnd(&mut seed, 8 * ci * co);
+        let bias = rnd(&mut seed, co);
+        let res = rnd(&mut seed, b * 8 * h * w * co);
+        let mut got = vec![f32::NAN; b * 8 * h * w * co];
+        time_conv(&x, &[b, h, w, ci], &keff, co, &bias, co, Act::Elu, Some(&res), &mut got);
+        let px = h * w;
+        let mut want = vec![0f32; got.len()];
+        for bi in 0..b {
+            for t in 0..8 {
+                for p in 0..px {
+                    for o in 0..co {
+                        let s: f64 = (0..ci).map(|e| x[(bi * px + p) * ci + e] as f64 * keff[(t * ci + e) * co + o] as f64).sum();
+                        let at = ((bi * 8 + t) * px + p) * co + o;
+                        want[at] = act::elu((s + bias[o] as f64) as f32) + res[at];
+                    }
+                }
+            }
+        }
+        close(&got, &want, "time_conv");
+    }
+}
