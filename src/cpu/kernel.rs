@@ -97,7 +97,8 @@ pub struct Epilogue<'a> {
 
 /// `C[i, 0..n] = epilogue(sum over segs of A[i, seg] · B[seg rows, 0..n])` for rows `i < m`,
 /// where row `i` of `A` starts at `a[arow(i)]` and is written to `c[crow(i)..+n]` (row-major
-/// `B` with row stride `ldb`).
+/// `B` with row stride `ldb`). Runs of evenly spaced rows share a register tile; other rows run
+/// in smaller tiles (correct, slower).
 ///
 /// Bounds are checked here (once per row, not per element): every segment read of every row
 /// lies in `a`, every `B` row in `b`, every output row in `c` (and the residual).
@@ -208,9 +209,18 @@ unsafe fn gemm_raw(
         let mask: u16 = if w % 16 == 0 { 0xFFFF } else { (1u16 << (w % 16)) - 1 };
         let mut i0 = 0;
         while i0 < m {
-            let mr = mr_max.min(m - i0);
-            for i in 0..mr {
+            let mut mr = mr_max.min(m - i0);
+            // A tile's rows of A must be evenly spaced; cut it where they are not.
+            ar[0] = arow(i0);
+            let lda = if mr > 1 { arow(i0 + 1).wrapping_sub(ar[0]) } else { 0 };
+            for i in 1..mr {
                 ar[i] = arow(i0 + i);
+                if ar[i] != ar[0].wrapping_add(i.wrapping_mul(lda)) {
+                    mr = i;
+                    break;
+                }
+            }
+            for i in 0..mr {
                 cr[i] = crow(i0 + i) + j0;
                 for s in segs {
                     let lo = ar[i] as isize + s.a;
@@ -226,8 +236,8 @@ unsafe fn gemm_raw(
             #[cfg(target_arch = "x86_64")]
             {
                 let t = x86::Tile {
-                    a: a.as_ptr(),
-                    arow: &ar[..mr],
+                    a: a.as_ptr().add(ar[0]),
+                    lda,
                     b: b.as_ptr().add(j0),
                     ldb,
                     bias: epi.bias.map_or(std::ptr::null(), |x| x.as_ptr().add(j0)),
@@ -347,11 +357,12 @@ mod x86 {
         }
     }
 
-    /// One register tile: `A` rows at `a + arow[i]`, output (and residual) rows at
-    /// `c + crow[i]`, `B` and the bias already offset to the panel.
+    /// One register tile: `A` rows at `a + i*lda` (evenly spaced: the broadcasts then need one
+    /// base register), output (and residual) rows at `c + crow[i]`, `B` and the bias already
+    /// offset to the panel.
     pub(super) struct Tile<'t> {
         pub a: *const f32,
-        pub arow: &'t [usize],
+        pub lda: usize,
         pub b: *const f32,
         pub ldb: usize,
         pub bias: *const f32,
@@ -417,19 +428,16 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     unsafe fn ukr<const MR: usize, const NV: usize>(segs: &[Seg], t: &Tile) {
         let mut acc = [[_mm512_setzero_ps(); NV]; MR];
-        let mut ap = [std::ptr::null::<f32>(); MR];
         for s in segs {
-            for (i, p) in ap.iter_mut().enumerate() {
-                *p = t.a.add(t.arow[i]).offset(s.a);
-            }
+            let ap = t.a.offset(s.a);
             let mut bp = t.b.add(s.b * t.ldb);
             for k in 0..s.k {
                 let mut bv = [_mm512_setzero_ps(); NV];
                 for (j, v) in bv.iter_mut().enumerate() {
                     *v = if j + 1 < NV { _mm512_loadu_ps(bp.add(16 * j)) } else { _mm512_maskz_loadu_ps(t.mask, bp.add(16 * j)) };
                 }
-                for (row, p) in acc.iter_mut().zip(&ap) {
-                    let av = _mm512_set1_ps(*p.add(k));
+                for (i, row) in acc.iter_mut().enumerate() {
+                    let av = _mm512_set1_ps(*ap.add(i * t.lda + k));
                     for (r, v) in row.iter_mut().zip(&bv) {
                         *r = _mm512_fmadd_ps(av, *v, *r);
                     }
@@ -447,7 +455,15 @@ mod x86 {
                 };
             }
         }
-        for (i, row) in acc.iter().enumerate() {
+        // The epilogue loop is too big to unroll; it reads a copy of the accumulators, so that
+        // `acc` itself is only ever indexed by constants and lives in registers in the K loop.
+        let mut tile = [[_mm512_setzero_ps(); NV]; MR];
+        for i in 0..MR {
+            for j in 0..NV {
+                std::ptr::write_volatile(&mut tile[i][j], acc[i][j]);
+            }
+        }
+        for (i, row) in tile.iter().enumerate() {
             let cp = t.c.add(t.crow[i]);
             for (j, (&v, &bj)) in row.iter().zip(&bias_v).enumerate() {
                 let m = if j + 1 < NV { 0xFFFF } else { t.mask };
