@@ -315,45 +315,64 @@ mod x86 {
         const P: usize = 4;
         let nb = ci.div_ceil(16);
         let tail: u16 = if ci % 16 == 0 { 0xFFFF } else { (1u16 << (ci % 16)) - 1 };
-        let mask = |b: usize| if b + 1 == nb { tail } else { 0xFFFF };
-        let xp = x.as_ptr();
-        let wp = wo.as_ptr();
-        let rows: Vec<usize> = (0..3).filter(|&ti| r + ti >= 1 && r + ti <= h).collect();
-        // P pixels c0..c0+P, all taps inside horizontally (c0 >= 1, c0 + P <= w - 1).
+        let (xp, wp) = (x.as_ptr(), wo.as_ptr());
+        // Kernel rows inside the image: ti with r + ti - 1 in 0..h.
+        let (ti_lo, ti_hi) = (usize::from(r == 0), if r + 1 == h { 2 } else { 3 });
         let mut c = 0usize;
         while c < w {
-            let full = c >= 1 && c + P < w;
-            let np = if full { P } else { 1 };
-            let mut acc = [[_mm512_setzero_ps(); CO]; P];
-            for &ti in &rows {
-                let rr = r + ti - 1;
-                for tj in 0..3 {
-                    if !full && (c + tj < 1 || c + tj > w) {
-                        continue;
-                    }
-                    let t = ti * 3 + tj;
-                    for b in 0..nb {
-                        let m = mask(b);
-                        let mut wv = [_mm512_setzero_ps(); CO];
-                        for (o, v) in wv.iter_mut().enumerate() {
-                            *v = _mm512_maskz_loadu_ps(m, wp.add(o * 9 * ci + t * ci + 16 * b));
-                        }
-                        for (p, a) in acc.iter_mut().enumerate().take(np) {
-                            let col = c + p + tj - 1;
-                            let xv = _mm512_maskz_loadu_ps(m, xp.add((rr * w + col) * ci + 16 * b));
-                            for (o, ao) in a.iter_mut().enumerate() {
-                                *ao = _mm512_fmadd_ps(xv, wv[o], *ao);
+            if c >= 1 && c + P < w {
+                // P pixels whose 3 columns of taps are all inside the image: constant indices
+                // only, so the P*CO accumulators stay in registers.
+                let mut acc = [[_mm512_setzero_ps(); CO]; P];
+                for ti in ti_lo..ti_hi {
+                    let xrow = xp.add(((r + ti - 1) * w + c - 1) * ci);
+                    for tj in 0..3 {
+                        let t = ti * 3 + tj;
+                        for b in 0..nb {
+                            let m = if b + 1 == nb { tail } else { 0xFFFF };
+                            let mut wv = [_mm512_setzero_ps(); CO];
+                            for (o, v) in wv.iter_mut().enumerate() {
+                                *v = _mm512_maskz_loadu_ps(m, wp.add(o * 9 * ci + t * ci + 16 * b));
+                            }
+                            for (p, a) in acc.iter_mut().enumerate() {
+                                let xv = _mm512_maskz_loadu_ps(m, xrow.add((p + tj) * ci + 16 * b));
+                                for (ao, wv) in a.iter_mut().zip(&wv) {
+                                    *ao = _mm512_fmadd_ps(xv, *wv, *ao);
+                                }
                             }
                         }
                     }
                 }
+                for (p, a) in acc.iter().enumerate() {
+                    for (o, v) in a.iter().enumerate() {
+                        out[(c + p) * CO + o] = _mm512_reduce_add_ps(*v) + bias[o];
+                    }
+                }
+                c += P;
+                continue;
             }
-            for (p, a) in acc.iter().enumerate().take(np) {
-                for o in 0..CO {
-                    out[(c + p) * CO + o] = _mm512_reduce_add_ps(a[o]) + bias[o];
+            // A border pixel: the taps inside the image only.
+            let mut acc = [_mm512_setzero_ps(); CO];
+            for ti in ti_lo..ti_hi {
+                for tj in 0..3 {
+                    if c + tj < 1 || c + tj > w {
+                        continue;
+                    }
+                    let t = ti * 3 + tj;
+                    let xpix = xp.add(((r + ti - 1) * w + c + tj - 1) * ci);
+                    for b in 0..nb {
+                        let m = if b + 1 == nb { tail } else { 0xFFFF };
+                        let xv = _mm512_maskz_loadu_ps(m, xpix.add(16 * b));
+                        for (o, a) in acc.iter_mut().enumerate() {
+                            *a = _mm512_fmadd_ps(xv, _mm512_maskz_loadu_ps(m, wp.add(o * 9 * ci + t * ci + 16 * b)), *a);
+                        }
+                    }
                 }
             }
-            c += np;
+            for (o, v) in acc.iter().enumerate() {
+                out[c * CO + o] = _mm512_reduce_add_ps(*v) + bias[o];
+            }
+            c += 1;
         }
     }
 
