@@ -8,7 +8,7 @@ use super::matmul::{matmul_strided, Parallelism};
 use super::workspace::Workspace;
 use rayon::prelude::*;
 
-/// Numerically stable softmax in place.
+/// Numerically stable softmax in place (the reference form, for the gemm-crate paths).
 fn softmax(row: &mut [f32]) {
     let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
     let mut s = 0.0f32;
@@ -17,6 +17,35 @@ fn softmax(row: &mut [f32]) {
         s += *v;
     }
     let inv = 1.0 / s;
+    for v in row.iter_mut() {
+        *v *= inv;
+    }
+}
+
+/// `row = softmax(row + bias (+ -100 where `labels[i] != label_i`))`, vectorised (AVX-512 /
+/// AVX2 chosen at run time): the same additions, max and exp as [`softmax`], the sum in 16
+/// partial sums.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+fn bias_softmax(row: &mut [f32], bias: Option<&[f32]>, mask: Option<(&[usize], usize)>) {
+    if let Some(bias) = bias {
+        for (l, &b) in row.iter_mut().zip(bias) {
+            *l += b;
+        }
+    }
+    if let Some((labels, li)) = mask {
+        for (l, &lj) in row.iter_mut().zip(labels) {
+            *l += if lj != li { -100.0 } else { 0.0 };
+        }
+    }
+    let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+    let mut acc = [0f32; 16];
+    for (chunk, _) in row.chunks_mut(16).zip(0..) {
+        for (v, a) in chunk.iter_mut().zip(acc.iter_mut()) {
+            *v = exp(*v - m);
+            *a += *v;
+        }
+    }
+    let inv = 1.0 / acc.iter().sum::<f32>();
     for v in row.iter_mut() {
         *v *= inv;
     }
@@ -125,14 +154,8 @@ pub fn window_attention(
                 kernel::gemm_rows(n, n, &q, h * d, c, &seg, &kt[h * d * n..], n, Epilogue::default(), &mut logits, |i| i * n);
                 let hb = &bias[h * n * n..(h + 1) * n * n];
                 for i in 0..n {
-                    let row = &mut logits[i * n..(i + 1) * n];
-                    for (j, l) in row.iter_mut().enumerate() {
-                        *l += hb[i * n + j];
-                        if masked && labels[i] != labels[j] {
-                            *l += -100.0;
-                        }
-                    }
-                    softmax(row);
+                    let mask = masked.then(|| (&labels[..], labels[i]));
+                    bias_softmax(&mut logits[i * n..(i + 1) * n], Some(&hb[i * n..(i + 1) * n]), mask);
                 }
                 let seg = [Seg { a: 0, b: 0, k: n }];
                 // SAFETY: each window writes its own tokens' rows, each head its own columns.
@@ -259,7 +282,7 @@ pub fn masked_attention(
                 for (l, &kmj) in row.iter_mut().zip(km) {
                     *l += (-1e10f32) * (1.0 - qmi * kmj);
                 }
-                softmax(row);
+                bias_softmax(row, None, None);
             }
             let seg = [Seg { a: 0, b: 0, k: m }];
             // SAFETY: tasks write disjoint (query rows, head columns).

@@ -167,20 +167,23 @@ pub fn add_ref_grid(off: &[f32], shape: &[usize], out: &mut [f32]) {
     }
 }
 
-/// `occ, flow [B,8,H,W,2] -> [B,H,W,32]`, channel `4k + c`.
+/// `occ, flow [B,8,H,W,2] -> [B,H,W,32]`, channel `4k + c`; one task per output row.
 pub fn logits(occ: &[f32], flow: &[f32], shape: &[usize], out: &mut [f32]) {
+    use rayon::prelude::*;
     let (b, k, h, w) = (shape[0], shape[1], shape[2], shape[3]);
     let px = h * w;
-    for bi in 0..b {
+    out[..b * px * 4 * k].par_chunks_mut(w * 4 * k).enumerate().for_each(|(row, o)| {
+        let (bi, r) = (row / h, row % h);
         for t in 0..k {
-            for p in 0..px {
-                let src = ((bi * k + t) * px + p) * 2;
-                let dst = (bi * px + p) * 4 * k + 4 * t;
-                out[dst] = occ[src];
-                out[dst + 1] = occ[src + 1];
-                out[dst + 2] = flow[src];
-                out[dst + 3] = flow[src + 1];
+            let src = ((bi * k + t) * px + r * w) * 2;
+            let (oc, fl) = (&occ[src..src + 2 * w], &flow[src..src + 2 * w]);
+            for c in 0..w {
+                let d = &mut o[c * 4 * k + 4 * t..][..4];
+                d[0] = oc[2 * c];
+                d[1] = oc[2 * c + 1];
+                d[2] = fl[2 * c];
+                d[3] = fl[2 * c + 1];
             }
         }
-    }
+    });
 }
