@@ -81,6 +81,14 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
         println!("  activation memory: {:.1} MiB", model.activation_bytes(args.batch, false)? as f64 / (1u64 << 20) as f64);
+        // --- CPU kernel choice per shape class (src/cpu/kernel.rs, measurements in docs/cpu.md) ---
+        if path == "cpu" {
+            println!("  CPU matrix-product kernels:");
+            for (class, kernel) in strajnet::testing::cpu_kernel_choices() {
+                println!("    {class:<32} {kernel}");
+            }
+        }
+        // --- end of the CPU kernel block ---
         let mut times = time_runs(args.warmup, args.repeat, || {
             session.run_with(&inputs, &profile)?;
             Ok(())

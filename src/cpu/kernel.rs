@@ -33,6 +33,27 @@ pub fn available() -> bool {
     }
 }
 
+/// Which matrix-product kernel the CPU path uses for each shape class on this machine, as
+/// `(shape class, kernel)` (printed by `strajnet bench`; the measurements behind the choice are
+/// in docs/cpu.md).
+pub fn choices() -> Vec<(&'static str, String)> {
+    let own = available();
+    let pick = |yes: &str, no: &str| if own { yes.to_string() } else { no.to_string() };
+    vec![
+        (
+            "dense, TimeConv (any K, N > 4)",
+            pick("strajnet AVX-512 kernel, 8x48 / 6x64 register tiles, weights packed at load", "gemm crate"),
+        ),
+        (
+            "3x3 and Up2+3x3 convs (N > 4)",
+            pick("strajnet AVX-512 implicit GEMM, image read in place, bias+ELU fused", "gemm crate on a padded copy"),
+        ),
+        ("3x3 convs with N <= 4 (heads)", pick("strajnet AVX-512 dot-product kernel", "gemm crate, 9*N columns")),
+        ("window / masked attention", pick("strajnet AVX-512 kernel per window or head", "gemm crate")),
+        ("FG-MSA attention, grouped conv", "gemm crate".to_string()),
+    ]
+}
+
 /// Columns per panel (a multiple of 16) for an output `n` columns wide: one panel when `n`
 /// fits four vectors, else panels of 48 or 64 columns, whichever leaves no ragged tail (64 when
 /// neither does).

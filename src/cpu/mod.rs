@@ -180,7 +180,8 @@ impl CpuModel {
 
 impl ExecModel for CpuModel {
     fn describe(&self) -> String {
-        format!("cpu ({} threads)", self.threads())
+        let k = if kernel::available() { "AVX-512 kernels" } else { "gemm crate" };
+        format!("cpu ({} threads, {k})", self.threads())
     }
 
     fn is_gpu(&self) -> bool {

@@ -4,6 +4,8 @@
 
 pub mod compare;
 
+/// The CPU path's matrix-product kernel per shape class on this machine (`strajnet bench`).
+pub use crate::cpu::kernel::choices as cpu_kernel_choices;
 pub use compare::{compare_files, crop, error_stats, errors, Comparison};
 
 use crate::config::{dims, Preset};
