@@ -116,17 +116,20 @@ fn conv_kernel(
     at: impl Fn(usize, usize, usize) -> usize + Sync,
 ) {
     let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: None };
-    let per_img = phases.len();
+    // Where all phases' weights fit comfortably in L2, a task runs every phase of its rows (the
+    // input rows are read once for all phases); otherwise one phase per task (its weights are
+    // reused over all the image's rows).
+    let phases_inside = phases.len() > 1 && 4 * phases.len() * phases[0].kh * phases[0].kw * ci * co <= 1 << 20;
+    let per_img = if phases_inside { 1 } else { phases.len() };
     let bands = 16usize.div_ceil(n * per_img).clamp(1, h);
     let band_rows = h.div_ceil(bands);
     let shared = SharedOut::new(&mut out[..n * out_img]);
     (0..n * per_img * bands).into_par_iter().for_each(|task| {
-        let (img, ph, band) = (task / (per_img * bands), (task / bands) % per_img, task % bands);
-        let t = &phases[ph];
+        let (img, pt, band) = (task / (per_img * bands), (task / bands) % per_img, task % bands);
+        let my_phases = if phases_inside { 0..phases.len() } else { pt..pt + 1 };
         let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
         let (r0, r1) = (band * band_rows, ((band + 1) * band_rows).min(h));
-        let rows_of = |r: usize| tap_range(r, t.dr0, t.kh, h);
-        let segs = |(ti_lo, ti_hi): (usize, usize), (tj_lo, tj_hi): (usize, usize)| -> Vec<Seg> {
+        let segs = |t: &Taps, (ti_lo, ti_hi): (usize, usize), (tj_lo, tj_hi): (usize, usize)| -> Vec<Seg> {
             (ti_lo..ti_hi)
                 .map(|ti| Seg {
                     a: ((t.dr0 + ti as isize) * w as isize + t.dc0 + tj_lo as isize) * ci as isize,
@@ -135,49 +138,60 @@ fn conv_kernel(
                 })
                 .collect()
         };
-        let interior: Vec<usize> = (0..w).filter(|&c| tap_range(c, t.dc0, t.kw, w) == (0, t.kw)).collect();
-        let (c_lo, c_hi) = (interior.first().copied().unwrap_or(0), interior.last().map_or(0, |c| c + 1));
+        let interior = |t: &Taps| -> (usize, usize) {
+            let cols: Vec<usize> = (0..w).filter(|&c| tap_range(c, t.dc0, t.kw, w) == (0, t.kw)).collect();
+            (cols.first().copied().unwrap_or(0), cols.last().map_or(0, |c| c + 1))
+        };
         for r in r0..r1 {
-            let sg = segs(rows_of(r), (0, t.kw));
-            // SAFETY: tasks write disjoint output pixels (their own image, phase and rows).
-            unsafe {
-                kernel::gemm_shared(
-                    c_hi - c_lo,
-                    co,
-                    ximg,
-                    |i| (r * w + c_lo + i) * ci,
-                    &sg,
-                    wt,
-                    ldw,
-                    epi,
-                    shared,
-                    |i| img * out_img + at(ph, r, c_lo + i),
-                );
-            }
-        }
-        for c in (0..c_lo).chain(c_hi.max(c_lo)..w) {
-            let cols = tap_range(c, t.dc0, t.kw, w);
-            let mut r = r0;
-            while r < r1 {
-                let rows = rows_of(r);
-                let e = (r + 1..r1).find(|&e| rows_of(e) != rows).unwrap_or(r1);
-                let sg = segs(rows, cols);
-                // SAFETY: as above.
+            for ph in my_phases.clone() {
+                let t = &phases[ph];
+                let (c_lo, c_hi) = interior(t);
+                let sg = segs(t, tap_range(r, t.dr0, t.kh, h), (0, t.kw));
+                // SAFETY: tasks write disjoint output pixels (their own image, phases and rows).
                 unsafe {
                     kernel::gemm_shared(
-                        e - r,
+                        c_hi - c_lo,
                         co,
                         ximg,
-                        |i| ((r + i) * w + c) * ci,
+                        |i| (r * w + c_lo + i) * ci,
                         &sg,
                         wt,
                         ldw,
                         epi,
                         shared,
-                        |i| img * out_img + at(ph, r + i, c),
+                        |i| img * out_img + at(ph, r, c_lo + i),
                     );
                 }
-                r = e;
+            }
+        }
+        for ph in my_phases {
+            let t = &phases[ph];
+            let rows_of = |r: usize| tap_range(r, t.dr0, t.kh, h);
+            let (c_lo, c_hi) = interior(t);
+            for c in (0..c_lo).chain(c_hi.max(c_lo)..w) {
+                let cols = tap_range(c, t.dc0, t.kw, w);
+                let mut r = r0;
+                while r < r1 {
+                    let rows = rows_of(r);
+                    let e = (r + 1..r1).find(|&e| rows_of(e) != rows).unwrap_or(r1);
+                    let sg = segs(t, rows, cols);
+                    // SAFETY: as above.
+                    unsafe {
+                        kernel::gemm_shared(
+                            e - r,
+                            co,
+                            ximg,
+                            |i| ((r + i) * w + c) * ci,
+                            &sg,
+                            wt,
+                            ldw,
+                            epi,
+                            shared,
+                            |i| img * out_img + at(ph, r + i, c),
+                        );
+                    }
+                    r = e;
+                }
             }
         }
     });
