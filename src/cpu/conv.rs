@@ -253,6 +253,99 @@ pub fn up_conv3x3(
     });
 }
 
+/// Nearest Up2 + 3x3 conv (ELU or none) on `x [N,H,W,Cin]`, then a 3x3 `same` conv with
+/// `hco <= 4` outputs (a head) on its result, in one pass with the AVX-512 kernels: the Up2
+/// conv's output never exists as a whole. One task per (image, band of low-resolution rows)
+/// computes the Up2 conv's output rows one at a time into a ring of 4 rows (in cache) and each
+/// head row as soon as its three input rows are there; a band recomputes the one output row above
+/// and below it that its head rows need. `out [N,2H,2W,hco]`.
+#[allow(clippy::too_many_arguments)]
+pub fn up_conv3x3_head(
+    x: &[f32],
+    shape: &[usize],
+    (wp, ldw, bias, co, a): (&[f32], usize, &[f32], usize, Act),
+    (hw, hbias, hco, ha): (&[f32], &[f32], usize, Act),
+    out: &mut [f32],
+    ws: &Workspace,
+) {
+    assert!(kernel::available() && matches!(a, Act::None | Act::Elu) && narrow(hco));
+    let k = shape.len();
+    let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
+    let n: usize = shape[..k - 3].iter().product();
+    let (ho, wo) = (2 * h, 2 * w);
+    let phases: Vec<Taps> =
+        (0..4).map(|p| Taps { kh: 2, kw: 2, dr0: (p / 2) as isize - 1, dc0: (p % 2) as isize - 1, b0: p * 4 * ci }).collect();
+    let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: None };
+    let bands = 16usize.div_ceil(n).clamp(1, h);
+    let band_rows = h.div_ceil(bands);
+    let mut chunks: Vec<&mut [f32]> = Vec::new();
+    for img in out[..n * ho * wo * hco].chunks_mut(ho * wo * hco) {
+        chunks.extend(img.chunks_mut(2 * band_rows * wo * hco));
+    }
+    let bands = chunks.len() / n;
+    chunks.into_par_iter().enumerate().for_each(|(task, oband)| {
+        let (img, band) = (task / bands, task % bands);
+        let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
+        let (r0, r1) = (band * band_rows, ((band + 1) * band_rows).min(h));
+        let mut ring = ws.take(4 * wo * co);
+        let row_len = wo * co;
+        // Output row `big` (= 2r + pr) of the Up2 conv into ring slot big % 4.
+        let up_row = |big: usize, ring: &mut [f32]| {
+            let (r, pr) = (big / 2, big % 2);
+            let dst = &mut ring[(big % 4) * row_len..(big % 4 + 1) * row_len];
+            for pc in 0..2 {
+                let t = &phases[pr * 2 + pc];
+                let rows = tap_range(r, t.dr0, t.kh, h);
+                let segs = |(tj_lo, tj_hi): (usize, usize)| -> Vec<Seg> {
+                    (rows.0..rows.1)
+                        .map(|ti| Seg {
+                            a: ((t.dr0 + ti as isize) * w as isize + t.dc0 + tj_lo as isize) * ci as isize,
+                            b: t.b0 + (ti * t.kw + tj_lo) * ci,
+                            k: (tj_hi - tj_lo) * ci,
+                        })
+                        .collect()
+                };
+                let inside: Vec<usize> = (0..w).filter(|&c| tap_range(c, t.dc0, t.kw, w) == (0, t.kw)).collect();
+                let (c_lo, c_hi) = (inside.first().copied().unwrap_or(0), inside.last().map_or(0, |c| c + 1));
+                let sg = segs((0, t.kw));
+                kernel::gemm(
+                    c_hi - c_lo,
+                    co,
+                    ximg,
+                    |i| (r * w + c_lo + i) * ci,
+                    &sg,
+                    wp,
+                    ldw,
+                    epi,
+                    dst,
+                    |i| (2 * (c_lo + i) + pc) * co,
+                );
+                for c in (0..c_lo).chain(c_hi.max(c_lo)..w) {
+                    let sg = segs(tap_range(c, t.dc0, t.kw, w));
+                    kernel::gemm(1, co, ximg, |_| (r * w + c) * ci, &sg, wp, ldw, epi, dst, |_| (2 * c + pc) * co);
+                }
+            }
+        };
+        let head_row = |big: usize, ring: &[f32], oband: &mut [f32]| {
+            let slot = |b: usize| &ring[(b % 4) * row_len..(b % 4 + 1) * row_len];
+            let rows = [(big > 0).then(|| slot(big - 1)), Some(slot(big)), (big + 1 < ho).then(|| slot(big + 1))];
+            let o = &mut oband[(big - 2 * r0) * wo * hco..(big - 2 * r0 + 1) * wo * hco];
+            kernel::conv3x3_narrow_rows(rows, wo, co, hw, hbias, hco, o);
+            act::apply_slice(ha, o);
+        };
+        let (first, last) = ((2 * r0).saturating_sub(1), (2 * r1).min(ho - 1));
+        for big in first..=last {
+            up_row(big, &mut ring);
+            if big >= 1 && big > 2 * r0 && big - 1 < 2 * r1 {
+                head_row(big - 1, &ring, oband);
+            }
+        }
+        if 2 * r1 == ho {
+            head_row(ho - 1, &ring, oband);
+        }
+    });
+}
+
 /// 3x3 conv with very few output channels (the 2-channel heads), where a product with `co`
 /// columns cannot fill the matrix kernel: one product computes every pixel's contribution to
 /// every tap, `Y[p, t*co + o] = xp[p] · W[t][:, o]` (9*co columns, the same FLOPs), then each
@@ -537,6 +630,34 @@ mod tests {
             up_conv3x3(&x, &shape, &phases, co, &b, co, Act::Elu, &mut got, &ws);
             let want: Vec<f32> = naive_conv3x3(&up, n, ho, wo, ci, &k, &b, co).into_iter().map(act::elu).collect();
             close(&got, &want, &format!("up_conv3x3 {shape:?} -> {co}"));
+        }
+    }
+
+    /// The fused Up2 conv + head equals the two ops one after the other (bands of rows, image
+    /// borders, 1-row images).
+    #[test]
+    fn fused_up_conv_and_head_equal_the_two_ops() {
+        if !kernel::available() {
+            return;
+        }
+        let ws = Workspace::new();
+        let mut seed = 17u64;
+        for &(n, h, w, ci, co, hco) in &[(2, 5, 3, 7, 19, 2), (1, 1, 4, 16, 48, 2), (3, 9, 6, 5, 33, 3)] {
+            let x = rnd(&mut seed, n * h * w * ci);
+            let k = rnd(&mut seed, 9 * ci * co);
+            let b = rnd(&mut seed, co);
+            let hk = rnd(&mut seed, 9 * co * hco);
+            let hb = rnd(&mut seed, hco);
+            let shape = [n, h, w, ci];
+            let phases = crate::model::prepare::transform(&Array::new(&[3, 3, ci, co], k), Transform::UpPhases);
+            let (ho, wo) = (2 * h, 2 * w);
+            let mut mid = vec![f32::NAN; n * ho * wo * co];
+            up_conv3x3(&x, &shape, &phases, co, &b, co, Act::Elu, &mut mid, &ws);
+            let mut want = vec![f32::NAN; n * ho * wo * hco];
+            conv3x3(&mid, &[n, ho, wo, co], &hk, hco, &hb, hco, Act::None, &mut want, &ws);
+            let mut got = vec![f32::NAN; n * ho * wo * hco];
+            up_conv3x3_head(&x, &shape, (&phases, co, &b, co, Act::Elu), (&hk, &hb, hco, Act::None), &mut got, &ws);
+            close(&got, &want, &format!("up_conv3x3_head {shape:?} -> {co} -> {hco}"));
         }
     }
 

@@ -278,9 +278,7 @@ unsafe fn gemm_raw(
 }
 
 /// Output row `r` of a 3x3 `same` conv with very few output channels (`co <= 4`, the 2-channel
-/// heads) on `x [H,W,Cin]` with `W [9*Cin, co]`: each output is a dot product over the 9 taps
-/// and `Cin`, vectorised over `Cin` (16 lanes) for 4 pixels at a time and reduced at the end,
-/// so no lane is wasted on padding columns. `out` is the row `[W, co]`.
+/// heads) on `x [H,W,Cin]` with `W [9*Cin, co]`: see [`conv3x3_narrow_rows`].
 #[allow(clippy::too_many_arguments)]
 pub fn conv3x3_narrow_row(
     x: &[f32],
@@ -293,24 +291,44 @@ pub fn conv3x3_narrow_row(
     r: usize,
     out: &mut [f32],
 ) {
-    assert!(available() && (1..=4).contains(&co), "kernel::conv3x3_narrow_row: co {co}");
-    assert!(x.len() >= h * w * ci && wt.len() >= 9 * ci * co && bias.len() >= co && out.len() >= w * co && r < h);
+    assert!(x.len() >= h * w * ci && r < h);
+    let row = |rr: usize| &x[rr * w * ci..(rr + 1) * w * ci];
+    let rows = [(r > 0).then(|| row(r - 1)), Some(row(r)), (r + 1 < h).then(|| row(r + 1))];
+    conv3x3_narrow_rows(rows, w, ci, wt, bias, co, out)
+}
+
+/// One output row of a 3x3 `same` conv with `co <= 4` output channels from its three input rows
+/// `[W, Cin]` (above, at, below; `None` outside the image): each output is a dot product over
+/// the 9 taps and `Cin`, vectorised over `Cin` (16 lanes) for 4 pixels at a time and reduced at
+/// the end, so no lane is wasted on padding columns. `out` is the row `[W, co]`.
+pub fn conv3x3_narrow_rows(rows: [Option<&[f32]>; 3], w: usize, ci: usize, wt: &[f32], bias: &[f32], co: usize, out: &mut [f32]) {
+    assert!(available() && (1..=4).contains(&co), "kernel::conv3x3_narrow_rows: co {co}");
+    assert!(rows[1].is_some() && rows.iter().flatten().all(|r| r.len() >= w * ci), "kernel::conv3x3_narrow_rows: rows");
+    assert!(wt.len() >= 9 * ci * co && bias.len() >= co && out.len() >= w * co);
     // Weights per output channel, tap-major: wo[o][t*ci + c] = wt[(t*ci + c)*co + o].
-    let mut wo = vec![0.0f32; co * 9 * ci];
+    let mut wo = [0.0f32; 4 * 9 * 64];
+    let mut wo_big = Vec::new();
+    let wo: &mut [f32] = if co * 9 * ci <= wo.len() {
+        &mut wo[..co * 9 * ci]
+    } else {
+        wo_big.resize(co * 9 * ci, 0.0);
+        &mut wo_big
+    };
     for o in 0..co {
         for e in 0..9 * ci {
             wo[o * 9 * ci + e] = wt[e * co + o];
         }
     }
-    // SAFETY: AVX-512 F is present; the kernel reads pixels of `x` inside the image only (rows
-    // r-1..r+1 clipped, columns clipped at the borders) and writes `out[..w*co]`.
+    let ptrs = rows.map(|r| r.map_or(std::ptr::null(), |r| r.as_ptr()));
+    // SAFETY: AVX-512 F is present; the kernel reads the given rows only, at columns 0..w, and
+    // writes `out[..w*co]`.
     #[cfg(target_arch = "x86_64")]
     unsafe {
         match co {
-            1 => x86::narrow_row::<1>(x, h, w, ci, &wo, bias, r, out),
-            2 => x86::narrow_row::<2>(x, h, w, ci, &wo, bias, r, out),
-            3 => x86::narrow_row::<3>(x, h, w, ci, &wo, bias, r, out),
-            _ => x86::narrow_row::<4>(x, h, w, ci, &wo, bias, r, out),
+            1 => x86::narrow_row::<1>(ptrs, w, ci, wo, bias, out),
+            2 => x86::narrow_row::<2>(ptrs, w, ci, wo, bias, out),
+            3 => x86::narrow_row::<3>(ptrs, w, ci, wo, bias, out),
+            _ => x86::narrow_row::<4>(ptrs, w, ci, wo, bias, out),
         }
     }
 }
@@ -324,21 +342,19 @@ mod x86 {
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
     pub(super) unsafe fn narrow_row<const CO: usize>(
-        x: &[f32],
-        h: usize,
+        rows: [*const f32; 3],
         w: usize,
         ci: usize,
         wo: &[f32],
         bias: &[f32],
-        r: usize,
         out: &mut [f32],
     ) {
         const P: usize = 4;
         let nb = ci.div_ceil(16);
         let tail: u16 = if ci % 16 == 0 { 0xFFFF } else { (1u16 << (ci % 16)) - 1 };
-        let (xp, wp) = (x.as_ptr(), wo.as_ptr());
-        // Kernel rows inside the image: ti with r + ti - 1 in 0..h.
-        let (ti_lo, ti_hi) = (usize::from(r == 0), if r + 1 == h { 2 } else { 3 });
+        let wp = wo.as_ptr();
+        // Kernel rows inside the image.
+        let (ti_lo, ti_hi) = (usize::from(rows[0].is_null()), if rows[2].is_null() { 2 } else { 3 });
         let mut c = 0usize;
         while c < w {
             if c >= 1 && c + P < w {
@@ -346,7 +362,7 @@ mod x86 {
                 // only, so the P*CO accumulators stay in registers.
                 let mut acc = [[_mm512_setzero_ps(); CO]; P];
                 for ti in ti_lo..ti_hi {
-                    let xrow = xp.add(((r + ti - 1) * w + c - 1) * ci);
+                    let xrow = rows[ti].add((c - 1) * ci);
                     for tj in 0..3 {
                         let t = ti * 3 + tj;
                         for b in 0..nb {
@@ -380,7 +396,7 @@ mod x86 {
                         continue;
                     }
                     let t = ti * 3 + tj;
-                    let xpix = xp.add(((r + ti - 1) * w + c + tj - 1) * ci);
+                    let xpix = rows[ti].add((c + tj - 1) * ci);
                     for b in 0..nb {
                         let m = if b + 1 == nb { tail } else { 0xFFFF };
                         let xv = _mm512_maskz_loadu_ps(m, xpix.add(16 * b));

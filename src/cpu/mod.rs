@@ -19,7 +19,7 @@ pub(crate) mod workspace;
 use crate::alloc::{self, Liveness, Slots};
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
-use crate::model::{Graph, Op, TensorId, TensorKind};
+use crate::model::{Act, Graph, Op, TensorId, TensorKind};
 use crate::tensors::Array;
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -208,6 +208,8 @@ enum Home {
     Weight(usize),
     /// An activation slot.
     Slot(usize),
+    /// Nowhere: an intermediate that a fused step never materialises.
+    Fused,
 }
 
 /// A graph planned for the CPU: where every tensor lives, the slot buffers, and the packed weight
@@ -217,6 +219,8 @@ struct CpuPlan {
     weights: Arc<PreparedWeights>,
     weight_names: Vec<String>,
     packed: Vec<Option<Arc<kernel::Packed>>>,
+    /// [`fusions`]: node `i` and `i+1` run as one step.
+    fused: Vec<bool>,
     buffers: Vec<Vec<f32>>,
     capture: Vec<TensorId>,
 }
@@ -237,11 +241,68 @@ fn packable(graph: &Graph, node: &crate::model::Node) -> Option<TensorId> {
     (product && matches!(graph.tensors[w].kind, TensorKind::Weight { .. })).then_some(w)
 }
 
+/// The CPU plan's fusions: `fused[i]` is true where node `i` and node `i+1` run as one step,
+/// which is where an Up2 conv (ELU or none) feeds a 3x3 conv with at most 4 outputs (the heads)
+/// and nothing else reads the Up2 conv's output: not another node, not the caller (`keep`,
+/// the graph output). With every tensor kept (`Capture::All`) nothing is fused, so each node's
+/// output is computed and compared on its own.
+fn fusions(graph: &Graph, keep: &[TensorId]) -> Vec<bool> {
+    let mut fused = vec![false; graph.nodes.len()];
+    if !kernel::available() {
+        return fused;
+    }
+    for i in 0..graph.nodes.len().saturating_sub(1) {
+        let (a, b) = (&graph.nodes[i], &graph.nodes[i + 1]);
+        let t = a.output;
+        let narrow_head = matches!(b.op, Op::Conv3x3 { .. })
+            && b.inputs[0] == t
+            && graph.tensors[b.inputs[1]].shape.last().is_some_and(|&n| n <= 4);
+        let readers = graph.nodes.iter().filter(|n| n.inputs.contains(&t)).count();
+        fused[i] = matches!(a.op, Op::UpConv3x3 { act: Act::Elu | Act::None })
+            && narrow_head
+            && readers == 1
+            && t != graph.output
+            && !keep.contains(&t)
+            && (i == 0 || !fused[i - 1]);
+    }
+    fused
+}
+
+/// Lifetimes as the fused plan runs them: a fused step reads its first node's inputs while it
+/// writes its second node's output, so those inputs stay live through the second node.
+fn live_with_fusions(graph: &Graph, keep: &[TensorId], fused: &[bool]) -> Liveness {
+    let mut live = Liveness::of(graph, keep);
+    for (i, &f) in fused.iter().enumerate() {
+        if f {
+            for &t in &graph.nodes[i].inputs {
+                let r = live.root[t];
+                if live.last[r] != usize::MAX {
+                    live.last[r] = live.last[r].max(i + 1);
+                }
+            }
+        }
+    }
+    live
+}
+
+/// The tensors that fused steps never materialise (no slot).
+fn fused_away(graph: &Graph, fused: &[bool]) -> Vec<bool> {
+    let mut away = vec![false; graph.tensors.len()];
+    for (i, &f) in fused.iter().enumerate() {
+        if f {
+            away[graph.nodes[i].output] = true;
+        }
+    }
+    away
+}
+
 impl CpuPlan {
     fn new(graph: &Graph, weights: &Arc<PreparedWeights>, packs: &PackCache, capture: Capture) -> Result<CpuPlan> {
         let keep = capture.tensors(graph);
-        let live = Liveness::of(graph, &keep);
-        let slots = plan_slots(graph, &live);
+        let fused = fusions(graph, &keep);
+        let live = live_with_fusions(graph, &keep, &fused);
+        let away = fused_away(graph, &fused);
+        let slots = plan_slots(graph, &live, &away);
         let mut weight_names = Vec::new();
         let mut homes = Vec::with_capacity(graph.tensors.len());
         for (t, td) in graph.tensors.iter().enumerate() {
@@ -255,6 +316,7 @@ impl CpuPlan {
                     weight_names.push(td.name.clone());
                     Home::Weight(weight_names.len() - 1)
                 }
+                TensorKind::Activation if away[root] => Home::Fused,
                 TensorKind::Activation => Home::Slot(slots.slot_of[t].expect("every activation has a slot")),
             });
         }
@@ -279,13 +341,13 @@ impl CpuPlan {
             });
         }
         let buffers = slots.size.iter().map(|&n| vec![0.0f32; n as usize]).collect();
-        Ok(CpuPlan { homes, weights: weights.clone(), weight_names, packed, buffers, capture: keep })
+        Ok(CpuPlan { homes, weights: weights.clone(), weight_names, packed, fused, buffers, capture: keep })
     }
 }
 
-/// Every activation of `graph` in a slot, sized in f32 values.
-fn plan_slots(graph: &Graph, live: &Liveness) -> Slots {
-    alloc::assign(graph, live, |_| true, |t| graph.tensors[t].numel() as u64, true)
+/// Every activation of `graph` in a slot, sized in f32 values, except those fused away.
+fn plan_slots(graph: &Graph, live: &Liveness, away: &[bool]) -> Slots {
+    alloc::assign(graph, live, |t| !away[t], |t| graph.tensors[t].numel() as u64, true)
 }
 
 /// One stream of CPU runs: plans (with their activation buffers) and kernel scratch.
@@ -316,8 +378,11 @@ impl ExecSession for CpuSession {
 
 /// Bytes of CPU activation storage for `graph` with `capture` (what a session allocates).
 pub(crate) fn activation_bytes(graph: &Graph, capture: Capture) -> u64 {
-    let live = Liveness::of(graph, &capture.tensors(graph));
-    4 * plan_slots(graph, &live).total()
+    let keep = capture.tensors(graph);
+    let fused = fusions(graph, &keep);
+    let live = live_with_fusions(graph, &keep, &fused);
+    let away = fused_away(graph, &fused);
+    4 * plan_slots(graph, &live, &away).total()
 }
 
 fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace, profile: bool) -> Result<RunOutput> {
@@ -326,7 +391,12 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace,
     let mut node_seconds = vec![0f64; graph.nodes.len()];
     for (i, node) in graph.nodes.iter().enumerate() {
         let start = Instant::now();
-        let out_t = node.output;
+        if i > 0 && plan.fused[i - 1] {
+            continue; // ran with the node before it
+        }
+        // A fused step writes the second node's output.
+        let step_out = if plan.fused[i] { &graph.nodes[i + 1] } else { node };
+        let out_t = step_out.output;
         if node.op == Op::Reshape {
             continue; // the output shares its input's storage
         }
@@ -342,10 +412,22 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace,
                         debug_assert!(s != os, "an op's input and output never share a slot");
                         &plan.buffers[s][..n]
                     }
+                    Home::Fused => unreachable!("a fused-away tensor is never read"),
                 }
             };
-            let ins: Vec<View> = node.inputs.iter().map(|&t| View { data: data(t), shape: &graph.tensors[t].shape }).collect();
-            eval_op(&node.op, &ins, plan.packed[i].as_deref(), &mut out_buf[..graph.tensors[out_t].numel()], ws);
+            let view = |t: TensorId| View { data: data(t), shape: &graph.tensors[t].shape };
+            let ins: Vec<View> = node.inputs.iter().map(|&t| view(t)).collect();
+            let out = &mut out_buf[..graph.tensors[out_t].numel()];
+            match (&node.op, &step_out.op) {
+                (Op::UpConv3x3 { act }, Op::Conv3x3 { act: hact }) if plan.fused[i] => {
+                    let p = plan.packed[i].as_deref().expect("fused Up2 convs run on packed weights");
+                    let (hw, hb) = (view(step_out.inputs[1]), view(step_out.inputs[2]));
+                    let up = (p.data(), p.ld, ins[2].data, *ins[1].shape.last().unwrap(), *act);
+                    let head = (hw.data, hb.data, *hw.shape.last().unwrap(), *hact);
+                    conv::up_conv3x3_head(ins[0].data, ins[0].shape, up, head, out, ws)
+                }
+                _ => eval_op(&node.op, &ins, plan.packed[i].as_deref(), out, ws),
+            }
         }
         plan.buffers[os] = out_buf;
         node_seconds[i] = start.elapsed().as_secs_f64();
@@ -356,24 +438,60 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace,
             Home::Feed(f) => feeds[f].data.clone(),
             Home::Weight(w) => weight_arrays[w].data.clone(),
             Home::Slot(s) => plan.buffers[s][..td.numel()].to_vec(),
+            Home::Fused => unreachable!("fused-away tensors are never kept"),
         };
         Array::new(&td.shape, data)
     };
+    // A stage whose nodes all ran inside the step of the stage before it (a fusion) is reported
+    // with that stage, as `first+second`, so that no stage shows a time it did not take.
     let stages = if profile {
-        graph
-            .stages()
-            .into_iter()
-            .map(|s| StageTime {
+        let mut out: Vec<StageTime> = Vec::new();
+        for s in graph.stages() {
+            let t = StageTime {
                 section: s.section,
                 nodes: s.nodes.len(),
                 seconds: node_seconds[s.nodes.clone()].iter().sum(),
                 flops: graph.nodes[s.nodes.clone()].iter().map(|n| graph.flops(n)).sum(),
                 stage: s.name,
-            })
-            .collect()
+            };
+            let inside_previous = s.nodes.clone().all(|i| i > 0 && plan.fused[i - 1]);
+            match out.last_mut() {
+                Some(prev) if inside_previous => {
+                    let short = t.stage.rsplit('.').next().unwrap_or(&t.stage).to_string();
+                    prev.stage = format!("{}+{short}", prev.stage);
+                    prev.nodes += t.nodes;
+                    prev.seconds += t.seconds;
+                    prev.flops += t.flops;
+                }
+                _ => out.push(t),
+            }
+        }
+        out
     } else {
         vec![]
     };
     let captured = plan.capture.iter().map(|&t| (t, read(t))).collect();
     Ok(RunOutput { output: read(graph.output), captured, stages })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+
+    /// The heads are fused into their Up2 convs only when nothing reads the Up2 conv's output:
+    /// never with every tensor captured (step-by-step comparisons), not when the intermediates
+    /// are returned, always without capture (where the fused intermediate needs no slot).
+    #[test]
+    fn fusion_follows_the_capture() {
+        if !kernel::available() {
+            return;
+        }
+        let g = crate::model::build(Preset::Paper, 1);
+        let count = |c: Capture| fusions(&g, &c.tensors(&g)).iter().filter(|&&f| f).count();
+        assert_eq!(count(Capture::All), 0);
+        assert_eq!(count(Capture::Intermediates), 0, "level3 / flow_level3 are intermediates");
+        assert_eq!(count(Capture::None), 2, "occ_head and flow_head");
+        assert!(activation_bytes(&g, Capture::None) < activation_bytes(&g, Capture::Intermediates));
+    }
 }
