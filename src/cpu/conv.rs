@@ -39,6 +39,7 @@ struct KernelRow<'a> {
 
 /// `acc = sum over kernel rows of shifted(xp) · w`: `acc [H*(W+2), co]`, row-major, or
 /// column-major when `co` is too narrow for the product's vector kernel to fill.
+#[allow(clippy::too_many_arguments)]
 fn conv_products(xp: &[f32], h: usize, w: usize, cin: usize, co: usize, rows: &[KernelRow], acc: &mut [f32], col_major: bool) {
     let wp = w + 2;
     let m = h * wp;
@@ -561,6 +562,7 @@ mod tests {
     }
 
     /// `same` 3x3 conv, straight from the definition (MODEL.md section 1), in f64.
+    #[allow(clippy::too_many_arguments)]
     fn naive_conv3x3(x: &[f32], n: usize, h: usize, w: usize, ci: usize, k: &[f32], b: &[f32], co: usize) -> Vec<f32> {
         let mut out = vec![0f32; n * h * w * co];
         for img in 0..n {

@@ -61,9 +61,9 @@ pub fn panel_width(n: usize) -> usize {
     let v = n.div_ceil(16);
     if v <= 4 {
         16 * v
-    } else if n % 64 == 0 {
+    } else if n.is_multiple_of(64) {
         64
-    } else if n % 48 == 0 {
+    } else if n.is_multiple_of(48) {
         48
     } else {
         64
@@ -227,7 +227,7 @@ unsafe fn gemm_raw(
         let w = nr.min(n - j0);
         let nv = w.div_ceil(16);
         let mr_max = tile_rows(nv);
-        let mask: u16 = if w % 16 == 0 { 0xFFFF } else { (1u16 << (w % 16)) - 1 };
+        let mask: u16 = if w.is_multiple_of(16) { 0xFFFF } else { (1u16 << (w % 16)) - 1 };
         let mut i0 = 0;
         while i0 < m {
             let mut mr = mr_max.min(m - i0);
@@ -340,7 +340,7 @@ mod x86 {
 
     /// [`super::conv3x3_narrow_row`] for `CO` output channels; `wo [CO][9*ci]`.
     #[target_feature(enable = "avx512f")]
-    #[allow(clippy::too_many_arguments)]
+    #[allow(clippy::needless_range_loop)] // `ti` picks the row and the tap
     pub(super) unsafe fn narrow_row<const CO: usize>(
         rows: [*const f32; 3],
         w: usize,
@@ -351,7 +351,7 @@ mod x86 {
     ) {
         const P: usize = 4;
         let nb = ci.div_ceil(16);
-        let tail: u16 = if ci % 16 == 0 { 0xFFFF } else { (1u16 << (ci % 16)) - 1 };
+        let tail: u16 = if ci.is_multiple_of(16) { 0xFFFF } else { (1u16 << (ci % 16)) - 1 };
         let wp = wo.as_ptr();
         // Kernel rows inside the image.
         let (ti_lo, ti_hi) = (usize::from(rows[0].is_null()), if rows[2].is_null() { 2 } else { 3 });
@@ -616,7 +616,7 @@ mod tests {
                     let mut s = 0.0f64;
                     for sg in &segs {
                         for t in 0..sg.k {
-                            s += a[(i * lda) as usize + sg.a as usize + t] as f64 * bw[(sg.b + t) * n + j] as f64;
+                            s += a[i * lda + sg.a as usize + t] as f64 * bw[(sg.b + t) * n + j] as f64;
                         }
                     }
                     (s + bias[j] as f64) as f32
