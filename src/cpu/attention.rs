@@ -3,10 +3,12 @@
 //! [`attend`]: logits by a matrix product, an op-specific bias, softmax, then the value product.
 
 use super::act::{bilinear_zero_border, exp};
+use super::kernel::{self, Epilogue, Seg, SharedOut};
 use super::matmul::{matmul_strided, Parallelism};
+use super::workspace::Workspace;
 use rayon::prelude::*;
 
-/// Numerically stable softmax in place.
+/// Numerically stable softmax in place (the reference form, for the gemm-crate paths).
 fn softmax(row: &mut [f32]) {
     let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
     let mut s = 0.0f32;
@@ -15,6 +17,35 @@ fn softmax(row: &mut [f32]) {
         s += *v;
     }
     let inv = 1.0 / s;
+    for v in row.iter_mut() {
+        *v *= inv;
+    }
+}
+
+/// `row = softmax(row + bias (+ -100 where `labels[i] != label_i`))`, vectorised (AVX-512 /
+/// AVX2 chosen at run time): the same additions, max and exp as [`softmax`], the sum in 16
+/// partial sums.
+#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
+fn bias_softmax(row: &mut [f32], bias: Option<&[f32]>, mask: Option<(&[usize], usize)>) {
+    if let Some(bias) = bias {
+        for (l, &b) in row.iter_mut().zip(bias) {
+            *l += b;
+        }
+    }
+    if let Some((labels, li)) = mask {
+        for (l, &lj) in row.iter_mut().zip(labels) {
+            *l += if lj != li { -100.0 } else { 0.0 };
+        }
+    }
+    let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
+    let mut acc = [0f32; 16];
+    for (chunk, _) in row.chunks_mut(16).zip(0..) {
+        for (v, a) in chunk.iter_mut().zip(acc.iter_mut()) {
+            *v = exp(*v - m);
+            *a += *v;
+        }
+    }
+    let inv = 1.0 / acc.iter().sum::<f32>();
     for v in row.iter_mut() {
         *v *= inv;
     }
@@ -62,7 +93,17 @@ fn region(r: usize, s: usize, w: usize, shift: usize) -> usize {
 }
 
 /// Window attention on `qkv [B,S,S,3C]` with `rpe [225,heads]`; output `[B,S,S,C]`, unshifted.
-pub fn window_attention(qkv: &[f32], shape: &[usize], rpe: &[f32], heads: usize, win: usize, shift: usize, y: &mut [f32]) {
+#[allow(clippy::too_many_arguments)]
+pub fn window_attention(
+    qkv: &[f32],
+    shape: &[usize],
+    rpe: &[f32],
+    heads: usize,
+    win: usize,
+    shift: usize,
+    y: &mut [f32],
+    ws: &Workspace,
+) {
     let (b, s, c3) = (shape[0], shape[1], shape[3]);
     let c = c3 / 3;
     let d = c / heads;
@@ -86,6 +127,56 @@ pub fn window_attention(qkv: &[f32], shape: &[usize], rpe: &[f32], heads: usize,
         let col = (wc * win + i % win + shift) % s;
         (bi * s + r) * s + col
     };
+    if kernel::available() {
+        let out = SharedOut::new(&mut y[..b * s * s * c]);
+        (0..b * nw * nw).into_par_iter().for_each(|w_id| {
+            let (bi, wr, wc) = (w_id / (nw * nw), (w_id / nw) % nw, w_id % nw);
+            let toks: Vec<usize> = (0..n).map(|i| orig(bi, wr, wc, i)).collect();
+            // The window's q (scaled, as the reference), k transposed ([C, n]: B of q·kᵀ) and v.
+            let mut q = ws.take(n * c);
+            let mut kt = ws.take(c * n);
+            let mut v = ws.take(n * c);
+            for (i, &t) in toks.iter().enumerate() {
+                let row = &qkv[t * c3..(t + 1) * c3];
+                for e in 0..c {
+                    q[i * c + e] = row[e] * scale;
+                    kt[e * n + i] = row[c + e];
+                }
+                v[i * c..(i + 1) * c].copy_from_slice(&row[2 * c..]);
+            }
+            let labels: Vec<usize> = (0..n)
+                .map(|i| 3 * region(wr * win + i / win, s, win, shift) + region(wc * win + i % win, s, win, shift))
+                .collect();
+            let masked = shift > 0 && labels.iter().any(|&l| l != labels[0]);
+            let mut logits = ws.take(n * n);
+            for h in 0..heads {
+                let seg = [Seg { a: 0, b: 0, k: d }];
+                kernel::gemm_rows(n, n, &q, h * d, c, &seg, &kt[h * d * n..], n, Epilogue::default(), &mut logits, |i| i * n);
+                let hb = &bias[h * n * n..(h + 1) * n * n];
+                for i in 0..n {
+                    let mask = masked.then(|| (&labels[..], labels[i]));
+                    bias_softmax(&mut logits[i * n..(i + 1) * n], Some(&hb[i * n..(i + 1) * n]), mask);
+                }
+                let seg = [Seg { a: 0, b: 0, k: n }];
+                // SAFETY: each window writes its own tokens' rows, each head its own columns.
+                unsafe {
+                    kernel::gemm_shared(
+                        n,
+                        d,
+                        &logits,
+                        |i| i * n,
+                        &seg,
+                        &v[h * d..],
+                        c,
+                        Epilogue::default(),
+                        out,
+                        |i| toks[i] * c + h * d,
+                    );
+                }
+            }
+        });
+        return;
+    }
     let results: Vec<(usize, Vec<f32>)> = (0..b * nw * nw)
         .into_par_iter()
         .map(|w_id| {
@@ -157,9 +248,61 @@ pub fn masked_attention(
     heads: usize,
     d: usize,
     out: &mut [f32],
+    ws: &Workspace,
 ) {
     let hd = heads * d;
     let scale = 1.0 / (d as f32).sqrt();
+    if kernel::available() {
+        // Tasks of (group, head, block of up to 64 queries).
+        let qb = 64.min(n);
+        let blocks = n.div_ceil(qb);
+        let o = SharedOut::new(&mut out[..groups * n * hd]);
+        (0..groups * heads * blocks).into_par_iter().for_each(|task| {
+            let (g, h, blk) = (task / (heads * blocks), (task / blocks) % heads, task % blocks);
+            let (i0, rows) = (blk * qb, qb.min(n - blk * qb));
+            let mut qs = ws.take(rows * d);
+            for i in 0..rows {
+                for e in 0..d {
+                    qs[i * d + e] = q[(g * n + i0 + i) * hd + h * d + e] * scale;
+                }
+            }
+            let mut kt = ws.take(d * m);
+            for j in 0..m {
+                for e in 0..d {
+                    kt[e * m + j] = k[(g * m + j) * hd + h * d + e];
+                }
+            }
+            let km = &kmask[g * m..(g + 1) * m];
+            let mut logits = ws.take(rows * m);
+            let seg = [Seg { a: 0, b: 0, k: d }];
+            kernel::gemm_rows(rows, m, &qs, 0, d, &seg, &kt, m, Epilogue::default(), &mut logits, |i| i * m);
+            for i in 0..rows {
+                let qmi = qmask.map_or(1.0, |qm| qm[g * n + i0 + i]);
+                let row = &mut logits[i * m..(i + 1) * m];
+                for (l, &kmj) in row.iter_mut().zip(km) {
+                    *l += (-1e10f32) * (1.0 - qmi * kmj);
+                }
+                bias_softmax(row, None, None);
+            }
+            let seg = [Seg { a: 0, b: 0, k: m }];
+            // SAFETY: tasks write disjoint (query rows, head columns).
+            unsafe {
+                kernel::gemm_shared(
+                    rows,
+                    d,
+                    &logits,
+                    |i| i * m,
+                    &seg,
+                    &v[g * m * hd + h * d..],
+                    hd,
+                    Epilogue::default(),
+                    o,
+                    |i| (g * n + i0 + i) * hd + h * d,
+                );
+            }
+        });
+        return;
+    }
     out[..groups * n * hd].par_chunks_mut(n * hd).enumerate().for_each(|(g, og)| {
         let qg: Vec<f32> = q[g * n * hd..(g + 1) * n * hd].iter().map(|x| x * scale).collect();
         let (kg, vg) = (&k[g * m * hd..(g + 1) * m * hd], &v[g * m * hd..(g + 1) * m * hd]);
@@ -217,6 +360,66 @@ pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32
         let (bi, g) = (bg / heads, bg % heads);
         for i in 0..t {
             y[(bi * t + i) * c + g * d..][..d].copy_from_slice(&out[i * d..(i + 1) * d]);
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rnd(seed: &mut u64, n: usize) -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((*seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+            })
+            .collect()
+    }
+
+    /// Masked MHA against the definition (section 1) in f64, with rows that have no valid key
+    /// (uniform averages), ragged query blocks (70 queries) and a head size of 42.
+    #[test]
+    fn masked_attention_matches_the_definition() {
+        let ws = Workspace::new();
+        let mut seed = 21u64;
+        let (groups, n, m, heads, d) = (2, 70, 9, 3, 42);
+        let hd = heads * d;
+        let q = rnd(&mut seed, groups * n * hd);
+        let k = rnd(&mut seed, groups * m * hd);
+        let v = rnd(&mut seed, groups * m * hd);
+        let qmask: Vec<f32> = (0..groups * n).map(|i| (i % 5 != 0) as u8 as f32).collect();
+        let kmask: Vec<f32> = (0..groups * m).map(|i| (i % 3 != 1 && i >= m) as u8 as f32).collect();
+        let mut got = vec![f32::NAN; groups * n * hd];
+        masked_attention(&q, &k, &v, Some(&qmask), &kmask, groups, n, m, heads, d, &mut got, &ws);
+        let scale = 1.0 / (d as f64).sqrt();
+        for g in 0..groups {
+            for h in 0..heads {
+                for i in 0..n {
+                    let logits: Vec<f64> = (0..m)
+                        .map(|j| {
+                            let dot: f64 = (0..d)
+                                .map(|e| q[(g * n + i) * hd + h * d + e] as f64 * scale * k[(g * m + j) * hd + h * d + e] as f64)
+                                .sum();
+                            // adding -1e10 in f32 absorbs the logit: a fully masked row is uniform
+                            let valid = qmask[g * n + i] * kmask[g * m + j];
+                            if valid == 0.0 {
+                                -1e10
+                            } else {
+                                dot
+                            }
+                        })
+                        .collect();
+                    let mx = logits.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                    let ex: Vec<f64> = logits.iter().map(|l| (l - mx).exp()).collect();
+                    let sum: f64 = ex.iter().sum();
+                    for e in 0..d {
+                        let want: f64 = (0..m).map(|j| ex[j] / sum * v[(g * m + j) * hd + h * d + e] as f64).sum();
+                        let g_ = got[(g * n + i) * hd + h * d + e] as f64;
+                        assert!((g_ - want).abs() < 1e-5, "group {g} head {h} query {i} channel {e}: {g_} vs {want}");
+                    }
+                }
+            }
         }
     }
 }

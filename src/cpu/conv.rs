@@ -9,7 +9,8 @@
 //! row are computed and dropped.
 
 use super::act;
-use super::dense::epilogue;
+use super::dense::{act_residual, epilogue};
+use super::kernel::{self, Epilogue, Seg, SharedOut};
 use super::matmul::{matmul, matmul_strided, Parallelism};
 use super::workspace::{Scratch, Workspace};
 use crate::model::Act;
@@ -38,6 +39,7 @@ struct KernelRow<'a> {
 
 /// `acc = sum over kernel rows of shifted(xp) · w`: `acc [H*(W+2), co]`, row-major, or
 /// column-major when `co` is too narrow for the product's vector kernel to fill.
+#[allow(clippy::too_many_arguments)]
 fn conv_products(xp: &[f32], h: usize, w: usize, cin: usize, co: usize, rows: &[KernelRow], acc: &mut [f32], col_major: bool) {
     let wp = w + 2;
     let m = h * wp;
@@ -73,14 +75,162 @@ fn scatter(acc: &[f32], h: usize, w: usize, co: usize, bias: &[f32], out: &mut [
     }
 }
 
-/// Nearest Up2 + 3x3 conv on `x [N,H,W,Cin]` with phase kernels `[2,2,2,2,Cin,Cout]`.
+/// A stride-1 kernel for [`conv_out_row`]: tap `(ti, tj)` (`ti < kh`, `tj < kw`) of output
+/// pixel `(r, c)` reads input pixel `(r + dr0 + ti, c + dc0 + tj)` (zero outside the image) and
+/// weight rows `b0 + (ti*kw + tj)*Cin ..`.
+struct Taps {
+    kh: usize,
+    kw: usize,
+    dr0: isize,
+    dc0: isize,
+    b0: usize,
+}
+
+/// The valid tap range `[lo, hi)` along one axis for output coordinate `r`: taps `t < k` read
+/// input `r + d0 + t`, inside `0..len`.
+fn tap_range(r: usize, d0: isize, k: usize, len: usize) -> (usize, usize) {
+    let lo = (-(r as isize + d0)).clamp(0, k as isize) as usize;
+    let hi = (len as isize - r as isize - d0).clamp(lo as isize, k as isize) as usize;
+    (lo, hi)
+}
+
+/// A stride-1 conv on `n` images `x [H,W,Cin]` with the AVX-512 kernel, reading the images in
+/// place (no padded copy, no im2col). `phases` holds one [`Taps`] per output phase (one for a
+/// plain conv, four for Up2 + conv); output pixel `(phase, r, c)` of image `img` goes to
+/// `out[img*out_img + at(phase, r, c)..+co]`. One task per (image, phase, band of rows); in a
+/// task, the pixels whose taps are all inside the image run row by row, one segment per kernel
+/// row, and the border columns run down the column in tiles of rows with the same valid kernel
+/// rows. Bias and ELU are fused into the stores; another activation runs after.
 #[allow(clippy::too_many_arguments)]
-pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usize, a: Act, out: &mut [f32], ws: &Workspace) {
+fn conv_kernel(
+    x: &[f32],
+    n: usize,
+    (h, w, ci): (usize, usize, usize),
+    phases: &[Taps],
+    wt: &[f32],
+    ldw: usize,
+    bias: &[f32],
+    co: usize,
+    a: Act,
+    out: &mut [f32],
+    out_img: usize,
+    at: impl Fn(usize, usize, usize) -> usize + Sync,
+) {
+    let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: None };
+    // Where all phases' weights fit comfortably in L2, a task runs every phase of its rows (the
+    // input rows are read once for all phases); otherwise one phase per task (its weights are
+    // reused over all the image's rows).
+    let phases_inside = phases.len() > 1 && 4 * phases.len() * phases[0].kh * phases[0].kw * ci * co <= 1 << 20;
+    let per_img = if phases_inside { 1 } else { phases.len() };
+    let bands = 16usize.div_ceil(n * per_img).clamp(1, h);
+    let band_rows = h.div_ceil(bands);
+    let shared = SharedOut::new(&mut out[..n * out_img]);
+    (0..n * per_img * bands).into_par_iter().for_each(|task| {
+        let (img, pt, band) = (task / (per_img * bands), (task / bands) % per_img, task % bands);
+        let my_phases = if phases_inside { 0..phases.len() } else { pt..pt + 1 };
+        let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
+        let (r0, r1) = (band * band_rows, ((band + 1) * band_rows).min(h));
+        let segs = |t: &Taps, (ti_lo, ti_hi): (usize, usize), (tj_lo, tj_hi): (usize, usize)| -> Vec<Seg> {
+            (ti_lo..ti_hi)
+                .map(|ti| Seg {
+                    a: ((t.dr0 + ti as isize) * w as isize + t.dc0 + tj_lo as isize) * ci as isize,
+                    b: t.b0 + (ti * t.kw + tj_lo) * ci,
+                    k: (tj_hi - tj_lo) * ci,
+                })
+                .collect()
+        };
+        let interior = |t: &Taps| -> (usize, usize) {
+            let cols: Vec<usize> = (0..w).filter(|&c| tap_range(c, t.dc0, t.kw, w) == (0, t.kw)).collect();
+            (cols.first().copied().unwrap_or(0), cols.last().map_or(0, |c| c + 1))
+        };
+        for r in r0..r1 {
+            for ph in my_phases.clone() {
+                let t = &phases[ph];
+                let (c_lo, c_hi) = interior(t);
+                let sg = segs(t, tap_range(r, t.dr0, t.kh, h), (0, t.kw));
+                // SAFETY: tasks write disjoint output pixels (their own image, phases and rows).
+                unsafe {
+                    kernel::gemm_shared(
+                        c_hi - c_lo,
+                        co,
+                        ximg,
+                        |i| (r * w + c_lo + i) * ci,
+                        &sg,
+                        wt,
+                        ldw,
+                        epi,
+                        shared,
+                        |i| img * out_img + at(ph, r, c_lo + i),
+                    );
+                }
+            }
+        }
+        for ph in my_phases {
+            let t = &phases[ph];
+            let rows_of = |r: usize| tap_range(r, t.dr0, t.kh, h);
+            let (c_lo, c_hi) = interior(t);
+            for c in (0..c_lo).chain(c_hi.max(c_lo)..w) {
+                let cols = tap_range(c, t.dc0, t.kw, w);
+                let mut r = r0;
+                while r < r1 {
+                    let rows = rows_of(r);
+                    let e = (r + 1..r1).find(|&e| rows_of(e) != rows).unwrap_or(r1);
+                    let sg = segs(t, rows, cols);
+                    // SAFETY: as above.
+                    unsafe {
+                        kernel::gemm_shared(
+                            e - r,
+                            co,
+                            ximg,
+                            |i| ((r + i) * w + c) * ci,
+                            &sg,
+                            wt,
+                            ldw,
+                            epi,
+                            shared,
+                            |i| img * out_img + at(ph, r + i, c),
+                        );
+                    }
+                    r = e;
+                }
+            }
+        }
+    });
+    if !matches!(a, Act::None | Act::Elu) {
+        out[..n * out_img].par_chunks_mut(1 << 14).for_each(|o| act::apply_slice(a, o));
+    }
+}
+
+/// Nearest Up2 + 3x3 conv on `x [N,H,W,Cin]` with phase kernels `[2,2,2,2,Cin,Cout]` (rows of
+/// `ldw` values: `Cout`, or a packed copy's row stride on the AVX-512 path).
+#[allow(clippy::too_many_arguments)]
+pub fn up_conv3x3(
+    x: &[f32],
+    shape: &[usize],
+    wp: &[f32],
+    ldw: usize,
+    bias: &[f32],
+    co: usize,
+    a: Act,
+    out: &mut [f32],
+    ws: &Workspace,
+) {
     let k = shape.len();
     let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
     let n: usize = shape[..k - 3].iter().product();
     let (ho, wo) = (2 * h, 2 * w);
     let per = ci * co;
+    if kernel::available() {
+        // Phase (pr, pc) reads rows r-1+pr+ti, columns c-1+pc+tj; the B rows of tap (ti, tj)
+        // start at ((phase*2 + ti)*2 + tj)*Cin.
+        let phases: Vec<Taps> =
+            (0..4).map(|p| Taps { kh: 2, kw: 2, dr0: (p / 2) as isize - 1, dc0: (p % 2) as isize - 1, b0: p * 4 * ci }).collect();
+        conv_kernel(x, n, (h, w, ci), &phases, wp, ldw, bias, co, a, out, ho * wo * co, |p, r, c| {
+            ((2 * r + p / 2) * wo + 2 * c + p % 2) * co
+        });
+        return;
+    }
+    assert_eq!(ldw, co, "the gemm-crate path reads unpacked weights");
     out[..n * ho * wo * co].par_chunks_mut(ho * wo * co).enumerate().for_each(|(img, oimg)| {
         let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
         let mut acc = ws.take(h * (w + 2) * co);
@@ -101,6 +251,99 @@ pub fn up_conv3x3(x: &[f32], shape: &[usize], wp: &[f32], bias: &[f32], co: usiz
             }
         }
         act::apply_slice(a, oimg);
+    });
+}
+
+/// Nearest Up2 + 3x3 conv (ELU or none) on `x [N,H,W,Cin]`, then a 3x3 `same` conv with
+/// `hco <= 4` outputs (a head) on its result, in one pass with the AVX-512 kernels: the Up2
+/// conv's output never exists as a whole. One task per (image, band of low-resolution rows)
+/// computes the Up2 conv's output rows one at a time into a ring of 4 rows (in cache) and each
+/// head row as soon as its three input rows are there; a band recomputes the one output row above
+/// and below it that its head rows need. `out [N,2H,2W,hco]`.
+#[allow(clippy::too_many_arguments)]
+pub fn up_conv3x3_head(
+    x: &[f32],
+    shape: &[usize],
+    (wp, ldw, bias, co, a): (&[f32], usize, &[f32], usize, Act),
+    (hw, hbias, hco, ha): (&[f32], &[f32], usize, Act),
+    out: &mut [f32],
+    ws: &Workspace,
+) {
+    assert!(kernel::available() && matches!(a, Act::None | Act::Elu) && narrow(hco));
+    let k = shape.len();
+    let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
+    let n: usize = shape[..k - 3].iter().product();
+    let (ho, wo) = (2 * h, 2 * w);
+    let phases: Vec<Taps> =
+        (0..4).map(|p| Taps { kh: 2, kw: 2, dr0: (p / 2) as isize - 1, dc0: (p % 2) as isize - 1, b0: p * 4 * ci }).collect();
+    let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: None };
+    let bands = 16usize.div_ceil(n).clamp(1, h);
+    let band_rows = h.div_ceil(bands);
+    let mut chunks: Vec<&mut [f32]> = Vec::new();
+    for img in out[..n * ho * wo * hco].chunks_mut(ho * wo * hco) {
+        chunks.extend(img.chunks_mut(2 * band_rows * wo * hco));
+    }
+    let bands = chunks.len() / n;
+    chunks.into_par_iter().enumerate().for_each(|(task, oband)| {
+        let (img, band) = (task / bands, task % bands);
+        let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
+        let (r0, r1) = (band * band_rows, ((band + 1) * band_rows).min(h));
+        let mut ring = ws.take(4 * wo * co);
+        let row_len = wo * co;
+        // Output row `big` (= 2r + pr) of the Up2 conv into ring slot big % 4.
+        let up_row = |big: usize, ring: &mut [f32]| {
+            let (r, pr) = (big / 2, big % 2);
+            let dst = &mut ring[(big % 4) * row_len..(big % 4 + 1) * row_len];
+            for pc in 0..2 {
+                let t = &phases[pr * 2 + pc];
+                let rows = tap_range(r, t.dr0, t.kh, h);
+                let segs = |(tj_lo, tj_hi): (usize, usize)| -> Vec<Seg> {
+                    (rows.0..rows.1)
+                        .map(|ti| Seg {
+                            a: ((t.dr0 + ti as isize) * w as isize + t.dc0 + tj_lo as isize) * ci as isize,
+                            b: t.b0 + (ti * t.kw + tj_lo) * ci,
+                            k: (tj_hi - tj_lo) * ci,
+                        })
+                        .collect()
+                };
+                let inside: Vec<usize> = (0..w).filter(|&c| tap_range(c, t.dc0, t.kw, w) == (0, t.kw)).collect();
+                let (c_lo, c_hi) = (inside.first().copied().unwrap_or(0), inside.last().map_or(0, |c| c + 1));
+                let sg = segs((0, t.kw));
+                kernel::gemm(
+                    c_hi - c_lo,
+                    co,
+                    ximg,
+                    |i| (r * w + c_lo + i) * ci,
+                    &sg,
+                    wp,
+                    ldw,
+                    epi,
+                    dst,
+                    |i| (2 * (c_lo + i) + pc) * co,
+                );
+                for c in (0..c_lo).chain(c_hi.max(c_lo)..w) {
+                    let sg = segs(tap_range(c, t.dc0, t.kw, w));
+                    kernel::gemm(1, co, ximg, |_| (r * w + c) * ci, &sg, wp, ldw, epi, dst, |_| (2 * c + pc) * co);
+                }
+            }
+        };
+        let head_row = |big: usize, ring: &[f32], oband: &mut [f32]| {
+            let slot = |b: usize| &ring[(b % 4) * row_len..(b % 4 + 1) * row_len];
+            let rows = [(big > 0).then(|| slot(big - 1)), Some(slot(big)), (big + 1 < ho).then(|| slot(big + 1))];
+            let o = &mut oband[(big - 2 * r0) * wo * hco..(big - 2 * r0 + 1) * wo * hco];
+            kernel::conv3x3_narrow_rows(rows, wo, co, hw, hbias, hco, o);
+            act::apply_slice(ha, o);
+        };
+        let (first, last) = ((2 * r0).saturating_sub(1), (2 * r1).min(ho - 1));
+        for big in first..=last {
+            up_row(big, &mut ring);
+            if big >= 1 && big > 2 * r0 && big - 1 < 2 * r1 {
+                head_row(big - 1, &ring, oband);
+            }
+        }
+        if 2 * r1 == ho {
+            head_row(ho - 1, &ring, oband);
+        }
     });
 }
 
@@ -148,14 +391,33 @@ fn conv3x3_narrow(
     }
 }
 
-/// 3x3 `same` conv on `x [N,H,W,Cin]` with `W [9*Cin,Cout]`.
+/// 3x3 `same` conv on `x [N,H,W,Cin]` with `W [9*Cin,Cout]` (rows of `ldw` values).
 #[allow(clippy::too_many_arguments)]
-pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, a: Act, out: &mut [f32], ws: &Workspace) {
+pub fn conv3x3(
+    x: &[f32],
+    shape: &[usize],
+    wt: &[f32],
+    ldw: usize,
+    bias: &[f32],
+    co: usize,
+    a: Act,
+    out: &mut [f32],
+    ws: &Workspace,
+) {
     let k = shape.len();
     let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
     let n: usize = shape[..k - 3].iter().product();
     let per = ci * co;
     let out = &mut out[..n * h * w * co];
+    if narrow(co) && kernel::available() {
+        assert_eq!(ldw, co, "narrow convs read unpacked weights");
+        out.par_chunks_mut(w * co).enumerate().for_each(|(task, orow)| {
+            let (img, r) = (task / h, task % h);
+            kernel::conv3x3_narrow_row(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, wt, bias, co, r, orow);
+            act::apply_slice(a, orow);
+        });
+        return;
+    }
     if narrow(co) {
         out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
             let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
@@ -164,6 +426,12 @@ pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, 
         });
         return;
     }
+    if kernel::available() {
+        let taps = [Taps { kh: 3, kw: 3, dr0: -1, dc0: -1, b0: 0 }];
+        conv_kernel(x, n, (h, w, ci), &taps, wt, ldw, bias, co, a, out, h * w * co, |_, r, c| (r * w + c) * co);
+        return;
+    }
+    assert_eq!(ldw, co, "the gemm-crate path reads unpacked weights");
     out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
         let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
         let rows: Vec<KernelRow> = (0..3)
@@ -176,11 +444,14 @@ pub fn conv3x3(x: &[f32], shape: &[usize], wt: &[f32], bias: &[f32], co: usize, 
     });
 }
 
-/// TimeConv on a repeated input: `y[b,t] = act(x[b]·Keff[t] + bias) (+ r[b,t])`.
+/// TimeConv on a repeated input: `y[b,t] = act(x[b]·Keff[t] + bias) (+ r[b,t])`; `Keff [8,C,Co]`
+/// with rows of `ldk` values.
+#[allow(clippy::too_many_arguments)]
 pub fn time_conv(
     x: &[f32],
     shape: &[usize],
     keff: &[f32],
+    ldk: usize,
     bias: &[f32],
     co: usize,
     a: Act,
@@ -189,7 +460,33 @@ pub fn time_conv(
 ) {
     let (b, h, w, ci) = (shape[0], shape[1], shape[2], shape[3]);
     let px = h * w;
-    let steps = keff.len() / (ci * co);
+    let steps = keff.len() / (ci * ldk);
+    if kernel::available() {
+        // Tasks of up to 256 pixels of one (batch, step) image.
+        let per_task = 256.min(px);
+        let tasks_per_img = px.div_ceil(per_task);
+        let out = &mut out[..b * steps * px * co];
+        let mut chunks: Vec<&mut [f32]> = Vec::with_capacity(b * steps * tasks_per_img);
+        for img in out.chunks_mut(px * co) {
+            chunks.extend(img.chunks_mut(per_task * co));
+        }
+        chunks.into_par_iter().enumerate().for_each(|(task, o)| {
+            let (bt, p0) = (task / tasks_per_img, (task % tasks_per_img) * per_task);
+            let (bi, t) = (bt / steps, bt % steps);
+            let m = o.len() / co;
+            let seg = [Seg { a: 0, b: 0, k: ci }];
+            let res = residual.map(|r| &r[(bt * px + p0) * co..(bt * px + p0 + m) * co]);
+            let fused = matches!(a, Act::None | Act::Elu);
+            let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: res.filter(|_| fused) };
+            let kt = &keff[t * ci * ldk..(t + 1) * ci * ldk];
+            kernel::gemm_rows(m, co, x, (bi * px + p0) * ci, ci, &seg, kt, ldk, epi, o, |i| i * co);
+            if !fused {
+                act_residual(o, a, res);
+            }
+        });
+        return;
+    }
+    assert_eq!(ldk, co, "the gemm-crate path reads unpacked weights");
     out[..b * steps * px * co].par_chunks_mut(px * co).enumerate().for_each(|(bt, o)| {
         let (bi, t) = (bt / steps, bt % steps);
         matmul(px, co, ci, &x[bi * px * ci..], ci, &keff[t * ci * co..], co, o, co, false, Parallelism::None);
@@ -246,5 +543,150 @@ pub fn group_project(x: &[f32], shape: &[usize], p: &[f32], groups: usize, o: us
                 }
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Transform;
+    use crate::tensors::Array;
+
+    fn rnd(seed: &mut u64, n: usize) -> Vec<f32> {
+        (0..n)
+            .map(|_| {
+                *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+                ((*seed >> 40) as f32 / (1u64 << 24) as f32) - 0.5
+            })
+            .collect()
+    }
+
+    /// `same` 3x3 conv, straight from the definition (MODEL.md section 1), in f64.
+    #[allow(clippy::too_many_arguments)]
+    fn naive_conv3x3(x: &[f32], n: usize, h: usize, w: usize, ci: usize, k: &[f32], b: &[f32], co: usize) -> Vec<f32> {
+        let mut out = vec![0f32; n * h * w * co];
+        for img in 0..n {
+            for r in 0..h {
+                for c in 0..w {
+                    for o in 0..co {
+                        let mut s = b[o] as f64;
+                        for i in 0..3 {
+                            for j in 0..3 {
+                                let (rr, cc) = (r as isize + i as isize - 1, c as isize + j as isize - 1);
+                                if rr < 0 || cc < 0 || rr >= h as isize || cc >= w as isize {
+                                    continue;
+                                }
+                                for e in 0..ci {
+                                    let xv = x[((img * h + rr as usize) * w + cc as usize) * ci + e] as f64;
+                                    s += xv * k[((i * 3 + j) * ci + e) * co + o] as f64;
+                                }
+                            }
+                        }
+                        out[((img * h + r) * w + c) * co + o] = s as f32;
+                    }
+                }
+            }
+        }
+        out
+    }
+
+    fn close(got: &[f32], want: &[f32], what: &str) {
+        assert_eq!(got.len(), want.len());
+        for (i, (g, w)) in got.iter().zip(want).enumerate() {
+            assert!((g - w).abs() <= 1e-4 * (1.0 + w.abs()), "{what}: element {i}: {g} vs {w}");
+        }
+    }
+
+    /// The 3x3 conv (wide and 2-channel) and Up2 + 3x3 conv (through the phase kernels of
+    /// `prepare`) against the definition, on awkward sizes: 1-pixel images, odd widths,
+    /// channel counts that are not multiples of 16.
+    #[test]
+    fn convs_match_the_definition() {
+        let ws = Workspace::new();
+        let mut seed = 3u64;
+        for &(n, h, w, ci, co) in &[(1, 1, 1, 3, 5), (2, 3, 7, 19, 37), (1, 5, 2, 16, 2), (2, 9, 11, 33, 48), (1, 4, 13, 20, 70)]
+        {
+            let x = rnd(&mut seed, n * h * w * ci);
+            let k = rnd(&mut seed, 9 * ci * co);
+            let b = rnd(&mut seed, co);
+            let shape = [n, h, w, ci];
+            let mut got = vec![f32::NAN; n * h * w * co];
+            conv3x3(&x, &shape, &k, co, &b, co, Act::None, &mut got, &ws);
+            close(&got, &naive_conv3x3(&x, n, h, w, ci, &k, &b, co), &format!("conv3x3 {shape:?} -> {co}"));
+            if co <= 4 {
+                continue;
+            }
+            // Up2 + conv = conv of the nearest-upsampled image.
+            let (ho, wo) = (2 * h, 2 * w);
+            let mut up = vec![0f32; n * ho * wo * ci];
+            for img in 0..n {
+                for r in 0..ho {
+                    for c in 0..wo {
+                        let src = ((img * h + r / 2) * w + c / 2) * ci;
+                        up[((img * ho + r) * wo + c) * ci..][..ci].copy_from_slice(&x[src..src + ci]);
+                    }
+                }
+            }
+            let phases = crate::model::prepare::transform(&Array::new(&[3, 3, ci, co], k.clone()), Transform::UpPhases);
+            let mut got = vec![f32::NAN; n * ho * wo * co];
+            up_conv3x3(&x, &shape, &phases, co, &b, co, Act::Elu, &mut got, &ws);
+            let want: Vec<f32> = naive_conv3x3(&up, n, ho, wo, ci, &k, &b, co).into_iter().map(act::elu).collect();
+            close(&got, &want, &format!("up_conv3x3 {shape:?} -> {co}"));
+        }
+    }
+
+    /// The fused Up2 conv + head equals the two ops one after the other (bands of rows, image
+    /// borders, 1-row images).
+    #[test]
+    fn fused_up_conv_and_head_equal_the_two_ops() {
+        if !kernel::available() {
+            return;
+        }
+        let ws = Workspace::new();
+        let mut seed = 17u64;
+        for &(n, h, w, ci, co, hco) in &[(2, 5, 3, 7, 19, 2), (1, 1, 4, 16, 48, 2), (3, 9, 6, 5, 33, 3)] {
+            let x = rnd(&mut seed, n * h * w * ci);
+            let k = rnd(&mut seed, 9 * ci * co);
+            let b = rnd(&mut seed, co);
+            let hk = rnd(&mut seed, 9 * co * hco);
+            let hb = rnd(&mut seed, hco);
+            let shape = [n, h, w, ci];
+            let phases = crate::model::prepare::transform(&Array::new(&[3, 3, ci, co], k), Transform::UpPhases);
+            let (ho, wo) = (2 * h, 2 * w);
+            let mut mid = vec![f32::NAN; n * ho * wo * co];
+            up_conv3x3(&x, &shape, &phases, co, &b, co, Act::Elu, &mut mid, &ws);
+            let mut want = vec![f32::NAN; n * ho * wo * hco];
+            conv3x3(&mid, &[n, ho, wo, co], &hk, hco, &hb, hco, Act::None, &mut want, &ws);
+            let mut got = vec![f32::NAN; n * ho * wo * hco];
+            up_conv3x3_head(&x, &shape, (&phases, co, &b, co, Act::Elu), (&hk, &hb, hco, Act::None), &mut got, &ws);
+            close(&got, &want, &format!("up_conv3x3_head {shape:?} -> {co} -> {hco}"));
+        }
+    }
+
+    /// TimeConv with the fused ELU and residual against the definition.
+    #[test]
+    fn time_conv_matches_the_definition() {
+        let mut seed = 9u64;
+        let (b, h, w, ci, co) = (2, 3, 5, 21, 40);
+        let x = rnd(&mut seed, b * h * w * ci);
+        let keff = rnd(&mut seed, 8 * ci * co);
+        let bias = rnd(&mut seed, co);
+        let res = rnd(&mut seed, b * 8 * h * w * co);
+        let mut got = vec![f32::NAN; b * 8 * h * w * co];
+        time_conv(&x, &[b, h, w, ci], &keff, co, &bias, co, Act::Elu, Some(&res), &mut got);
+        let px = h * w;
+        let mut want = vec![0f32; got.len()];
+        for bi in 0..b {
+            for t in 0..8 {
+                for p in 0..px {
+                    for o in 0..co {
+                        let s: f64 = (0..ci).map(|e| x[(bi * px + p) * ci + e] as f64 * keff[(t * ci + e) * co + o] as f64).sum();
+                        let at = ((bi * 8 + t) * px + p) * co + o;
+                        want[at] = act::elu((s + bias[o] as f64) as f32) + res[at];
+                    }
+                }
+            }
+        }
+        close(&got, &want, "time_conv");
     }
 }

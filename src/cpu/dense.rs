@@ -1,16 +1,57 @@
 //! Dense layers and layer norm (MODEL.md section 1).
 
 use super::act;
+use super::kernel::{self, Epilogue, Seg};
 use super::matmul::{all_threads, matmul};
 use crate::model::Act;
 use rayon::prelude::*;
 
-/// `y = act(x·W + b) (+ r)` over every leading row of `x [rows, k]`, into `y [rows, n]`.
+/// `y = act(x·W + b) (+ r)` over every leading row of `x [rows, k]`, into `y [rows, n]`; `W`
+/// has rows of `ldw` values (`n`, or a packed copy's row stride on the AVX-512 path).
 #[allow(clippy::too_many_arguments)]
-pub fn dense(x: &[f32], w: &[f32], k: usize, n: usize, bias: Option<&[f32]>, act: Act, residual: Option<&[f32]>, y: &mut [f32]) {
+pub fn dense(
+    x: &[f32],
+    w: &[f32],
+    ldw: usize,
+    k: usize,
+    n: usize,
+    bias: Option<&[f32]>,
+    act: Act,
+    residual: Option<&[f32]>,
+    y: &mut [f32],
+) {
     let rows = x.len() / k;
+    if kernel::available() {
+        // Blocks of rows, at least 4 per thread where the rows allow (tiles of 8 rows).
+        let per = rows.div_ceil(4 * rayon::current_num_threads()).next_multiple_of(8).clamp(8, 256);
+        let seg = [Seg { a: 0, b: 0, k }];
+        // ELU and the residual are fused into the kernel's store; other activations follow it
+        // on the block while it is in cache.
+        let fused = matches!(act, Act::None | Act::Elu);
+        y[..rows * n].par_chunks_mut(per * n).enumerate().for_each(|(blk, yb)| {
+            let m = yb.len() / n;
+            let res = residual.map(|r| &r[blk * per * n..blk * per * n + m * n]);
+            let epi = Epilogue { bias, elu: act == Act::Elu, residual: res.filter(|_| fused) };
+            kernel::gemm_rows(m, n, x, blk * per * k, k, &seg, w, ldw, epi, yb, |i| i * n);
+            if !fused {
+                act_residual(yb, act, res);
+            }
+        });
+        return;
+    }
+    assert_eq!(ldw, n, "the gemm-crate path reads unpacked weights");
     matmul(rows, n, k, x, k, w, n, y, n, false, all_threads());
     epilogue(y, n, bias, act, residual);
+}
+
+/// The activation, then the residual, on `y` (bias already added), in the calling thread.
+pub fn act_residual(y: &mut [f32], act: Act, residual: Option<&[f32]>) {
+    act::apply_slice(act, y);
+    if let Some(r) = residual {
+        for (v, &rr) in y.iter_mut().zip(r) {
+            *v += rr;
+        }
+    }
 }
 
 /// Bias, activation, residual on rows of width `n`.

@@ -11,6 +11,7 @@ pub mod act;
 pub mod attention;
 pub mod conv;
 pub mod dense;
+pub mod kernel;
 pub mod layout;
 pub mod matmul;
 pub(crate) mod workspace;
@@ -18,10 +19,10 @@ pub(crate) mod workspace;
 use crate::alloc::{self, Liveness, Slots};
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
-use crate::model::{Graph, Op, TensorId, TensorKind};
+use crate::model::{Act, Graph, Op, TensorId, TensorKind};
 use crate::tensors::Array;
 use std::collections::HashMap;
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 use workspace::Workspace;
 
@@ -39,28 +40,32 @@ impl<'a> From<&'a Array> for View<'a> {
 }
 
 /// Evaluate one op on its inputs (in the node's input order) into `out`, which holds exactly the
-/// node's output (`out_shape`); every element of `out` is written.
-pub(crate) fn eval_op(op: &Op, inputs: &[View], out: &mut [f32], ws: &Workspace) {
+/// node's output (`out_shape`); every element of `out` is written. `packed`: the weight operand
+/// (input 1) of a matrix-product op as a [`kernel::Packed`] copy, read instead of `inputs[1]`.
+pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernel::Packed>, out: &mut [f32], ws: &Workspace) {
     let x = inputs[0];
     let xs = x.shape;
     let last = |a: View| *a.shape.last().unwrap();
+    // The product ops' weight operand: (data, row stride).
+    let wmat = || packed.map_or_else(|| (inputs[1].data, last(inputs[1])), |p| (p.data(), p.ld));
     match op {
         Op::Dense { act, bias, residual } => {
             let w = inputs[1];
+            let (wd, ld) = wmat();
             let mut i = 2;
             let b = bias.then(|| {
                 i += 1;
                 inputs[2].data
             });
             let r = residual.then(|| inputs[i].data);
-            dense::dense(x.data, w.data, w.shape[0], w.shape[1], b, *act, r, out)
+            dense::dense(x.data, wd, ld, w.shape[0], w.shape[1], b, *act, r, out)
         }
         Op::LayerNorm { eps, act } => dense::layer_norm(x.data, last(x), inputs[1].data, inputs[2].data, *eps, *act, out),
         Op::Add { broadcast } => layout::add(x.data, xs, inputs[1].data, *broadcast, out),
         Op::Patchify { p } => layout::patchify(x.data, xs, *p, out),
         Op::Window { top, left, h, w } => layout::window(x.data, xs, *top, *left, *h, *w, out),
         Op::WindowAttention { heads, window, shift } => {
-            attention::window_attention(x.data, xs, inputs[1].data, *heads, *window, *shift, out)
+            attention::window_attention(x.data, xs, inputs[1].data, *heads, *window, *shift, out, ws)
         }
         Op::MergeGather => layout::merge_gather(x.data, xs, out),
         Op::GroupedConv3x3 { groups } => {
@@ -89,15 +94,22 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], out: &mut [f32], ws: &Workspace)
             let n = q.shape[q.shape.len() - 2];
             let m = k.shape[k.shape.len() - 2];
             let groups = q.data.len() / (n * heads * head_dim);
-            attention::masked_attention(q.data, k.data, v.data, qm, km.data, groups, n, m, *heads, *head_dim, out)
+            attention::masked_attention(q.data, k.data, v.data, qm, km.data, groups, n, m, *heads, *head_dim, out, ws)
         }
         Op::MaxPool { axis } => layout::max_pool(x.data, xs, *axis, out),
-        Op::UpConv3x3 { act } => conv::up_conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *act, out, ws),
-        Op::Conv3x3 { act } => conv::conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *act, out, ws),
+        Op::UpConv3x3 { act } => {
+            let (wd, ld) = wmat();
+            conv::up_conv3x3(x.data, xs, wd, ld, inputs[2].data, last(inputs[1]), *act, out, ws)
+        }
+        Op::Conv3x3 { act } => {
+            let (wd, ld) = wmat();
+            conv::conv3x3(x.data, xs, wd, ld, inputs[2].data, last(inputs[1]), *act, out, ws)
+        }
         Op::TimeConv { act, residual } => conv::time_conv(
             x.data,
             xs,
-            inputs[1].data,
+            wmat().0,
+            wmat().1,
             inputs[2].data,
             last(inputs[1]),
             *act,
@@ -130,9 +142,16 @@ impl PreparedWeights {
     }
 }
 
-/// The CPU backend's shared part: prepared weights and, optionally, its own thread pool.
+/// Packed copies of the weights the AVX-512 kernel multiplies with ([`kernel::Packed`]), by
+/// tensor name: made once per model, when the first plan that uses a weight is made, and shared
+/// by all its sessions (bounded by the model's weights).
+type PackCache = Arc<Mutex<HashMap<String, Arc<kernel::Packed>>>>;
+
+/// The CPU backend's shared part: prepared weights, their packed copies and, optionally, its own
+/// thread pool.
 pub(crate) struct CpuModel {
     weights: Arc<PreparedWeights>,
+    packs: PackCache,
     pool: Option<Arc<rayon::ThreadPool>>,
 }
 
@@ -151,7 +170,7 @@ impl CpuModel {
                     .map_err(|e| Error::Config(format!("cannot start {n} CPU threads: {e}")))?,
             )),
         };
-        Ok(CpuModel { weights, pool })
+        Ok(CpuModel { weights, packs: PackCache::default(), pool })
     }
 
     fn threads(&self) -> usize {
@@ -161,7 +180,8 @@ impl CpuModel {
 
 impl ExecModel for CpuModel {
     fn describe(&self) -> String {
-        format!("cpu ({} threads)", self.threads())
+        let k = if kernel::available() { "AVX-512 kernels" } else { "gemm crate" };
+        format!("cpu ({} threads, {k})", self.threads())
     }
 
     fn is_gpu(&self) -> bool {
@@ -171,6 +191,7 @@ impl ExecModel for CpuModel {
     fn session(&self) -> Result<Box<dyn ExecSession>> {
         Ok(Box::new(CpuSession {
             weights: self.weights.clone(),
+            packs: self.packs.clone(),
             pool: self.pool.clone(),
             plans: PlanCache::new(4),
             workspace: Workspace::new(),
@@ -187,22 +208,101 @@ enum Home {
     Weight(usize),
     /// An activation slot.
     Slot(usize),
+    /// Nowhere: an intermediate that a fused step never materialises.
+    Fused,
 }
 
-/// A graph planned for the CPU: where every tensor lives, and the slot buffers.
+/// A graph planned for the CPU: where every tensor lives, the slot buffers, and the packed weight
+/// operand of each product node.
 struct CpuPlan {
     homes: Vec<Home>,
     weights: Arc<PreparedWeights>,
     weight_names: Vec<String>,
+    packed: Vec<Option<Arc<kernel::Packed>>>,
+    /// [`fusions`]: node `i` and `i+1` run as one step.
+    fused: Vec<bool>,
     buffers: Vec<Vec<f32>>,
     capture: Vec<TensorId>,
 }
 
+/// The weight of `node` that the AVX-512 kernel reads as the right-hand matrix of its products
+/// (a graph weight, not a fed tensor), when the kernel runs here.
+fn packable(graph: &Graph, node: &crate::model::Node) -> Option<TensorId> {
+    if !kernel::available() {
+        return None;
+    }
+    let w = *node.inputs.get(1)?;
+    let wide = graph.tensors[w].shape.last().is_some_and(|&n| n > 4);
+    let product = match node.op {
+        Op::Dense { .. } | Op::TimeConv { .. } | Op::UpConv3x3 { .. } => true,
+        Op::Conv3x3 { .. } => wide,
+        _ => false,
+    };
+    (product && matches!(graph.tensors[w].kind, TensorKind::Weight { .. })).then_some(w)
+}
+
+/// The CPU plan's fusions: `fused[i]` is true where node `i` and node `i+1` run as one step,
+/// which is where an Up2 conv (ELU or none) feeds a 3x3 conv with at most 4 outputs (the heads)
+/// and nothing else reads the Up2 conv's output: not another node, not the caller (`keep`,
+/// the graph output). With every tensor kept (`Capture::All`) nothing is fused, so each node's
+/// output is computed and compared on its own.
+fn fusions(graph: &Graph, keep: &[TensorId]) -> Vec<bool> {
+    let mut fused = vec![false; graph.nodes.len()];
+    if !kernel::available() {
+        return fused;
+    }
+    for i in 0..graph.nodes.len().saturating_sub(1) {
+        let (a, b) = (&graph.nodes[i], &graph.nodes[i + 1]);
+        let t = a.output;
+        let narrow_head = matches!(b.op, Op::Conv3x3 { .. })
+            && b.inputs[0] == t
+            && graph.tensors[b.inputs[1]].shape.last().is_some_and(|&n| n <= 4);
+        let readers = graph.nodes.iter().filter(|n| n.inputs.contains(&t)).count();
+        fused[i] = matches!(a.op, Op::UpConv3x3 { act: Act::Elu | Act::None })
+            && narrow_head
+            && readers == 1
+            && t != graph.output
+            && !keep.contains(&t)
+            && (i == 0 || !fused[i - 1]);
+    }
+    fused
+}
+
+/// Lifetimes as the fused plan runs them: a fused step reads its first node's inputs while it
+/// writes its second node's output, so those inputs stay live through the second node.
+fn live_with_fusions(graph: &Graph, keep: &[TensorId], fused: &[bool]) -> Liveness {
+    let mut live = Liveness::of(graph, keep);
+    for (i, &f) in fused.iter().enumerate() {
+        if f {
+            for &t in &graph.nodes[i].inputs {
+                let r = live.root[t];
+                if live.last[r] != usize::MAX {
+                    live.last[r] = live.last[r].max(i + 1);
+                }
+            }
+        }
+    }
+    live
+}
+
+/// The tensors that fused steps never materialise (no slot).
+fn fused_away(graph: &Graph, fused: &[bool]) -> Vec<bool> {
+    let mut away = vec![false; graph.tensors.len()];
+    for (i, &f) in fused.iter().enumerate() {
+        if f {
+            away[graph.nodes[i].output] = true;
+        }
+    }
+    away
+}
+
 impl CpuPlan {
-    fn new(graph: &Graph, weights: &Arc<PreparedWeights>, capture: Capture) -> Result<CpuPlan> {
+    fn new(graph: &Graph, weights: &Arc<PreparedWeights>, packs: &PackCache, capture: Capture) -> Result<CpuPlan> {
         let keep = capture.tensors(graph);
-        let live = Liveness::of(graph, &keep);
-        let slots = plan_slots(graph, &live);
+        let fused = fusions(graph, &keep);
+        let live = live_with_fusions(graph, &keep, &fused);
+        let away = fused_away(graph, &fused);
+        let slots = plan_slots(graph, &live, &away);
         let mut weight_names = Vec::new();
         let mut homes = Vec::with_capacity(graph.tensors.len());
         for (t, td) in graph.tensors.iter().enumerate() {
@@ -216,22 +316,44 @@ impl CpuPlan {
                     weight_names.push(td.name.clone());
                     Home::Weight(weight_names.len() - 1)
                 }
+                TensorKind::Activation if away[root] => Home::Fused,
                 TensorKind::Activation => Home::Slot(slots.slot_of[t].expect("every activation has a slot")),
             });
         }
+        let mut packed = Vec::with_capacity(graph.nodes.len());
+        for node in &graph.nodes {
+            packed.push(match packable(graph, node) {
+                None => None,
+                Some(w) => {
+                    let td = &graph.tensors[w];
+                    let mut cache = packs.lock().unwrap_or_else(|e| e.into_inner());
+                    let p = match cache.get(&td.name) {
+                        Some(p) => p.clone(),
+                        None => {
+                            let n = *td.shape.last().expect("a weight matrix");
+                            let p = Arc::new(kernel::Packed::new(&weights.get(&td.name)?.data, td.numel() / n, n));
+                            cache.insert(td.name.clone(), p.clone());
+                            p
+                        }
+                    };
+                    Some(p)
+                }
+            });
+        }
         let buffers = slots.size.iter().map(|&n| vec![0.0f32; n as usize]).collect();
-        Ok(CpuPlan { homes, weights: weights.clone(), weight_names, buffers, capture: keep })
+        Ok(CpuPlan { homes, weights: weights.clone(), weight_names, packed, fused, buffers, capture: keep })
     }
 }
 
-/// Every activation of `graph` in a slot, sized in f32 values.
-fn plan_slots(graph: &Graph, live: &Liveness) -> Slots {
-    alloc::assign(graph, live, |_| true, |t| graph.tensors[t].numel() as u64, true)
+/// Every activation of `graph` in a slot, sized in f32 values, except those fused away.
+fn plan_slots(graph: &Graph, live: &Liveness, away: &[bool]) -> Slots {
+    alloc::assign(graph, live, |t| !away[t], |t| graph.tensors[t].numel() as u64, true)
 }
 
 /// One stream of CPU runs: plans (with their activation buffers) and kernel scratch.
 pub(crate) struct CpuSession {
     weights: Arc<PreparedWeights>,
+    packs: PackCache,
     pool: Option<Arc<rayon::ThreadPool>>,
     plans: PlanCache<CpuPlan>,
     workspace: Workspace,
@@ -240,7 +362,8 @@ pub(crate) struct CpuSession {
 impl ExecSession for CpuSession {
     fn run(&mut self, graph: &Arc<Graph>, feeds: &[&Array], capture: Capture, profile: bool) -> Result<RunOutput> {
         let weights = self.weights.clone();
-        let plan = self.plans.get_or_try_insert(graph, capture, || CpuPlan::new(graph, &weights, capture))?;
+        let packs = &self.packs;
+        let plan = self.plans.get_or_try_insert(graph, capture, || CpuPlan::new(graph, &weights, packs, capture))?;
         let ws = &self.workspace;
         match &self.pool {
             Some(pool) => pool.install(|| run_plan(plan, graph, feeds, ws, profile)),
@@ -255,8 +378,11 @@ impl ExecSession for CpuSession {
 
 /// Bytes of CPU activation storage for `graph` with `capture` (what a session allocates).
 pub(crate) fn activation_bytes(graph: &Graph, capture: Capture) -> u64 {
-    let live = Liveness::of(graph, &capture.tensors(graph));
-    4 * plan_slots(graph, &live).total()
+    let keep = capture.tensors(graph);
+    let fused = fusions(graph, &keep);
+    let live = live_with_fusions(graph, &keep, &fused);
+    let away = fused_away(graph, &fused);
+    4 * plan_slots(graph, &live, &away).total()
 }
 
 fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace, profile: bool) -> Result<RunOutput> {
@@ -265,7 +391,12 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace,
     let mut node_seconds = vec![0f64; graph.nodes.len()];
     for (i, node) in graph.nodes.iter().enumerate() {
         let start = Instant::now();
-        let out_t = node.output;
+        if i > 0 && plan.fused[i - 1] {
+            continue; // ran with the node before it
+        }
+        // A fused step writes the second node's output.
+        let step_out = if plan.fused[i] { &graph.nodes[i + 1] } else { node };
+        let out_t = step_out.output;
         if node.op == Op::Reshape {
             continue; // the output shares its input's storage
         }
@@ -281,10 +412,22 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace,
                         debug_assert!(s != os, "an op's input and output never share a slot");
                         &plan.buffers[s][..n]
                     }
+                    Home::Fused => unreachable!("a fused-away tensor is never read"),
                 }
             };
-            let ins: Vec<View> = node.inputs.iter().map(|&t| View { data: data(t), shape: &graph.tensors[t].shape }).collect();
-            eval_op(&node.op, &ins, &mut out_buf[..graph.tensors[out_t].numel()], ws);
+            let view = |t: TensorId| View { data: data(t), shape: &graph.tensors[t].shape };
+            let ins: Vec<View> = node.inputs.iter().map(|&t| view(t)).collect();
+            let out = &mut out_buf[..graph.tensors[out_t].numel()];
+            match (&node.op, &step_out.op) {
+                (Op::UpConv3x3 { act }, Op::Conv3x3 { act: hact }) if plan.fused[i] => {
+                    let p = plan.packed[i].as_deref().expect("fused Up2 convs run on packed weights");
+                    let (hw, hb) = (view(step_out.inputs[1]), view(step_out.inputs[2]));
+                    let up = (p.data(), p.ld, ins[2].data, *ins[1].shape.last().unwrap(), *act);
+                    let head = (hw.data, hb.data, *hw.shape.last().unwrap(), *hact);
+                    conv::up_conv3x3_head(ins[0].data, ins[0].shape, up, head, out, ws)
+                }
+                _ => eval_op(&node.op, &ins, plan.packed[i].as_deref(), out, ws),
+            }
         }
         plan.buffers[os] = out_buf;
         node_seconds[i] = start.elapsed().as_secs_f64();
@@ -295,24 +438,60 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace,
             Home::Feed(f) => feeds[f].data.clone(),
             Home::Weight(w) => weight_arrays[w].data.clone(),
             Home::Slot(s) => plan.buffers[s][..td.numel()].to_vec(),
+            Home::Fused => unreachable!("fused-away tensors are never kept"),
         };
         Array::new(&td.shape, data)
     };
+    // A stage whose nodes all ran inside the step of the stage before it (a fusion) is reported
+    // with that stage, as `first+second`, so that no stage shows a time it did not take.
     let stages = if profile {
-        graph
-            .stages()
-            .into_iter()
-            .map(|s| StageTime {
+        let mut out: Vec<StageTime> = Vec::new();
+        for s in graph.stages() {
+            let t = StageTime {
                 section: s.section,
                 nodes: s.nodes.len(),
                 seconds: node_seconds[s.nodes.clone()].iter().sum(),
                 flops: graph.nodes[s.nodes.clone()].iter().map(|n| graph.flops(n)).sum(),
                 stage: s.name,
-            })
-            .collect()
+            };
+            let inside_previous = s.nodes.clone().all(|i| i > 0 && plan.fused[i - 1]);
+            match out.last_mut() {
+                Some(prev) if inside_previous => {
+                    let short = t.stage.rsplit('.').next().unwrap_or(&t.stage).to_string();
+                    prev.stage = format!("{}+{short}", prev.stage);
+                    prev.nodes += t.nodes;
+                    prev.seconds += t.seconds;
+                    prev.flops += t.flops;
+                }
+                _ => out.push(t),
+            }
+        }
+        out
     } else {
         vec![]
     };
     let captured = plan.capture.iter().map(|&t| (t, read(t))).collect();
     Ok(RunOutput { output: read(graph.output), captured, stages })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Preset;
+
+    /// The heads are fused into their Up2 convs only when nothing reads the Up2 conv's output:
+    /// never with every tensor captured (step-by-step comparisons), not when the intermediates
+    /// are returned, always without capture (where the fused intermediate needs no slot).
+    #[test]
+    fn fusion_follows_the_capture() {
+        if !kernel::available() {
+            return;
+        }
+        let g = crate::model::build(Preset::Paper, 1);
+        let count = |c: Capture| fusions(&g, &c.tensors(&g)).iter().filter(|&&f| f).count();
+        assert_eq!(count(Capture::All), 0);
+        assert_eq!(count(Capture::Intermediates), 0, "level3 / flow_level3 are intermediates");
+        assert_eq!(count(Capture::None), 2, "occ_head and flow_head");
+        assert!(activation_bytes(&g, Capture::None) < activation_bytes(&g, Capture::Intermediates));
+    }
 }
