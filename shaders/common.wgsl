@@ -1,18 +1,18 @@
-// Shared by every kernel family (prepended to each shader file at load).
-//
-// Every dispatch gets 16 u32 parameters in one uniform block; floats travel as their bits.
-// Each kernel names its slots with `let` bindings at the top of its entry point.
-
-struct Params { u: array<vec4<u32>, 4> }
-@group(0) @binding(0) var<uniform> P: Params;
-
-fn pu(i: u32) -> u32 { return P.u[i / 4u][i % 4u]; }
-fn pi(i: u32) -> i32 { return bitcast<i32>(pu(i)); }
-fn pf(i: u32) -> f32 { return bitcast<f32>(pu(i)); }
+// Shared by every kernel family (appended to each module after the storage aliases `st` / `st4`
+// and the family's parameter structs, which Rust generates from the same definitions it fills
+// in: see `kernel_params!` in src/gpu/kernels.rs). Kernels load `f32(X[i])` and store `st(v)`:
+// storage is f32 or f16, every computation is f32.
 
 // A linear invocation index for 1-D kernels of 256 invocations per workgroup whose workgroup
 // count was split over x and y (the per-dimension limit is 65535).
 fn linear_id(gid: vec3<u32>, nwg: vec3<u32>) -> u32 { return gid.x + gid.y * nwg.x * 256u; }
+
+// Element offset of row `row` of a strided view (rows of `ld` elements, `rpo` rows per group,
+// groups `outer` elements apart, starting at `base`): slices and concatenation slots of a larger
+// tensor read and written in place. A contiguous tensor is base 0, rpo 0xffffffff, ld = row length.
+fn view_row(base: u32, rpo: u32, outer: u32, ld: u32, row: u32) -> u32 {
+    return base + (row / rpo) * outer + (row % rpo) * ld;
+}
 
 // tanh without overflow for large |x|.
 fn tanh_safe(x: f32) -> f32 {
@@ -21,7 +21,8 @@ fn tanh_safe(x: f32) -> f32 {
     return select(-t, t, x >= 0.0);
 }
 
-// Fused activations (codes shared with the planner): 0 none, 1 GELU-tanh, 2 ELU, 3 scale*tanh.
+// Fused activations (codes shared with the planner, `act_code`): 0 none, 1 GELU-tanh, 2 ELU,
+// 3 scale*tanh.
 fn act(x: f32, kind: u32, scale: f32) -> f32 {
     switch kind {
         case 1u: { return 0.5 * x * (1.0 + tanh_safe(0.7978845608 * (x + 0.044715 * x * x * x))); }

@@ -3,21 +3,21 @@
 // convolutions run as implicit GEMMs in matmul.wgsl.
 // x [L,H,W,Cin], W [9*Cin/g, Cout] (row (i*3+j)*Cin/g + ci), bias [Cout].
 
-@group(0) @binding(1) var<storage, read_write> Y: array<f32>;
-@group(0) @binding(2) var<storage, read> X: array<f32>;
-@group(0) @binding(3) var<storage, read> Wt: array<f32>;
-@group(0) @binding(4) var<storage, read> Bias: array<f32>;
+@group(0) @binding(0) var<uniform> P: Conv3x3Params;
+@group(0) @binding(1) var<storage, read_write> Y: array<st>;
+@group(0) @binding(2) var<storage, read> X: array<st>;
+@group(0) @binding(3) var<storage, read> Wt: array<st>;
+@group(0) @binding(4) var<storage, read> Bias: array<st>;
 
-// slots: 0 n, 1 H, 2 W, 3 Cin, 4 Cout, 5 groups, 6 act, 7 act scale.
 @compute @workgroup_size(256)
 fn conv3x3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let idx = linear_id(gid, nwg);
-    if (idx >= pu(0u)) { return; }
-    let H = pu(1u);
-    let W = pu(2u);
-    let cin = pu(3u);
-    let cout = pu(4u);
-    let groups = pu(5u);
+    if (idx >= P.n) { return; }
+    let H = P.h;
+    let W = P.w;
+    let cin = P.cin;
+    let cout = P.cout;
+    let groups = P.groups;
     let cg = cin / groups;
     let o = idx % cout;
     var t = idx / cout;
@@ -36,9 +36,9 @@ fn conv3x3(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroup
             let xb = ((l * H + u32(rr)) * W + u32(cc)) * cin + cbase;
             let wb = u32(i * 3 + j) * cg;
             for (var ci = 0u; ci < cg; ci++) {
-                s = fma(X[xb + ci], Wt[(wb + ci) * cout + o], s);
+                s = fma(f32(X[xb + ci]), f32(Wt[(wb + ci) * cout + o]), s);
             }
         }
     }
-    Y[idx] = act(s + Bias[o], pu(6u), pf(7u));
+    Y[idx] = st(act(s + f32(Bias[o]), P.act_kind, P.act_scale));
 }

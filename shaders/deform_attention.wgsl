@@ -2,28 +2,29 @@
 // g*d .. g*d+d-1), reference points pos [B,g,H,W,2] (component 0 column, 1 row) and the table
 // rpe [T*T, g]. logit = (q·k) * d^-0.5 + bias, where bias bilinearly samples head g's T x T table
 // (zero outside, integer pixel centres) at column ri - pos[j].1, row ci - pos[j].0.
-// One invocation per (batch item, head, query).
+// With `add_grid` the fourth input holds the offsets and the reference grid (c, r) is added
+// here (the planner's fusion of AddRefGrid). One invocation per (batch item, head, query).
 
-@group(0) @binding(1) var<storage, read_write> Y: array<f32>;
-@group(0) @binding(2) var<storage, read> Q: array<f32>;
-@group(0) @binding(3) var<storage, read> Kt: array<f32>;
-@group(0) @binding(4) var<storage, read> V: array<f32>;
-@group(0) @binding(5) var<storage, read> Pos: array<f32>;
-@group(0) @binding(6) var<storage, read> Rpe: array<f32>;
+@group(0) @binding(0) var<uniform> P: DeformAttentionParams;
+@group(0) @binding(1) var<storage, read_write> Y: array<st>;
+@group(0) @binding(2) var<storage, read> Q: array<st>;
+@group(0) @binding(3) var<storage, read> Kt: array<st>;
+@group(0) @binding(4) var<storage, read> V: array<st>;
+@group(0) @binding(5) var<storage, read> Pos: array<st>;
+@group(0) @binding(6) var<storage, read> Rpe: array<st>;
 
 const MAXT: u32 = 256u;
 
-// slots: 0 total invocations (B*g*H*W), 1 H, 2 W, 3 C, 4 heads, 5 table side T, 6 scale (f32).
 @compute @workgroup_size(256)
 fn deform_attention(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let idx = linear_id(gid, nwg);
-    if (idx >= pu(0u)) { return; }
-    let H = pu(1u);
-    let W = pu(2u);
-    let C = pu(3u);
-    let G = pu(4u);
-    let T = i32(pu(5u));
-    let scale = pf(6u);
+    if (idx >= P.total) { return; }
+    let H = P.h;
+    let W = P.w;
+    let C = P.c;
+    let G = P.heads;
+    let T = i32(P.table);
+    let scale = P.scale;
     let HW = H * W;
     let d = C / G;
     let i = idx % HW;
@@ -38,12 +39,15 @@ fn deform_attention(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     for (var j = 0u; j < HW; j++) {
         let kb = (b * HW + j) * C + g * d;
         var s = 0.0;
-        for (var e = 0u; e < d; e++) { s = fma(Q[qb + e], Kt[kb + e], s); }
+        for (var e = 0u; e < d; e++) { s = fma(f32(Q[qb + e]), f32(Kt[kb + e]), s); }
         let pb = ((b * G + g) * HW + j) * 2u;
-        let smp = bilinear_at(ri - Pos[pb + 1u], ci - Pos[pb], T, T);
+        var px = f32(Pos[pb]);
+        var py = f32(Pos[pb + 1u]);
+        if (P.add_grid != 0u) { px += f32(j % W); py += f32(j / W); }
+        let smp = bilinear_at(ri - py, ci - px, T, T);
         var v = vec4<f32>(0.0);
         for (var k = 0; k < 4; k++) {
-            if (smp.idx[k] >= 0) { v[k] = Rpe[u32(smp.idx[k]) * G + g]; }
+            if (smp.idx[k] >= 0) { v[k] = f32(Rpe[u32(smp.idx[k]) * G + g]); }
         }
         s = s * scale + bilerp(v, smp);
         logit[j] = s;
@@ -58,7 +62,7 @@ fn deform_attention(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_
     let inv = 1.0 / sum;
     for (var e = 0u; e < d; e++) {
         var o = 0.0;
-        for (var j = 0u; j < HW; j++) { o = fma(logit[j], V[(b * HW + j) * C + g * d + e], o); }
-        Y[qb + e] = o * inv;
+        for (var j = 0u; j < HW; j++) { o = fma(logit[j], f32(V[(b * HW + j) * C + g * d + e]), o); }
+        Y[qb + e] = st(o * inv);
     }
 }

@@ -1,34 +1,37 @@
 // Element-wise and data-movement kernels, one invocation per output element (256 per
-// workgroup, workgroups split over x and y). Slot 0 is always the number of output elements n.
+// workgroup, workgroups split over x and y); each kernel has its own parameter struct (all at
+// binding 0, each used by one entry point), whose `n` is the number of invocations.
 // "outer / axis / inner" views flatten the axes before, at and after the axis an op works on.
 
-@group(0) @binding(1) var<storage, read_write> Y: array<f32>;
-@group(0) @binding(2) var<storage, read> A: array<f32>;
-@group(0) @binding(3) var<storage, read> B: array<f32>;
+@group(0) @binding(1) var<storage, read_write> Y: array<st>;
+@group(0) @binding(2) var<storage, read> A: array<st>;
+@group(0) @binding(3) var<storage, read> B: array<st>;
 
-// a + b, b repeated along one axis of a: slot 1 = that axis' length (1 if none), 2 = inner size.
+@group(0) @binding(0) var<uniform> P_add: AddParams;
+// a + b, b repeated along one axis of a (axis: that axis' length, 1 if none; inner: the size after it).
 @compute @workgroup_size(256)
 fn add(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let axis = pu(1u);
-    let inner = pu(2u);
+    if (i >= P_add.n) { return; }
+    let axis = P_add.axis;
+    let inner = P_add.inner;
     let bi = (i / (axis * inner)) * inner + i % inner;
-    Y[i] = A[i] + B[bi];
+    Y[i] = st(f32(A[i]) + f32(B[bi]));
 }
 
+@group(0) @binding(0) var<uniform> P_window: WindowParams;
 // Spatial window of [L,H,W,C] -> [L,h,w,C]: y[r,c] = x[r+top, c+left], zero outside.
 @compute @workgroup_size(256)
 fn window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let H = i32(pu(1u));
-    let W = i32(pu(2u));
-    let C = pu(3u);
-    let h = pu(4u);
-    let w = pu(5u);
-    let top = pi(6u);
-    let left = pi(7u);
+    if (i >= P_window.n) { return; }
+    let H = i32(P_window.h_in);
+    let W = i32(P_window.w_in);
+    let C = P_window.c;
+    let h = P_window.h;
+    let w = P_window.w;
+    let top = P_window.top;
+    let left = P_window.left;
     let ch = i % C;
     var t = i / C;
     let c = i32(t % w);
@@ -39,84 +42,91 @@ fn window(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     let sc = c + left;
     var v = 0.0;
     if (sr >= 0 && sr < H && sc >= 0 && sc < W) {
-        v = A[u32((l * H + sr) * W + sc) * C + ch];
+        v = f32(A[u32((l * H + sr) * W + sc) * C + ch]);
     }
-    Y[i] = v;
+    Y[i] = st(v);
 }
 
-// x[outer, start..start+len, inner] of x [outer, axis, inner]: slots 1 axis, 2 len, 3 start, 4 inner.
+@group(0) @binding(0) var<uniform> P_slice: SliceParams;
+// x[outer, start..start+len, inner] of x [outer, axis, inner].
 @compute @workgroup_size(256)
 fn slice(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let axis = pu(1u);
-    let len = pu(2u);
-    let start = pu(3u);
-    let inner = pu(4u);
+    if (i >= P_slice.n) { return; }
+    let axis = P_slice.axis;
+    let len = P_slice.len;
+    let start = P_slice.start;
+    let inner = P_slice.inner;
     let e = i % inner;
     let t = i / inner;
     Y[i] = A[((t / len) * axis + start + t % len) * inner + e];
 }
 
+@group(0) @binding(0) var<uniform> P_concat_part: ConcatPartParams;
 // One input of a concatenation: x [outer, ai, inner] into y [outer, total, inner] at offset.
-// Here n is the input's element count. Slots 1 ai, 2 total, 3 offset, 4 inner.
+// Here n is the input's element count and `part` its length along the axis (ai).
 @compute @workgroup_size(256)
 fn concat_part(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let ai = pu(1u);
-    let total = pu(2u);
-    let off = pu(3u);
-    let inner = pu(4u);
+    if (i >= P_concat_part.n) { return; }
+    let ai = P_concat_part.part;
+    let total = P_concat_part.total;
+    let off = P_concat_part.offset;
+    let inner = P_concat_part.inner;
     let e = i % inner;
     let t = i / inner;
     Y[((t / ai) * total + off + t % ai) * inner + e] = A[i];
 }
 
-// [B, rest] -> [B, n, rest]: slot 1 rest, 2 n.
+@group(0) @binding(0) var<uniform> P_repeat: RepeatParams;
+// [B, rest] -> [B, n, rest].
 @compute @workgroup_size(256)
 fn repeat(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let rest = pu(1u);
-    let reps = pu(2u);
+    if (i >= P_repeat.n) { return; }
+    let rest = P_repeat.rest;
+    let reps = P_repeat.reps;
     Y[i] = A[(i / (rest * reps)) * rest + i % rest];
 }
 
-// Step validity x[...,0] != 0 of [.., F]: slot 1 F.
+@group(0) @binding(0) var<uniform> P_step_mask: StepMaskParams;
+// Step validity x[...,0] != 0 of [.., F].
 @compute @workgroup_size(256)
 fn step_mask(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    Y[i] = select(0.0, 1.0, A[i * pu(1u)] != 0.0);
+    if (i >= P_step_mask.n) { return; }
+    Y[i] = st(select(0.0, 1.0, f32(A[i * P_step_mask.features]) != 0.0));
 }
 
-// OR over the last axis of a 0/1 mask: slot 1 T.
+@group(0) @binding(0) var<uniform> P_any_valid: AnyValidParams;
+// OR over the last axis of a 0/1 mask.
 @compute @workgroup_size(256)
 fn any_valid(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let T = pu(1u);
+    if (i >= P_any_valid.n) { return; }
+    let T = P_any_valid.steps;
     var any = false;
-    for (var t = 0u; t < T; t++) { any = any || A[i * T + t] != 0.0; }
-    Y[i] = select(0.0, 1.0, any);
+    for (var t = 0u; t < T; t++) { any = any || f32(A[i * T + t]) != 0.0; }
+    Y[i] = st(select(0.0, 1.0, any));
 }
 
-// x[.., a, :] * m[.., a]: slot 1 D.
+@group(0) @binding(0) var<uniform> P_mask_rows: MaskRowsParams;
+// x[.., a, :] * m[.., a].
 @compute @workgroup_size(256)
 fn mask_rows(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    Y[i] = A[i] * B[i / pu(1u)];
+    if (i >= P_mask_rows.n) { return; }
+    Y[i] = st(f32(A[i]) * f32(B[i / P_mask_rows.d]));
 }
 
-// Maximum over the middle axis of [outer, axis, inner]: slot 1 axis, 2 inner.
+@group(0) @binding(0) var<uniform> P_max_pool: MaxPoolParams;
+// Maximum over the middle axis of [outer, axis, inner].
 @compute @workgroup_size(256)
 fn max_pool(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let axis = pu(1u);
-    let inner = pu(2u);
+    if (i >= P_max_pool.n) { return; }
+    let axis = P_max_pool.axis;
+    let inner = P_max_pool.inner;
     let e = i % inner;
     let o = i / inner;
     var m = A[o * axis * inner + e];
@@ -124,15 +134,16 @@ fn max_pool(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     Y[i] = m;
 }
 
-// [B,H,W,C] -> [B,H/p,W/p,p*p*C], features ordered (i, j, c): slots 1 H, 2 W, 3 C, 4 p.
+@group(0) @binding(0) var<uniform> P_patchify: PatchifyParams;
+// [B,H,W,C] -> [B,H/p,W/p,p*p*C], features ordered (i, j, c).
 @compute @workgroup_size(256)
 fn patchify(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let H = pu(1u);
-    let W = pu(2u);
-    let C = pu(3u);
-    let p = pu(4u);
+    if (i >= P_patchify.n) { return; }
+    let H = P_patchify.h;
+    let W = P_patchify.w;
+    let C = P_patchify.c;
+    let p = P_patchify.p;
     let F = p * p * C;
     let f = i % F;
     var t = i / F;
@@ -146,14 +157,14 @@ fn patchify(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgrou
     Y[i] = A[((b * H + pr * p + ii) * W + pc * p + j) * C + c];
 }
 
-// Patch-merging gather [B,S,S,C] -> [B,S/2,S/2,4C], quarter q = (row parity) + 2 (col parity):
-// slots 1 S, 2 C.
+@group(0) @binding(0) var<uniform> P_merge_gather: MergeGatherParams;
+// Patch-merging gather [B,S,S,C] -> [B,S/2,S/2,4C], quarter q = (row parity) + 2 (col parity).
 @compute @workgroup_size(256)
 fn merge_gather(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let S = pu(1u);
-    let C = pu(2u);
+    if (i >= P_merge_gather.n) { return; }
+    let S = P_merge_gather.side;
+    let C = P_merge_gather.c;
     let h = S / 2u;
     let f = i % (4u * C);
     let q = f / C;
@@ -166,25 +177,27 @@ fn merge_gather(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_work
     Y[i] = A[((b * S + 2u * rr + (q & 1u)) * S + 2u * cc + (q >> 1u)) * C + c];
 }
 
-// FG-MSA reference points: pos = off + (c, r) on [.., H, W, 2]: slots 1 H, 2 W.
+@group(0) @binding(0) var<uniform> P_add_ref_grid: AddRefGridParams;
+// FG-MSA reference points: pos = off + (c, r) on [.., H, W, 2].
 @compute @workgroup_size(256)
 fn add_ref_grid(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let H = pu(1u);
-    let W = pu(2u);
+    if (i >= P_add_ref_grid.n) { return; }
+    let H = P_add_ref_grid.h;
+    let W = P_add_ref_grid.w;
     let t = i / 2u;
     let c = t % W;
     let r = (t / W) % H;
-    Y[i] = A[i] + f32(select(r, c, i % 2u == 0u));
+    Y[i] = st(f32(A[i]) + f32(select(r, c, i % 2u == 0u)));
 }
 
-// Output assembly: occ (A), flow (B) [B,8,HW,2] -> logits [B,HW,32], channel 4k + c: slot 1 HW.
+@group(0) @binding(0) var<uniform> P_logits: LogitsParams;
+// Output assembly: occ (A), flow (B) [B,8,HW,2] -> logits [B,HW,32], channel 4k + c.
 @compute @workgroup_size(256)
 fn logits(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let HW = pu(1u);
+    if (i >= P_logits.n) { return; }
+    let HW = P_logits.hw;
     let ch = i % 32u;
     let t = i / 32u;
     let p = t % HW;
@@ -195,16 +208,16 @@ fn logits(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups
     Y[i] = select(B[src], A[src], c < 2u);
 }
 
-// Per group g: act(x[.., g*c..(g+1)*c] · P), x [B,HW,g*c], P [c,o] -> [B,g,HW,o]:
-// slots 1 HW, 2 groups, 3 c, 4 o, 5 act, 6 act scale.
+@group(0) @binding(0) var<uniform> P_group_project: GroupProjectParams;
+// Per group g: act(x[.., g*c..(g+1)*c] · P), x [B,HW,g*c], P [c,o] -> [B,g,HW,o].
 @compute @workgroup_size(256)
 fn group_project(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
     let i = linear_id(gid, nwg);
-    if (i >= pu(0u)) { return; }
-    let HW = pu(1u);
-    let G = pu(2u);
-    let c = pu(3u);
-    let o = pu(4u);
+    if (i >= P_group_project.n) { return; }
+    let HW = P_group_project.hw;
+    let G = P_group_project.groups;
+    let c = P_group_project.c;
+    let o = P_group_project.o;
     let oo = i % o;
     var t = i / o;
     let p = t % HW;
@@ -213,6 +226,6 @@ fn group_project(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_wor
     let b = t / G;
     let base = (b * HW + p) * G * c + g * c;
     var s = 0.0;
-    for (var k = 0u; k < c; k++) { s = fma(A[base + k], B[k * o + oo], s); }
-    Y[i] = act(s, pu(5u), pf(6u));
+    for (var k = 0u; k < c; k++) { s = fma(f32(A[base + k]), f32(B[k * o + oo]), s); }
+    Y[i] = st(act(s, P_group_project.act_kind, P_group_project.act_scale));
 }

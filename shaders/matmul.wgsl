@@ -1,159 +1,151 @@
-// Tiled matrix product with workgroup-memory tiles and a fused epilogue (bias, activation,
-// residual), written as an implicit GEMM so that one kernel serves three ops:
-//   * Dense       x [M,K] · W [K,N]                        (Hm = Wm = 1, one phase)
-//   * TimeConv    x [L,H,W,C] · Keff[t] for t = 0..7        (one phase per waypoint t: the z axis)
-//   * UpConv3x3   four 2x2 phase convs on the low-res map   (phase z = 2a+b writes pixel (2r+a, 2c+b))
-// Row m of the product is a pixel (l, r, c) of the Hm x Wm grid; column k = tap*Cin + ci reads the
-// input pixel (r + ti + a - pad, c + tj + b - pad), zero outside; the phase's weights start at
-// z*K*N. The output image is l (up mode) or l*phases + z (time mode).
+// The implicit GEMM of gemm_common.wgsl, two ways. `gemm`: workgroup-memory tiles of BM x BK
+// (A) and BK x BN (B) per K step, TM x TN outputs per invocation (GPUs). `gemm_direct`: the
+// same product and the same BM x BN output tile per workgroup from registers only, operands
+// read straight from the storage buffers (software adapters such as lavapipe, where barriers are
+// expensive and there is no on-chip memory to stage tiles in). BM, BN, BK are pipeline
+// overrides, fed from `GEMM_TILE` in src/gpu/kernels.rs; the per-invocation blocks are fixed.
 
-@group(0) @binding(2) var<storage, read> X: array<f32>;
-@group(0) @binding(3) var<storage, read> Wt: array<f32>;
+@group(0) @binding(2) var<storage, read> X: array<st>;
+@group(0) @binding(3) var<storage, read> Wt: array<st>;
 
-const BM: u32 = 64u;
-const BN: u32 = 64u;
-const BK: u32 = 16u;
+override BM: u32;
+override BN: u32;
+override BK: u32;
+override A_TILE: u32 = BM * BK;
+override B_TILE: u32 = BK * BN;
+const TM: u32 = 4u;
+const TN: u32 = 4u;
 
-var<workgroup> As: array<f32, 1024>; // [BK][BM]
-var<workgroup> Bs: array<f32, 1024>; // [BK][BN]
+var<workgroup> As: array<f32, A_TILE>; // [BK][BM]
+var<workgroup> Bs: array<f32, B_TILE>; // [BK][BN]
 
-@compute @workgroup_size(16, 16, 1)
+@compute @workgroup_size(BN / TN, BM / TM, 1)
 fn gemm(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
-    let g = gemm_params(wg.z);
-
+    let ph = gemm_phase(wg.z);
     let tx = lid3.x;
     let ty = lid3.y;
-    let lid = ty * 16u + tx;
+    let sx = BN / TN;
+    let sy = BM / TM;
+    let lid = ty * sx + tx;
+    let threads = sx * sy;
     let m0 = wg.y * BM;
     let n0 = wg.x * BN;
-    let hw = g.hm * g.wm;
 
-    var acc: array<array<f32, 4>, 4>;
-    for (var i = 0u; i < 4u; i++) { for (var j = 0u; j < 4u; j++) { acc[i][j] = 0.0; } }
+    var acc: array<array<f32, TN>, TM>;
+    for (var i = 0u; i < TM; i++) { for (var j = 0u; j < TN; j++) { acc[i][j] = 0.0; } }
 
-    for (var k0 = 0u; k0 < g.K; k0 += BK) {
-        // A tile: 64 rows x 16 columns, 4 elements per invocation.
-        for (var q = 0u; q < 4u; q++) {
-            let e = lid + 256u * q;
+    for (var k0 = 0u; k0 < P.k; k0 += BK) {
+        for (var e = lid; e < BM * BK; e += threads) {
             let mm = e / BK;
             let kk = e % BK;
             let m = m0 + mm;
             let k = k0 + kk;
             var v = 0.0;
-            if (m < g.M && k < g.K) {
-                let l = m / hw;
-                let rem = m % hw;
-                let r = i32(rem / g.wm);
-                let c = i32(rem % g.wm);
-                let tap = k / g.cin;
-                let ci = k % g.cin;
-                let rr = r + i32(tap / g.kw) + g.pa - g.pad;
-                let cc = c + i32(tap % g.kw) + g.pb - g.pad;
-                if (rr >= 0 && rr < i32(g.hm) && cc >= 0 && cc < i32(g.wm)) {
-                    v = X[((l * g.hm + u32(rr)) * g.wm + u32(cc)) * g.cin + ci];
-                }
+            if (m < P.m && k < P.k) {
+                let xi = gemm_a_index(ph, m, k);
+                if (xi >= 0) { v = f32(X[u32(xi)]); }
             }
             As[kk * BM + mm] = v;
         }
-        // B tile: 16 rows x 64 columns.
-        for (var q = 0u; q < 4u; q++) {
-            let e = lid + 256u * q;
+        for (var e = lid; e < BK * BN; e += threads) {
             let kk = e / BN;
             let nn = e % BN;
             let k = k0 + kk;
             let n = n0 + nn;
             var v = 0.0;
-            if (k < g.K && n < g.N) { v = Wt[g.w_off + k * g.N + n]; }
+            if (k < P.k && n < P.n) { v = f32(Wt[ph.w_off + k * P.n + n]); }
             Bs[kk * BN + nn] = v;
         }
         workgroupBarrier();
         for (var kk = 0u; kk < BK; kk++) {
-            var a: array<f32, 4>;
-            var b: array<f32, 4>;
-            for (var i = 0u; i < 4u; i++) { a[i] = As[kk * BM + ty + 16u * i]; }
-            for (var j = 0u; j < 4u; j++) { b[j] = Bs[kk * BN + tx + 16u * j]; }
-            for (var i = 0u; i < 4u; i++) {
-                for (var j = 0u; j < 4u; j++) { acc[i][j] = fma(a[i], b[j], acc[i][j]); }
+            var a: array<f32, TM>;
+            var b: array<f32, TN>;
+            for (var i = 0u; i < TM; i++) { a[i] = As[kk * BM + ty + sy * i]; }
+            for (var j = 0u; j < TN; j++) { b[j] = Bs[kk * BN + tx + sx * j]; }
+            for (var i = 0u; i < TM; i++) {
+                for (var j = 0u; j < TN; j++) { acc[i][j] = fma(a[i], b[j], acc[i][j]); }
             }
         }
         workgroupBarrier();
     }
 
-    for (var i = 0u; i < 4u; i++) {
-        let m = m0 + ty + 16u * i;
-        if (m >= g.M) { continue; }
-        let base = gemm_out_base(g, m);
-        for (var j = 0u; j < 4u; j++) {
-            let n = n0 + tx + 16u * j;
-            if (n < g.N) { gemm_store(g, base, n, acc[i][j]); }
+    for (var i = 0u; i < TM; i++) {
+        let m = m0 + ty + sy * i;
+        if (m >= P.m) { continue; }
+        let rows = gemm_out_rows(ph, m);
+        for (var j = 0u; j < TN; j++) {
+            let n = n0 + tx + sx * j;
+            if (n < P.n) { gemm_store(ph, rows, n, acc[i][j]); }
         }
     }
 }
 
-// The same implicit GEMM without workgroup memory: each invocation reads its operands straight
-// from the storage buffers and keeps a 4 x 8 block of outputs in registers. Chosen for software
-// adapters (CPU rasterisers such as lavapipe), where workgroup barriers are expensive and there
-// is no separate on-chip memory to stage tiles in; GPUs get `gemm` above. Same parameters and
-// the same 64 x 64 output tile per workgroup (8 x 16 invocations: columns tx + 8j, rows ty + 16i).
-@compute @workgroup_size(8, 16, 1)
+// Register-only variant: DTM x DTN outputs per invocation, (BN / DTN) x (BM / DTM) invocations
+// (rows ty + sy*i, columns tx + sx*j).
+const DTM: u32 = 4u;
+const DTN: u32 = 8u;
+
+@compute @workgroup_size(BN / DTN, BM / DTM, 1)
 fn gemm_direct(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
-    let g = gemm_params(wg.z);
+    let ph = gemm_phase(wg.z);
     let tx = lid3.x;
     let ty = lid3.y;
-    let m0 = wg.y * 64u;
-    let n0 = wg.x * 64u;
-    let hw = g.hm * g.wm;
+    let sx = BN / DTN;
+    let sy = BM / DTM;
+    let m0 = wg.y * BM;
+    let n0 = wg.x * BN;
+    let hw = P.hm * P.wm;
 
-    // The four rows' pixels.
-    var rl: array<u32, 4>;
-    var rr: array<i32, 4>;
-    var rc: array<i32, 4>;
-    var rvalid: array<bool, 4>;
-    for (var i = 0u; i < 4u; i++) {
-        let m = m0 + ty + 16u * i;
-        rvalid[i] = m < g.M;
-        let mm = min(m, g.M - 1u);
+    // The rows' pixels.
+    var rl: array<u32, DTM>;
+    var rr: array<i32, DTM>;
+    var rc: array<i32, DTM>;
+    var rvalid: array<bool, DTM>;
+    for (var i = 0u; i < DTM; i++) {
+        let m = m0 + ty + sy * i;
+        rvalid[i] = m < P.m;
+        let mm = min(m, P.m - 1u);
         rl[i] = mm / hw;
-        rr[i] = i32((mm % hw) / g.wm);
-        rc[i] = i32((mm % hw) % g.wm);
+        rr[i] = i32((mm % hw) / P.wm);
+        rc[i] = i32((mm % hw) % P.wm);
     }
-    var ncol: array<u32, 8>;
-    for (var j = 0u; j < 8u; j++) { ncol[j] = min(n0 + tx + 8u * j, g.N - 1u); }
+    var ncol: array<u32, DTN>;
+    for (var j = 0u; j < DTN; j++) { ncol[j] = min(n0 + tx + sx * j, P.n - 1u); }
 
-    var acc: array<array<f32, 8>, 4>;
-    for (var i = 0u; i < 4u; i++) { for (var j = 0u; j < 8u; j++) { acc[i][j] = 0.0; } }
+    var acc: array<array<f32, DTN>, DTM>;
+    for (var i = 0u; i < DTM; i++) { for (var j = 0u; j < DTN; j++) { acc[i][j] = 0.0; } }
 
-    for (var ti = 0u; ti < g.kh; ti++) {
-        for (var tj = 0u; tj < g.kw; tj++) {
+    for (var ti = 0u; ti < P.kh; ti++) {
+        for (var tj = 0u; tj < P.kw; tj++) {
             // Input offset of each row for this tap, or -1 outside the map.
-            var xo: array<i32, 4>;
-            for (var i = 0u; i < 4u; i++) {
-                let y = rr[i] + i32(ti) + g.pa - g.pad;
-                let x = rc[i] + i32(tj) + g.pb - g.pad;
-                let inside = y >= 0 && y < i32(g.hm) && x >= 0 && x < i32(g.wm);
-                xo[i] = select(-1, i32(((rl[i] * g.hm + u32(max(y, 0))) * g.wm + u32(max(x, 0))) * g.cin), inside);
+            var xo: array<i32, DTM>;
+            for (var i = 0u; i < DTM; i++) {
+                let y = rr[i] + i32(ti) + ph.pa - P.pad;
+                let x = rc[i] + i32(tj) + ph.pb - P.pad;
+                let inside = y >= 0 && y < i32(P.hm) && x >= 0 && x < i32(P.wm);
+                xo[i] = select(-1, i32(gemm_x_pixel(ph, rl[i], u32(max(y, 0)), u32(max(x, 0)))), inside);
             }
-            let kbase = (ti * g.kw + tj) * g.cin;
-            for (var ci = 0u; ci < g.cin; ci++) {
-                var a: array<f32, 4>;
-                for (var i = 0u; i < 4u; i++) {
-                    a[i] = select(0.0, X[u32(max(xo[i], 0)) + ci], xo[i] >= 0);
+            let kbase = (ti * P.kw + tj) * P.cin;
+            for (var ci = 0u; ci < P.cin; ci++) {
+                var a: array<f32, DTM>;
+                for (var i = 0u; i < DTM; i++) {
+                    a[i] = select(0.0, f32(X[u32(max(xo[i], 0)) + ci]), xo[i] >= 0);
                 }
-                let wrow = g.w_off + (kbase + ci) * g.N;
-                for (var j = 0u; j < 8u; j++) {
-                    let b = Wt[wrow + ncol[j]];
-                    for (var i = 0u; i < 4u; i++) { acc[i][j] = fma(a[i], b, acc[i][j]); }
+                let wrow = ph.w_off + (kbase + ci) * P.n;
+                for (var j = 0u; j < DTN; j++) {
+                    let b = f32(Wt[wrow + ncol[j]]);
+                    for (var i = 0u; i < DTM; i++) { acc[i][j] = fma(a[i], b, acc[i][j]); }
                 }
             }
         }
     }
 
-    for (var i = 0u; i < 4u; i++) {
+    for (var i = 0u; i < DTM; i++) {
         if (!rvalid[i]) { continue; }
-        let base = gemm_out_base(g, m0 + ty + 16u * i);
-        for (var j = 0u; j < 8u; j++) {
-            let n = n0 + tx + 8u * j;
-            if (n < g.N) { gemm_store(g, base, n, acc[i][j]); }
+        let rows = gemm_out_rows(ph, m0 + ty + sy * i);
+        for (var j = 0u; j < DTN; j++) {
+            let n = n0 + tx + sx * j;
+            if (n < P.n) { gemm_store(ph, rows, n, acc[i][j]); }
         }
     }
 }

@@ -1,86 +1,79 @@
-// The tiled implicit GEMM of matmul.wgsl with vectorised loads: used when the input channels
-// and the output channels are multiples of 4, so that four consecutive K indices share a tap
-// and every 4-float group is 16-byte aligned. Each invocation loads one vec4 of the A tile
-// (4 consecutive K of one row) and one vec4 of the B tile (4 consecutive columns) per K step.
+// The tiled implicit GEMM of matmul.wgsl with vectorised loads: used when the input channels,
+// the output channels and every view offset and stride are multiples of 4, so that four
+// consecutive K indices share a tap and every 4-element group is aligned. Each load fetches one
+// vec4 of the A tile (4 consecutive K of one row) or of the B tile (4 consecutive columns).
 
-@group(0) @binding(2) var<storage, read> X4: array<vec4<f32>>;
-@group(0) @binding(3) var<storage, read> Wt4: array<vec4<f32>>;
+@group(0) @binding(2) var<storage, read> X4: array<st4>;
+@group(0) @binding(3) var<storage, read> Wt4: array<st4>;
 
-const BM: u32 = 64u;
-const BN: u32 = 64u;
-const BK: u32 = 16u;
+override BM: u32;
+override BN: u32;
+override BK: u32;
+override A_TILE: u32 = BM * BK;
+override B_TILE: u32 = BK * BN;
+const TM: u32 = 4u;
+const TN: u32 = 4u;
 
-var<workgroup> As: array<f32, 1024>; // [BK][BM]
-var<workgroup> Bs: array<f32, 1024>; // [BK][BN]
+var<workgroup> As: array<f32, A_TILE>; // [BK][BM]
+var<workgroup> Bs: array<f32, B_TILE>; // [BK][BN]
 
-@compute @workgroup_size(16, 16, 1)
+@compute @workgroup_size(BN / TN, BM / TM, 1)
 fn gemm_vec4(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_id) lid3: vec3<u32>) {
-    let g = gemm_params(wg.z);
-
+    let ph = gemm_phase(wg.z);
     let tx = lid3.x;
     let ty = lid3.y;
-    let lid = ty * 16u + tx;
+    let sx = BN / TN;
+    let sy = BM / TM;
+    let lid = ty * sx + tx;
+    let threads = sx * sy;
     let m0 = wg.y * BM;
     let n0 = wg.x * BN;
-    let hw = g.hm * g.wm;
 
-    var acc: array<array<f32, 4>, 4>;
-    for (var i = 0u; i < 4u; i++) { for (var j = 0u; j < 4u; j++) { acc[i][j] = 0.0; } }
+    var acc: array<array<f32, TN>, TM>;
+    for (var i = 0u; i < TM; i++) { for (var j = 0u; j < TN; j++) { acc[i][j] = 0.0; } }
 
-    for (var k0 = 0u; k0 < g.K; k0 += BK) {
-        // A tile: 64 rows x 16 columns, one vec4 (4 consecutive g.K) per invocation.
-        {
-            let mm = lid / 4u;
-            let kk = (lid % 4u) * 4u;
+    for (var k0 = 0u; k0 < P.k; k0 += BK) {
+        for (var e = lid; e < BM * BK / 4u; e += threads) {
+            let mm = e / (BK / 4u);
+            let kk = (e % (BK / 4u)) * 4u;
             let m = m0 + mm;
             let k = k0 + kk;
             var v = vec4<f32>(0.0);
-            if (m < g.M && k < g.K) {
-                let l = m / hw;
-                let rem = m % hw;
-                let r = i32(rem / g.wm);
-                let c = i32(rem % g.wm);
-                let tap = k / g.cin;
-                let ci = k % g.cin;
-                let rr = r + i32(tap / g.kw) + g.pa - g.pad;
-                let cc = c + i32(tap % g.kw) + g.pb - g.pad;
-                if (rr >= 0 && rr < i32(g.hm) && cc >= 0 && cc < i32(g.wm)) {
-                    v = X4[(((l * g.hm + u32(rr)) * g.wm + u32(cc)) * g.cin + ci) / 4u];
-                }
+            if (m < P.m && k < P.k) {
+                let xi = gemm_a_index(ph, m, k);
+                if (xi >= 0) { v = vec4<f32>(X4[u32(xi) / 4u]); }
             }
             for (var q = 0u; q < 4u; q++) { As[(kk + q) * BM + mm] = v[q]; }
         }
-        // B tile: 16 rows x 64 columns, one vec4 (4 consecutive columns) per invocation.
-        {
-            let kk = lid / 16u;
-            let nn = (lid % 16u) * 4u;
+        for (var e = lid; e < BK * BN / 4u; e += threads) {
+            let kk = e / (BN / 4u);
+            let nn = (e % (BN / 4u)) * 4u;
             let k = k0 + kk;
             let n = n0 + nn;
             var v = vec4<f32>(0.0);
-            if (k < g.K && n < g.N) { v = Wt4[(g.w_off + k * g.N + n) / 4u]; }
+            if (k < P.k && n < P.n) { v = vec4<f32>(Wt4[(ph.w_off + k * P.n + n) / 4u]); }
             for (var q = 0u; q < 4u; q++) { Bs[kk * BN + nn + q] = v[q]; }
         }
         workgroupBarrier();
         for (var kk = 0u; kk < BK; kk++) {
-            var a: array<f32, 4>;
-            var b: array<f32, 4>;
-            for (var i = 0u; i < 4u; i++) { a[i] = As[kk * BM + ty + 16u * i]; }
-            for (var j = 0u; j < 4u; j++) { b[j] = Bs[kk * BN + tx + 16u * j]; }
-            for (var i = 0u; i < 4u; i++) {
-                for (var j = 0u; j < 4u; j++) { acc[i][j] = fma(a[i], b[j], acc[i][j]); }
+            var a: array<f32, TM>;
+            var b: array<f32, TN>;
+            for (var i = 0u; i < TM; i++) { a[i] = As[kk * BM + ty + sy * i]; }
+            for (var j = 0u; j < TN; j++) { b[j] = Bs[kk * BN + tx + sx * j]; }
+            for (var i = 0u; i < TM; i++) {
+                for (var j = 0u; j < TN; j++) { acc[i][j] = fma(a[i], b[j], acc[i][j]); }
             }
         }
         workgroupBarrier();
     }
 
-    for (var i = 0u; i < 4u; i++) {
-        let m = m0 + ty + 16u * i;
-        if (m >= g.M) { continue; }
-        let base = gemm_out_base(g, m);
-        for (var j = 0u; j < 4u; j++) {
-            let n = n0 + tx + 16u * j;
-            if (n < g.N) { gemm_store(g, base, n, acc[i][j]); }
+    for (var i = 0u; i < TM; i++) {
+        let m = m0 + ty + sy * i;
+        if (m >= P.m) { continue; }
+        let rows = gemm_out_rows(ph, m);
+        for (var j = 0u; j < TN; j++) {
+            let n = n0 + tx + sx * j;
+            if (n < P.n) { gemm_store(ph, rows, n, acc[i][j]); }
         }
     }
 }
-

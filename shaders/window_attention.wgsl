@@ -5,9 +5,10 @@
 // token (y, x) of window (wr, wc) sits at (8wr+y, 8wc+x) of the shifted map, i.e. at
 // ((8wr+y+s) mod S, (8wc+x+s) mod S) of the unshifted one, where its output is written back.
 
-@group(0) @binding(1) var<storage, read_write> Y: array<f32>;
-@group(0) @binding(2) var<storage, read> QKV: array<f32>;
-@group(0) @binding(3) var<storage, read> Rpe: array<f32>;
+@group(0) @binding(0) var<uniform> P: WindowAttentionParams;
+@group(0) @binding(1) var<storage, read_write> Y: array<st>;
+@group(0) @binding(2) var<storage, read> QKV: array<st>;
+@group(0) @binding(3) var<storage, read> Rpe: array<st>;
 
 const WIN: u32 = 8u;
 const TOK: u32 = 64u;
@@ -23,14 +24,13 @@ fn region(v: u32, S: u32, shift: u32) -> u32 {
     return 2u;
 }
 
-// slots: 0 S, 1 C, 2 heads, 3 shift, 4 q scale (f32).
 @compute @workgroup_size(64)
 fn window_attention(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocation_index) i: u32) {
-    let S = pu(0u);
-    let C = pu(1u);
-    let heads = pu(2u);
-    let shift = pu(3u);
-    let scale = pf(4u);
+    let S = P.side;
+    let C = P.c;
+    let heads = P.heads;
+    let shift = P.shift;
+    let scale = P.scale;
     let d = C / heads;
     let nw = S / WIN;
     let head = wg.x % heads;
@@ -43,9 +43,9 @@ fn window_attention(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocat
 
     var q: array<f32, MAXD>;
     for (var j = 0u; j < d; j++) {
-        q[j] = QKV[base + j] * scale;
-        Ks[i * MAXD + j] = QKV[base + C + j];
-        Vs[i * MAXD + j] = QKV[base + 2u * C + j];
+        q[j] = f32(QKV[base + j]) * scale;
+        Ks[i * MAXD + j] = f32(QKV[base + C + j]);
+        Vs[i * MAXD + j] = f32(QKV[base + 2u * C + j]);
     }
     workgroupBarrier();
 
@@ -60,7 +60,7 @@ fn window_attention(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocat
         let yj = i32(t / WIN);
         let xj = i32(t % WIN);
         let idx = u32((yi - yj + 7) * 15 + (xi - xj + 7));
-        s = s + Rpe[idx * heads + head];
+        s = s + f32(Rpe[idx * heads + head]);
         if (shift > 0u) {
             let tr = (win / nw) * WIN + t / WIN;
             let tc = (win % nw) * WIN + t % WIN;
@@ -81,6 +81,6 @@ fn window_attention(@builtin(workgroup_id) wg: vec3<u32>, @builtin(local_invocat
     for (var j = 0u; j < d; j++) {
         var o = 0.0;
         for (var t = 0u; t < TOK; t++) { o = fma(logit[t], Vs[t * MAXD + j], o); }
-        Y[out + j] = o * inv;
+        Y[out + j] = st(o * inv);
     }
 }

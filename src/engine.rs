@@ -60,8 +60,8 @@ impl Model {
         let cpu = |prepared: &Arc<PreparedWeights>| -> Result<Box<dyn ExecModel>> {
             Ok(Box::new(CpuModel::new(prepared.clone(), options.threads)?))
         };
-        if options.precision != Precision::F32 {
-            return Err(Error::Config(format!("precision {:?} is not supported yet (only f32)", options.precision)));
+        if options.precision != Precision::F32 && options.backend == Backend::Cpu {
+            return Err(Error::Config(format!("precision {:?} is a GPU mode (the CPU path is f32)", options.precision)));
         }
         #[cfg(feature = "gpu")]
         let (exec, load_times): (Box<dyn ExecModel>, _) = {
@@ -71,6 +71,11 @@ impl Model {
                     gemm: options.gemm,
                     buffer_reuse: options.buffer_reuse,
                     hardware_only,
+                    dtype: match options.precision {
+                        Precision::F32 => crate::gpu::kernels::Dtype::F32,
+                        Precision::F16 => crate::gpu::kernels::Dtype::F16,
+                    },
+                    ..Default::default()
                 };
                 let m = crate::gpu::execute::GpuModel::new(&prepared, Some(graph1.clone()), &opts)?;
                 let t = m.shared.load;

@@ -33,6 +33,10 @@ pub use config::Preset;
 pub use engine::{Model, Session};
 pub use error::{Error, Result};
 pub use exec::{StageTime, StepError};
+#[cfg(feature = "gpu")]
+pub use gpu::roofline;
+#[cfg(feature = "gpu")]
+pub use gpu::summary::{plan_summary, BufferRole, PlanBuffer, PlanMemory, PlanRequest, PlanStage, PlanStep, PlanSummary};
 pub use io::{Inputs, Outputs};
 pub use options::{AdapterOptions, Backend, GemmVariant, ModelOptions, Precision, RunOptions};
 pub use weights::Weights;

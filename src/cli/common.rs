@@ -6,7 +6,7 @@ use strajnet::config::resolve_preset;
 use strajnet::io::Inputs;
 use strajnet::tensors::TensorFile;
 use strajnet::weights::Weights;
-use strajnet::{AdapterOptions, Backend, GemmVariant, ModelOptions, Preset};
+use strajnet::{AdapterOptions, Backend, GemmVariant, ModelOptions, Precision, Preset};
 
 /// How the model is loaded: adapter, kernels, threads (shared by `run`, `bench`, `eval`).
 /// The environment variables `WGPU_BACKEND`, `WGPU_ADAPTER_NAME` and `STRAJNET_GPU_GEMM` are
@@ -32,6 +32,10 @@ pub struct EngineArgs {
     /// CPU threads [default: one per core]
     #[arg(long)]
     pub threads: Option<usize>,
+    /// GPU storage precision: f32 (exact) or f16 (weights and activations stored as f16,
+    /// accumulation, norms and softmax in f32)
+    #[arg(long, default_value = "f32")]
+    pub precision: Precision,
 }
 
 impl EngineArgs {
@@ -52,7 +56,7 @@ impl EngineArgs {
             gemm,
             buffer_reuse: !self.no_buffer_reuse,
             threads: self.threads,
-            ..Default::default()
+            precision: if backend == Backend::Cpu { Precision::F32 } else { self.precision },
         })
     }
 }

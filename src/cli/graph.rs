@@ -1,8 +1,11 @@
 //! `strajnet graph`: print the GPU dispatch plan (steps with MODEL.md sections, kernels,
-//! workgroup counts, buffers, bytes, FLOPs) and its totals; needs no GPU.
+//! workgroup counts, buffers, bytes, FLOPs) and its totals, from the library's plan summary
+//! ([`strajnet::plan_summary`]); with `--roofline DEVICE`, each stage's lower-bound time on a
+//! named device. Needs no GPU.
 
 use strajnet::config::Preset;
-use strajnet::gpu::plan::{Plan, PlanLimits, Role};
+use strajnet::roofline::{self, Peak};
+use strajnet::{plan_summary, BufferRole, PlanRequest, Precision};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -12,9 +15,15 @@ pub struct Args {
     /// Batch size to plan for.
     #[arg(long, default_value_t = 1)]
     pub batch: usize,
+    /// Storage precision of weights and activations: f32 or f16 (bytes per step halve).
+    #[arg(long, default_value = "f32")]
+    pub precision: Precision,
     /// Give every activation its own buffer (debugging) instead of sharing buffers by liveness.
     #[arg(long)]
     pub no_buffer_reuse: bool,
+    /// Plan one step per graph node (no epilogue, view or batch fusion).
+    #[arg(long)]
+    pub no_fusion: bool,
     /// Largest storage binding the adapter allows, in MiB (larger tensors are split across
     /// dispatches); 128 is Mesa lavapipe's limit.
     #[arg(long, default_value_t = 128)]
@@ -25,6 +34,10 @@ pub struct Args {
     /// Print only the buffers and totals, not every step.
     #[arg(long)]
     pub summary: bool,
+    /// Print each stage's FLOPs, bytes moved and lower-bound time on a named device (h100-sxm,
+    /// h100-pcie, a100, l4, rtx4090, m2; `list` lists them).
+    #[arg(long, value_name = "DEVICE")]
+    pub roofline: Option<String>,
 }
 
 fn mib(b: u64) -> String {
@@ -41,82 +54,156 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }};
     }
     anyhow::ensure!(args.batch >= 1, "--batch must be at least 1");
-    let limits = PlanLimits { max_binding: args.max_binding_mib << 20, offset_align: 256, direct_gemm: args.software };
-    let plan = Plan::build(args.preset, args.batch, limits, !args.no_buffer_reuse)?;
-    let g = &plan.graph;
+    if args.roofline.as_deref() == Some("list") {
+        for d in roofline::DEVICES {
+            println!(
+                "{:<10} {:<26} f32 {:>6.1} TFLOP/s, f16 {:>6.1}, f16 tensor {:>6.1}, memory {:>6.0} GB/s",
+                d.key, d.name, d.f32_tflops, d.f16_tflops, d.tensor_f16_tflops, d.mem_gbps
+            );
+        }
+        return print(out);
+    }
+    let device = match &args.roofline {
+        Some(k) => Some(roofline::device(k).ok_or_else(|| anyhow::anyhow!("unknown device `{k}` (see --roofline list)"))?),
+        None => None,
+    };
+    let req = PlanRequest {
+        precision: args.precision,
+        buffer_reuse: !args.no_buffer_reuse,
+        fuse: !args.no_fusion,
+        max_binding: args.max_binding_mib << 20,
+        software: args.software,
+        ..PlanRequest::new(args.preset, args.batch)
+    };
+    let p = plan_summary(&req)?;
     println!(
-        "plan for preset {}, batch {}, buffer reuse {}, max binding {} MiB, GEMM kernel {}",
+        "plan for preset {}, batch {}, {}, buffer reuse {}, fusion {}, max binding {} MiB, GEMM kernel {}",
         args.preset,
         args.batch,
-        if plan.reuse { "on" } else { "off" },
+        if args.precision == Precision::F16 { "f16 storage" } else { "f32" },
+        if req.buffer_reuse { "on" } else { "off" },
+        if req.fuse { "on" } else { "off" },
         args.max_binding_mib,
-        if args.software { "gemm_direct" } else { "gemm / gemm_vec4 (workgroup tiles)" }
+        p.gemm
     );
+    if let Some(d) = device {
+        let peak = if args.precision == Precision::F16 { Peak::F16 } else { Peak::F32 };
+        println!(
+            "\nroofline on {} ({:.1} TFLOP/s {}, {:.0} GB/s):",
+            d.name,
+            d.tflops(peak),
+            if peak == Peak::F16 { "f16" } else { "f32" },
+            d.mem_gbps
+        );
+        println!(
+            "{:<22} {:>7} {:>5} {:>10} {:>10} {:>11} {:>11} {:>6}",
+            "stage", "section", "disp", "GFLOP", "MB moved", "bound ms", "tensor ms", "bound"
+        );
+        let (mut tb, mut tt) = (0.0, 0.0);
+        for s in &p.stages {
+            let b = d.bound_s(s.flops, s.bytes_moved, peak);
+            let t = d.bound_s(s.flops, s.bytes_moved, Peak::TensorF16);
+            tb += b;
+            tt += t;
+            println!(
+                "{:<22} {:>7} {:>5} {:>10.3} {:>10.1} {:>11.4} {:>11.4} {:>6}",
+                s.name,
+                s.section,
+                s.dispatches,
+                s.flops as f64 / 1e9,
+                s.bytes_moved as f64 / 1e6,
+                b * 1e3,
+                t * 1e3,
+                if d.memory_bound(s.flops, s.bytes_moved, peak) { "memory" } else { "compute" }
+            );
+        }
+        println!(
+            "{:<22} {:>7} {:>5} {:>10.3} {:>10.1} {:>11.4} {:>11.4}",
+            "total",
+            "",
+            p.dispatches,
+            p.flops as f64 / 1e9,
+            p.stages.iter().map(|s| s.bytes_moved).sum::<u64>() as f64 / 1e6,
+            tb * 1e3,
+            tt * 1e3
+        );
+        println!("(bound: max(FLOPs / peak, bytes / bandwidth) per stage; `tensor ms` with the f16 tensor-core peak)");
+        if args.summary {
+            return print(out);
+        }
+    }
     if !args.summary {
         println!(
-            "\n{:>4} {:<7} {:<46} {:<17} {:<17} {:>5} {:<22} {:>6} {:>12} {:>10}",
+            "\n{:>4} {:<7} {:<46} {:<22} {:<17} {:>5} {:<22} {:>6} {:>12} {:>10}",
             "step", "section", "label", "op", "pipeline", "disp", "workgroups", "buffer", "out bytes", "MFLOP"
         );
-        for (i, s) in plan.steps.iter().enumerate() {
-            let out = g.nodes[s.node].output;
-            let (pipeline, wg) = match s.dispatches.first() {
-                Some(d) => {
-                    let [x, y, z] = d.workgroups;
-                    (d.kernel.entry().to_string(), format!("{x}x{y}x{z}{}", if s.dispatches.len() > 1 { " (first)" } else { "" }))
+        for (i, s) in p.steps.iter().enumerate() {
+            let (pipeline, wg) = match (&s.kernel, s.workgroups) {
+                (Some(k), Some([x, y, z])) => {
+                    (k.clone(), format!("{x}x{y}x{z}{}", if s.dispatches > 1 { " (first)" } else { "" }))
                 }
-                None => ("(alias)".to_string(), "-".to_string()),
+                _ => ("(alias)".to_string(), "-".to_string()),
             };
             println!(
-                "{:>4} {:<7} {:<46} {:<17} {:<17} {:>5} {:<22} {:>6} {:>12} {:>10.2}",
+                "{:>4} {:<7} {:<46} {:<22} {:<17} {:>5} {:<22} {:>6} {:>12} {:>10.2}",
                 i,
                 s.section,
                 s.label,
                 s.op,
                 pipeline,
-                s.dispatches.len(),
+                s.dispatches,
                 wg,
-                plan.buffer_of[out],
-                g.tensor(out).bytes(),
+                s.buffer.map(|b| b.to_string()).unwrap_or_else(|| "-".into()),
+                s.out_bytes,
                 s.flops as f64 / 1e6
             );
         }
     }
     println!("\nbuffers:");
     let mut by_role = std::collections::BTreeMap::new();
-    for b in &plan.buffers {
-        let e = by_role.entry(format!("{:?}", b.role)).or_insert((0usize, 0u64));
+    for b in &p.buffers {
+        let e = by_role.entry(b.role).or_insert((0usize, 0u64));
         e.0 += 1;
         e.1 += b.bytes;
     }
     for (role, (n, bytes)) in &by_role {
-        println!("  {role:<8} {n:>4} buffers, {}", mib(*bytes));
+        println!("  {:<8} {n:>4} buffers, {}", format!("{role:?}"), mib(*bytes));
     }
     if !args.summary {
         println!("  pool buffers (index: bytes, tensors sharing it):");
-        for (i, b) in plan.buffers.iter().enumerate().filter(|(_, b)| b.role == Role::Pool) {
-            println!("    {i:>4}: {:>12} bytes, {} tensors", b.bytes, b.tensors.len());
+        for (i, b) in p.buffers.iter().enumerate().filter(|(_, b)| b.role == BufferRole::Pool) {
+            println!("    {i:>4}: {:>12} bytes, {} tensors", b.bytes, b.tensors);
         }
     }
-    let m = plan.memory();
-    let (lb, lt) = plan.largest_binding();
+    let m = p.memory;
     println!("\ntotals:");
     println!(
-        "  steps {}, dispatches {}, stages (compute passes) {}, pipelines {}",
-        plan.steps.len(),
-        plan.dispatch_count(),
-        plan.stages.len(),
-        plan.kernels().len()
+        "  steps {} ({} graph nodes), dispatches {}, stages (compute passes) {}, pipelines {}",
+        p.steps.len(),
+        p.nodes,
+        p.dispatches,
+        p.stages.len(),
+        p.pipelines.len()
     );
-    println!("  {:.2} GFLOP per forward pass as executed", g.total_flops() as f64 / 1e9);
+    println!("  {:.2} GFLOP per forward pass as executed", p.flops as f64 / 1e9);
     println!("  weights {}, inputs {}, output {}", mib(m.weights), mib(m.inputs), mib(m.output));
     println!(
         "  activations: {} as planned ({} pool buffers), {} if every activation had its own buffer",
         mib(m.pool),
-        plan.buffers.iter().filter(|b| b.role == Role::Pool).count(),
+        p.buffers.iter().filter(|b| b.role == BufferRole::Pool).count(),
         mib(m.pool_no_reuse)
     );
-    println!("  peak device memory: {} as planned, {} without buffer reuse", mib(m.total()), mib(m.total_no_reuse()));
-    println!("  largest binding: {} (`{lt}`); largest buffer: {}", mib(lb), mib(plan.largest_buffer().0));
+    println!("  peak device memory: {} as planned, {} without buffer reuse", mib(m.total), mib(m.total_no_reuse));
+    println!(
+        "  largest binding: {} (`{}`); largest buffer: {}",
+        mib(p.largest_binding.0),
+        p.largest_binding.1,
+        mib(p.largest_buffer)
+    );
+    print(out)
+}
+
+fn print(out: String) -> anyhow::Result<()> {
     use std::io::Write as _;
     match std::io::stdout().lock().write_all(out.as_bytes()) {
         Err(e) if e.kind() != std::io::ErrorKind::BrokenPipe => Err(e.into()),

@@ -73,6 +73,56 @@ pub fn list_adapters(opts: &AdapterOptions) -> Vec<String> {
     candidates(&instance(opts), opts).iter().map(|a| describe_adapter(&a.get_info())).collect()
 }
 
+/// What an adapter offers the kernels.
+#[derive(Clone, Debug)]
+pub struct AdapterFeatures {
+    pub name: String,
+    /// Name, API, type and driver (as [`describe_adapter`]).
+    pub describe: String,
+    pub software: bool,
+    pub f16: bool,
+    pub subgroups: bool,
+    /// Smallest and largest subgroup size.
+    pub subgroup_sizes: (u32, u32),
+    pub timestamps: bool,
+    /// The cooperative-matrix configurations (`MxNxK a->c`), empty without the feature.
+    pub cooperative_matrix: Vec<String>,
+    pub max_binding: u64,
+    pub max_buffer: u64,
+}
+
+/// Every adapter `opts` allows, best first, with its features.
+pub fn adapter_features(opts: &AdapterOptions) -> Vec<AdapterFeatures> {
+    candidates(&instance(opts), opts)
+        .iter()
+        .map(|a| {
+            let info = a.get_info();
+            let f = a.features();
+            let l = a.limits();
+            let coop = if f.contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX) {
+                a.cooperative_matrix_properties()
+                    .iter()
+                    .map(|p| format!("{}x{}x{} {:?}->{:?}", p.m_size, p.n_size, p.k_size, p.ab_type, p.cr_type))
+                    .collect()
+            } else {
+                vec![]
+            };
+            AdapterFeatures {
+                name: info.name.clone(),
+                describe: describe_adapter(&info),
+                software: is_software(&info),
+                f16: f.contains(wgpu::Features::SHADER_F16),
+                subgroups: f.contains(wgpu::Features::SUBGROUP),
+                subgroup_sizes: (a.get_info().subgroup_min_size, a.get_info().subgroup_max_size),
+                timestamps: f.contains(wgpu::Features::TIMESTAMP_QUERY),
+                cooperative_matrix: coop,
+                max_binding: l.max_storage_buffer_binding_size,
+                max_buffer: l.max_buffer_size,
+            }
+        })
+        .collect()
+}
+
 /// One line: name, backend and type of an adapter.
 pub fn describe_adapter(info: &wgpu::AdapterInfo) -> String {
     let kind = if is_software(info) { "software".to_string() } else { format!("{:?}", info.device_type) };
@@ -125,6 +175,10 @@ pub struct Needs {
     pub buffer_tensor: String,
     pub storage_buffers_per_stage: u32,
     pub workgroup_storage: u32,
+    /// f16 storage (`SHADER_F16`).
+    pub f16: bool,
+    /// Subgroup operations (`SUBGROUP`).
+    pub subgroups: bool,
 }
 
 /// A device with its queue and the error slots its callbacks fill.
@@ -182,7 +236,18 @@ impl GpuContext {
         limits.min_storage_buffer_offset_alignment = have.min_storage_buffer_offset_alignment;
         limits.min_uniform_buffer_offset_alignment = have.min_uniform_buffer_offset_alignment;
         let timestamps = adapter.features().contains(wgpu::Features::TIMESTAMP_QUERY);
-        let features = if timestamps { wgpu::Features::TIMESTAMP_QUERY } else { wgpu::Features::empty() };
+        let mut features = if timestamps { wgpu::Features::TIMESTAMP_QUERY } else { wgpu::Features::empty() };
+        for (want, f, what) in [
+            (needs.f16, wgpu::Features::SHADER_F16, "f16 shaders (SHADER_F16)"),
+            (needs.subgroups, wgpu::Features::SUBGROUP, "subgroups"),
+        ] {
+            if want {
+                if !adapter.features().contains(f) {
+                    return Err(Error::DeviceLimits(format!("adapter `{name}` has no {what}")));
+                }
+                features |= f;
+            }
+        }
         let (device, queue) = pollster::block_on(adapter.request_device(&wgpu::DeviceDescriptor {
             label: Some("strajnet"),
             required_features: features,
@@ -255,6 +320,11 @@ impl GpuContext {
 
     /// Map `buf` (MAP_READ) and copy out its first `bytes` bytes as f32.
     pub fn read_f32(&self, buf: &wgpu::Buffer, bytes: u64) -> Result<Vec<f32>> {
+        Ok(bytemuck::pod_collect_to_vec::<u8, f32>(&self.read_bytes(buf, bytes)?))
+    }
+
+    /// Map `buf` (MAP_READ) and copy out its first `bytes` bytes.
+    pub fn read_bytes(&self, buf: &wgpu::Buffer, bytes: u64) -> Result<Vec<u8>> {
         let slice = buf.slice(..bytes);
         let done = Arc::new(Mutex::new(None));
         let d2 = done.clone();
@@ -267,7 +337,7 @@ impl GpuContext {
         }
         let out = {
             let view = slice.get_mapped_range().map_err(|e| Error::DeviceLost(format!("reading back results: {e}")))?;
-            bytemuck::pod_collect_to_vec::<u8, f32>(&view)
+            view.to_vec()
         };
         buf.unmap();
         Ok(out)
@@ -275,7 +345,6 @@ impl GpuContext {
 
     /// Like [`Self::read_f32`] for u64 values (timestamps).
     pub fn read_u64(&self, buf: &wgpu::Buffer, bytes: u64) -> Result<Vec<u64>> {
-        let f = self.read_f32(buf, bytes)?;
-        Ok(bytemuck::pod_collect_to_vec::<f32, u64>(&f))
+        Ok(bytemuck::pod_collect_to_vec::<u8, u64>(&self.read_bytes(buf, bytes)?))
     }
 }

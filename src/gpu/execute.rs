@@ -1,19 +1,18 @@
-//! Running plans on a device. The [`GpuModel`] is loaded once (device, pipelines, weight buffers)
-//! and shared; each [`GpuSession`] materialises the plans it runs (activation buffers, bind
-//! groups, parameter blocks, read-back buffers, timestamp queries), once per graph and capture
-//! set. A run writes the inputs, records every stage as one compute pass into one command
-//! encoder, copies the output and the captured tensors out, submits once and reads back.
+//! Running plans on a device. The [`GpuModel`] is loaded once (device, pipelines, the weight
+//! arenas) and shared; each [`GpuSession`] materialises the plans it runs (activation buffers,
+//! bind groups, parameter blocks, read-back buffers, timestamp queries), once per graph and
+//! capture set. A run writes the inputs, records every stage as one compute pass into one
+//! command encoder, copies the output and the captured tensors out, submits once and reads back.
 
 use super::device::{AdapterChoice, GpuContext, Needs};
-use super::kernels::PipelineCache;
-use super::plan::{Plan, PlanLimits, Role};
+use super::kernels::{Dtype, Kernel, PipelineCache};
+use super::plan::{Plan, PlanLimits, PlanOptions, Role, WeightLayout};
 use crate::cpu::PreparedWeights;
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
 use crate::model::{Graph, TensorId};
 use crate::options::{AdapterOptions, GemmVariant};
 use crate::tensors::Array;
-use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -33,13 +32,32 @@ pub struct LoadTimes {
 }
 
 /// How a GPU model is loaded.
-#[derive(Clone, Debug, Default)]
+#[derive(Clone, Debug)]
 pub(crate) struct GpuOptions {
     pub adapter: AdapterOptions,
     pub gemm: GemmVariant,
     pub buffer_reuse: bool,
     /// Refuse software adapters (for `Backend::Auto`), unless `adapter` names one.
     pub hardware_only: bool,
+    pub dtype: Dtype,
+    /// Use subgroup reductions where the adapter has subgroups.
+    pub subgroups: bool,
+    /// Fuse neighbouring ops in the planner.
+    pub fuse: bool,
+}
+
+impl Default for GpuOptions {
+    fn default() -> Self {
+        GpuOptions {
+            adapter: AdapterOptions::default(),
+            gemm: GemmVariant::Auto,
+            buffer_reuse: true,
+            hardware_only: false,
+            dtype: Dtype::F32,
+            subgroups: true,
+            fuse: true,
+        }
+    }
 }
 
 /// The kernels' static needs from an adapter (besides the plan's bindings).
@@ -56,6 +74,8 @@ pub(crate) fn needs(plan: &Plan) -> Needs {
         buffer_tensor,
         storage_buffers_per_stage: STORAGE_BUFFERS_PER_STAGE,
         workgroup_storage: WORKGROUP_STORAGE,
+        f16: plan.options.dtype == Dtype::F16,
+        subgroups: plan.options.limits.subgroups,
     }
 }
 
@@ -77,23 +97,48 @@ fn readback_buffer(device: &wgpu::Device, label: &str, bytes: u64) -> wgpu::Buff
     })
 }
 
+/// Host values in a storage precision, padded to a multiple of 4 bytes.
+pub(crate) fn encode(data: &[f32], dtype: Dtype) -> Vec<u8> {
+    let mut out = match dtype {
+        Dtype::F32 => bytemuck::cast_slice(data).to_vec(),
+        Dtype::F16 => data.iter().flat_map(|&v| half::f16::from_f32(v).to_bits().to_le_bytes()).collect(),
+    };
+    out.resize(out.len().next_multiple_of(4), 0);
+    out
+}
+
+/// Stored values back to f32.
+pub(crate) fn decode(bytes: &[u8], n: usize, dtype: Dtype) -> Vec<f32> {
+    match dtype {
+        Dtype::F32 => bytemuck::pod_collect_to_vec::<u8, f32>(&bytes[..4 * n]),
+        Dtype::F16 => {
+            bytes[..2 * n].chunks_exact(2).map(|c| half::f16::from_bits(u16::from_le_bytes([c[0], c[1]])).to_f32()).collect()
+        }
+    }
+}
+
+/// Bytes a tensor of `numel` elements takes, rounded up to a copy-aligned size.
+fn stored_bytes(numel: usize, dtype: Dtype) -> u64 {
+    (numel as u64 * dtype.bytes()).next_multiple_of(4)
+}
+
 /// What every session of one GPU model shares.
 pub(crate) struct GpuShared {
     pub ctx: GpuContext,
     pipelines: Mutex<PipelineCache>,
-    /// Weight buffers by graph tensor name (uploaded once).
-    weights: HashMap<String, wgpu::Buffer>,
-    /// The limits plans are made with (the device's, and the GEMM variant).
-    pub limits: PlanLimits,
-    pub reuse: bool,
+    /// Where the weights live, and their arena buffers (uploaded once).
+    pub layout: Arc<WeightLayout>,
+    arenas: Vec<wgpu::Buffer>,
+    /// The options plans are made with (the device's limits, GEMM variant, precision).
+    pub plan: PlanOptions,
     pub load: LoadTimes,
     dummy: wgpu::Buffer,
 }
 
 impl GpuShared {
-    /// The pipeline of kernel `k` (compiled on first use).
-    pub fn pipeline(&self, k: super::kernels::Kernel) -> wgpu::ComputePipeline {
-        self.pipelines.lock().unwrap_or_else(|e| e.into_inner()).get_or_create(&self.ctx.device, k).clone()
+    /// The pipeline of kernel `k` in the model's precision (compiled on first use).
+    pub fn pipeline(&self, k: Kernel, dtype: Dtype) -> wgpu::ComputePipeline {
+        self.pipelines.lock().unwrap_or_else(|e| e.into_inner()).get_or_create(&self.ctx.device, (k, dtype)).clone()
     }
 }
 
@@ -104,17 +149,24 @@ pub(crate) struct GpuModel {
 
 impl GpuModel {
     /// Choose the adapter, plan `plan_graph` (the model at batch 1) to learn the limits to
-    /// request, create the device, compile the plan's pipelines and upload `weights`.
+    /// request, create the device, compile the plan's pipelines and upload `weights` into the
+    /// arenas laid out from `plan_graph`.
     pub fn new(weights: &PreparedWeights, plan_graph: Option<Arc<Graph>>, opts: &GpuOptions) -> Result<GpuModel> {
         let t0 = Instant::now();
         let choice: AdapterChoice = super::device::choose_adapter(&opts.adapter, opts.hardware_only)?;
         let al = choice.adapter.limits();
+        let features = choice.adapter.features();
+        if opts.dtype == Dtype::F16 && !features.contains(wgpu::Features::SHADER_F16) {
+            return Err(Error::DeviceLimits(format!("adapter `{}` has no f16 shaders (SHADER_F16)", choice.info.name)));
+        }
         let limits = PlanLimits {
             max_binding: al.max_storage_buffer_binding_size,
             offset_align: al.min_storage_buffer_offset_alignment as u64,
             direct_gemm: super::device::prefer_direct_gemm(&choice.info, opts.gemm),
+            subgroups: opts.subgroups && features.contains(wgpu::Features::SUBGROUP),
         };
-        let plan = plan_graph.map(|g| Plan::from_graph(g, limits, opts.buffer_reuse, &[])).transpose()?;
+        let popts = PlanOptions { limits, reuse: opts.buffer_reuse, dtype: opts.dtype, fuse: opts.fuse };
+        let plan = plan_graph.as_ref().map(|g| Plan::from_graph(g.clone(), popts, &[], None)).transpose()?;
         let plan_s = t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
@@ -130,23 +182,31 @@ impl GpuModel {
                 buffer_tensor: String::new(),
                 storage_buffers_per_stage: STORAGE_BUFFERS_PER_STAGE,
                 workgroup_storage: WORKGROUP_STORAGE,
+                f16: opts.dtype == Dtype::F16,
+                subgroups: limits.subgroups,
             },
         };
         need.max_buffer = need.max_buffer.max(al.max_buffer_size.min(1 << 40));
+        need.subgroups = limits.subgroups;
         let ctx = GpuContext::new(choice, &need)?;
         let device_s = t1.elapsed().as_secs_f64();
         let limits = PlanLimits {
             max_binding: ctx.limits.max_storage_buffer_binding_size,
             offset_align: ctx.limits.min_storage_buffer_offset_alignment as u64,
-            direct_gemm: limits.direct_gemm,
+            ..limits
         };
+        let popts = PlanOptions { limits, ..popts };
+        let layout = Arc::new(match &plan_graph {
+            Some(g) => WeightLayout::of(g, opts.dtype, limits),
+            None => WeightLayout::default(),
+        });
 
         let t2 = Instant::now();
         let mut pipelines = PipelineCache::new();
         if let Some(p) = &plan {
             ctx.scoped("creating pipelines", || {
                 for k in p.kernels() {
-                    pipelines.get_or_create(&ctx.device, k);
+                    pipelines.get_or_create(&ctx.device, (k, opts.dtype));
                 }
             })?;
         }
@@ -155,14 +215,19 @@ impl GpuModel {
         let pipelines_s = t2.elapsed().as_secs_f64();
 
         let t3 = Instant::now();
-        let buffers = ctx.scoped("uploading weights", || {
-            let mut buffers = HashMap::new();
+        let arenas = ctx.scoped("uploading weights", || {
+            let arenas: Vec<wgpu::Buffer> = layout
+                .arenas
+                .iter()
+                .enumerate()
+                .map(|(i, &b)| storage_buffer(&ctx.device, &format!("weights {i}"), b, wgpu::BufferUsages::empty()))
+                .collect();
             for (name, arr) in &weights.by_name {
-                let b = storage_buffer(&ctx.device, name, 4 * arr.len() as u64, wgpu::BufferUsages::empty());
-                ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(&arr.data));
-                buffers.insert(name.clone(), b);
+                if let Some(&(a, off)) = layout.place.get(name) {
+                    ctx.queue.write_buffer(&arenas[a], off, &encode(&arr.data, opts.dtype));
+                }
             }
-            buffers
+            arenas
         })?;
         ctx.queue.submit([]);
         ctx.wait()?;
@@ -172,9 +237,9 @@ impl GpuModel {
             shared: Arc::new(GpuShared {
                 ctx,
                 pipelines: Mutex::new(pipelines),
-                weights: buffers,
-                limits,
-                reuse: opts.buffer_reuse,
+                layout,
+                arenas,
+                plan: popts,
                 load: LoadTimes { plan_s, device_s, pipelines_s, weight_upload_s },
                 dummy,
             }),
@@ -219,21 +284,29 @@ pub(crate) struct Prepared {
 pub(crate) struct GpuSession {
     shared: Arc<GpuShared>,
     plans: PlanCache<Prepared>,
-    /// The limits plans are made with (the model's; smaller in tests that exercise splitting).
-    pub limits: PlanLimits,
+    /// The options plans are made with (the model's; smaller limits or another GEMM variant in
+    /// tests that exercise splitting and every kernel).
+    pub plan: PlanOptions,
+    /// The options the cached plans were made with.
+    cached_options: PlanOptions,
 }
 
 impl GpuSession {
     pub fn new(shared: Arc<GpuShared>) -> GpuSession {
-        let limits = shared.limits;
-        GpuSession { shared, plans: PlanCache::new(4), limits }
+        let plan = shared.plan;
+        GpuSession { shared, plans: PlanCache::new(4), plan, cached_options: plan }
     }
 
     /// The plan for `(graph, capture)`, materialised on first use.
     pub(crate) fn prepared(&mut self, graph: &Arc<Graph>, capture: Capture) -> Result<&mut Prepared> {
-        let (shared, limits) = (&self.shared, self.limits);
+        // Plans made with other options are other plans.
+        if self.cached_options != self.plan {
+            self.plans = PlanCache::new(4);
+            self.cached_options = self.plan;
+        }
+        let (shared, popts) = (&self.shared, self.plan);
         self.plans.get_or_try_insert(graph, capture, || {
-            let plan = Plan::from_graph(graph.clone(), limits, shared.reuse, &capture.tensors(graph))?;
+            let plan = Plan::from_graph(graph.clone(), popts, &capture.tensors(graph), Some(shared.layout.clone()))?;
             let n = needs(&plan);
             let have = &shared.ctx.limits;
             if n.max_binding > have.max_storage_buffer_binding_size || n.max_buffer > have.max_buffer_size {
@@ -253,8 +326,10 @@ impl ExecSession for GpuSession {
         let ctx = &shared.ctx;
         ctx.take_error()?;
         let p = self.prepared(graph, capture)?;
+        let dtype = p.plan.options.dtype;
         for ((_, t), arr) in p.plan.graph.inputs.iter().zip(feeds) {
-            ctx.queue.write_buffer(&p.buffers[p.plan.buffer_of[*t]], 0, bytemuck::cast_slice(&arr.data));
+            let b = p.plan.storage.buffer_of[*t].expect("inputs have buffers");
+            ctx.queue.write_buffer(&p.buffers[b], 0, &encode(&arr.data, dtype));
         }
         let g = &p.plan.graph;
         let mut enc = ctx.device.create_command_encoder(&wgpu::CommandEncoderDescriptor { label: Some("forward") });
@@ -280,8 +355,9 @@ impl ExecSession for GpuSession {
             }
         }
         for (t, rb) in &p.readback {
-            let bytes = g.tensor(*t).bytes() as u64;
-            enc.copy_buffer_to_buffer(&p.buffers[p.plan.buffer_of[*t]], 0, rb, 0, bytes);
+            let bytes = stored_bytes(g.tensor(*t).numel(), dtype);
+            let b = p.plan.storage.buffer_of[*t].expect("read-back tensors have buffers");
+            enc.copy_buffer_to_buffer(&p.buffers[b], p.plan.storage.offset[*t], rb, 0, bytes);
         }
         if let (Some(ts), true) = (&p.timestamps, profile) {
             let n = 2 * p.plan.stages.len() as u32;
@@ -292,7 +368,8 @@ impl ExecSession for GpuSession {
         let mut read: Vec<(TensorId, Array)> = Vec::with_capacity(p.readback.len());
         for (t, rb) in &p.readback {
             let td = g.tensor(*t);
-            read.push((*t, Array::new(&td.shape, ctx.read_f32(rb, td.bytes() as u64)?)));
+            let raw = ctx.read_bytes(rb, stored_bytes(td.numel(), dtype))?;
+            read.push((*t, Array::new(&td.shape, decode(&raw, td.numel(), dtype))));
         }
         let stages = match (&p.timestamps, profile) {
             (Some(ts), true) => {
@@ -305,7 +382,7 @@ impl ExecSession for GpuSession {
                     .map(|(i, st)| StageTime {
                         stage: st.name.clone(),
                         section: st.section,
-                        nodes: st.steps.len(),
+                        nodes: st.nodes,
                         seconds: raw[2 * i + 1].saturating_sub(raw[2 * i]) as f64 * ts.period_ns * 1e-9,
                         flops: p.plan.steps[st.steps.clone()].iter().map(|s| s.flops).sum(),
                     })
@@ -318,27 +395,37 @@ impl ExecSession for GpuSession {
     }
 
     fn activation_bytes(&self, graph: &Graph, capture: Capture) -> Result<u64> {
-        let plan = Plan::from_graph(Arc::new(graph.clone()), self.limits, self.shared.reuse, &capture.tensors(graph))?;
+        let plan =
+            Plan::from_graph(Arc::new(graph.clone()), self.plan, &capture.tensors(graph), Some(self.shared.layout.clone()))?;
         let m = plan.memory();
         Ok(m.pool + m.output)
     }
 }
 
-/// Allocate a plan's buffers (weights shared) and bind groups.
+/// Allocate a plan's buffers (weight arenas shared) and bind groups.
 fn prepare(shared: &GpuShared, plan: Plan) -> Result<Prepared> {
     let ctx = &shared.ctx;
     let device = &ctx.device;
+    let dtype = plan.options.dtype;
     ctx.scoped("allocating the plan's buffers", || -> Result<Prepared> {
         let mut buffers = Vec::with_capacity(plan.buffers.len());
+        let mut arena = 0usize;
         for (i, b) in plan.buffers.iter().enumerate() {
-            let first = plan.graph.tensor(b.tensors[0]).name.clone();
             buffers.push(match b.role {
-                Role::Weight => shared
-                    .weights
-                    .get(&first)
-                    .cloned()
-                    .ok_or_else(|| Error::weight(&first, "is not among the model's prepared weights"))?,
-                _ => storage_buffer(device, &format!("buffer {i} ({first})"), b.bytes, wgpu::BufferUsages::empty()),
+                Role::Weight => {
+                    let a = shared.arenas.get(arena).cloned().ok_or_else(|| {
+                        Error::weight(
+                            b.tensors.first().map(|&t| plan.graph.tensor(t).name.as_str()).unwrap_or("?"),
+                            "is not among the model's prepared weights",
+                        )
+                    })?;
+                    arena += 1;
+                    a
+                }
+                _ => {
+                    let first = b.tensors.first().map(|&t| plan.graph.tensor(t).name.clone()).unwrap_or_default();
+                    storage_buffer(device, &format!("buffer {i} ({first})"), b.bytes, wgpu::BufferUsages::empty())
+                }
             });
         }
         // All dispatch parameters in one uniform buffer, 256 bytes apart.
@@ -356,18 +443,18 @@ fn prepare(shared: &GpuShared, plan: Plan) -> Result<Prepared> {
         for step in &plan.steps {
             let mut groups = Vec::with_capacity(step.dispatches.len());
             for d in &step.dispatches {
-                blob[di * PARAM_STRIDE as usize..][..64].copy_from_slice(bytemuck::cast_slice(&d.params));
-                let pipeline = pipelines.get_or_create(device, d.kernel).clone();
+                blob[di * PARAM_STRIDE as usize..][..d.params.len()].copy_from_slice(&d.params);
+                let pipeline = pipelines.get_or_create(device, (d.kernel, dtype)).clone();
                 let layout = pipeline.get_bind_group_layout(0);
-                let res = |b: &super::plan::Binding| {
-                    let buffer = match b.tensor {
-                        Some(t) => &buffers[plan.buffer_of[t]],
+                let res = |b: &super::lower::Binding| {
+                    let buffer = match plan.binding_buffer(b) {
+                        Some(i) => &buffers[i],
                         None => &shared.dummy,
                     };
                     wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                         buffer,
-                        offset: b.offset,
-                        size: std::num::NonZeroU64::new(b.size),
+                        offset: if b.tensor.is_some() { plan.binding_offset(b) } else { 0 },
+                        size: std::num::NonZeroU64::new(b.size.next_multiple_of(4)),
                     })
                 };
                 let mut entries = vec![
@@ -376,7 +463,7 @@ fn prepare(shared: &GpuShared, plan: Plan) -> Result<Prepared> {
                         resource: wgpu::BindingResource::Buffer(wgpu::BufferBinding {
                             buffer: &params,
                             offset: di as u64 * PARAM_STRIDE,
-                            size: std::num::NonZeroU64::new(64),
+                            size: std::num::NonZeroU64::new((d.params.len() as u64).next_multiple_of(16)),
                         }),
                     },
                     wgpu::BindGroupEntry { binding: 1, resource: res(&d.output) },
@@ -399,7 +486,7 @@ fn prepare(shared: &GpuShared, plan: Plan) -> Result<Prepared> {
         let g = &plan.graph;
         let readback = std::iter::once(g.output)
             .chain(plan.keep.iter().copied())
-            .map(|t| (t, readback_buffer(device, &g.tensor(t).name, g.tensor(t).bytes() as u64)))
+            .map(|t| (t, readback_buffer(device, &g.tensor(t).name, stored_bytes(g.tensor(t).numel(), dtype))))
             .collect();
         let timestamps = if ctx.timestamps {
             let n = 2 * plan.stages.len() as u32;

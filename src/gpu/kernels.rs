@@ -1,13 +1,81 @@
-//! The WGSL kernels: one shader file per operator family (`shaders/*.wgsl`, embedded), each
-//! prefixed with `shaders/common.wgsl`, and the [`Kernel`] table that names every entry point
-//! with the number of tensors it reads. Binding layout, shared by every kernel: 0 the uniform
-//! parameter block (16 u32), 1 the output (read-write), 2.. the inputs in order.
+//! The WGSL kernels: one shader file per operator family (`shaders/*.wgsl`, embedded), the
+//! [`Kernel`] table that names every entry point, the parameter block of every kernel as one
+//! Rust definition ([`kernel_params!`]: a `bytemuck::Pod` struct and the WGSL struct it is
+//! mirrored by, generated from the same field list) and the pipeline cache.
+//!
+//! A module is assembled per (family, [`Dtype`]): `enable f16;` where needed, the storage
+//! aliases `st` / `st4` (`f32` or `f16`: kernels load `f32(X[i])` and store `st(v)`, so every
+//! computation is in f32 and only storage changes), the parameter structs of the family's
+//! kernels, `shaders/common.wgsl`, the GEMM prelude for the matmul families, then the family
+//! file. Binding layout, shared by every kernel: 0 the kernel's uniform parameter block, 1 the
+//! output (read-write), 2.. the inputs in order. Tile sizes are WGSL `override` constants fed
+//! from [`GEMM_TILE`] when a pipeline is created.
 
 use std::collections::HashMap;
 
 pub const COMMON: &str = include_str!("../../shaders/common.wgsl");
-/// The GEMM kernels' shared output bindings, parameters and epilogue (matmul family).
+/// The GEMM kernels' shared bindings, parameters view helpers and epilogue (matmul families).
 pub const GEMM_COMMON: &str = include_str!("../../shaders/gemm_common.wgsl");
+
+/// Storage precision of a plan's tensors (computation is always f32).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum Dtype {
+    #[default]
+    F32,
+    F16,
+}
+
+impl Dtype {
+    /// Bytes per stored element.
+    pub fn bytes(self) -> u64 {
+        match self {
+            Dtype::F32 => 4,
+            Dtype::F16 => 2,
+        }
+    }
+    pub fn name(self) -> &'static str {
+        match self {
+            Dtype::F32 => "f32",
+            Dtype::F16 => "f16",
+        }
+    }
+}
+
+/// A kernel's parameter block: a `Pod` struct of 4-byte scalars whose WGSL mirror is generated
+/// from the same definition (see [`kernel_params!`]).
+pub trait KernelParams: bytemuck::Pod {
+    /// The WGSL `struct` declaration with the same fields in the same order.
+    const WGSL: &'static str;
+}
+
+/// Define a kernel parameter struct once: the Rust `#[repr(C)]` `Pod` struct and its WGSL
+/// declaration (`KernelParams::WGSL`) come from the same field list, so they cannot drift.
+/// Fields are `u32`, `i32` or `f32`.
+macro_rules! kernel_params {
+    ($(#[$m:meta])* pub struct $name:ident { $($(#[$fm:meta])* pub $f:ident : $t:ident),* $(,)? }) => {
+        $(#[$m])*
+        #[repr(C)]
+        #[derive(Clone, Copy, Debug, Default, PartialEq, bytemuck::Pod, bytemuck::Zeroable)]
+        pub struct $name { $($(#[$fm])* pub $f: $t),* }
+        impl $crate::gpu::kernels::KernelParams for $name {
+            const WGSL: &'static str =
+                concat!("struct ", stringify!($name), " {\n", $("    ", stringify!($f), ": ", stringify!($t), ",\n",)* "}\n");
+        }
+    };
+}
+pub(crate) use kernel_params;
+
+/// The workgroup tile of the tiled and register-only GEMM kernels (output rows x columns per
+/// workgroup, K depth per step): the one place these numbers live. Each pipeline gets them as
+/// the WGSL overrides `BM`, `BN`, `BK`; the planner sizes its workgroup grids with them.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct GemmTile {
+    pub bm: u32,
+    pub bn: u32,
+    pub bk: u32,
+}
+
+pub const GEMM_TILE: GemmTile = GemmTile { bm: 64, bn: 64, bk: 16 };
 
 /// The shader files (operator families).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
@@ -15,6 +83,8 @@ pub enum Family {
     Matmul,
     MatmulVec4,
     LayerNorm,
+    /// `layer_norm.wgsl` with the subgroup reduction of `layer_norm_subgroup.wgsl`.
+    LayerNormSubgroup,
     Elementwise,
     WindowAttention,
     Attention,
@@ -24,10 +94,11 @@ pub enum Family {
 }
 
 impl Family {
-    pub const ALL: [Family; 9] = [
+    pub const ALL: [Family; 10] = [
         Family::Matmul,
         Family::MatmulVec4,
         Family::LayerNorm,
+        Family::LayerNormSubgroup,
         Family::Elementwise,
         Family::WindowAttention,
         Family::Attention,
@@ -40,6 +111,7 @@ impl Family {
             Family::Matmul => "matmul.wgsl",
             Family::MatmulVec4 => "matmul_vec4.wgsl",
             Family::LayerNorm => "layer_norm.wgsl",
+            Family::LayerNormSubgroup => "layer_norm_subgroup.wgsl",
             Family::Elementwise => "elementwise.wgsl",
             Family::WindowAttention => "window_attention.wgsl",
             Family::Attention => "attention.wgsl",
@@ -48,11 +120,18 @@ impl Family {
             Family::Sample => "sample.wgsl",
         }
     }
-    fn body(self) -> &'static str {
+    pub fn body(self) -> &'static str {
         match self {
             Family::Matmul => include_str!("../../shaders/matmul.wgsl"),
             Family::MatmulVec4 => include_str!("../../shaders/matmul_vec4.wgsl"),
             Family::LayerNorm => include_str!("../../shaders/layer_norm.wgsl"),
+            Family::LayerNormSubgroup => {
+                concat!(
+                    include_str!("../../shaders/layer_norm.wgsl"),
+                    "\n",
+                    include_str!("../../shaders/layer_norm_subgroup.wgsl")
+                )
+            }
             Family::Elementwise => include_str!("../../shaders/elementwise.wgsl"),
             Family::WindowAttention => include_str!("../../shaders/window_attention.wgsl"),
             Family::Attention => include_str!("../../shaders/attention.wgsl"),
@@ -61,17 +140,49 @@ impl Family {
             Family::Sample => include_str!("../../shaders/sample.wgsl"),
         }
     }
-    /// The complete WGSL source: the common prelude, the GEMM prelude for the matmul family,
-    /// then the family file.
-    pub fn source(self) -> String {
+    /// The parameter structs the family's kernels use (WGSL declarations).
+    fn params(self) -> Vec<&'static str> {
+        use super::lower::*;
         match self {
-            Family::Matmul | Family::MatmulVec4 => format!("{COMMON}\n{GEMM_COMMON}\n{}", self.body()),
-            _ => format!("{COMMON}\n{}", self.body()),
+            Family::Matmul | Family::MatmulVec4 => vec![gemm::GemmParams::WGSL],
+            Family::LayerNorm | Family::LayerNormSubgroup => vec![norm::LayerNormParams::WGSL],
+            Family::Elementwise => elementwise::PARAMS.to_vec(),
+            Family::WindowAttention => vec![window_attention::WindowAttentionParams::WGSL],
+            Family::Attention => vec![attention::AttentionParams::WGSL],
+            Family::DeformAttention => vec![deform::DeformAttentionParams::WGSL],
+            Family::Conv => vec![conv::Conv3x3Params::WGSL],
+            Family::Sample => vec![elementwise::FlowWarpParams::WGSL],
+        }
+    }
+    /// Whether the family's module needs the adapter's subgroup operations.
+    pub fn needs_subgroups(self) -> bool {
+        self == Family::LayerNormSubgroup
+    }
+    /// The complete WGSL source for storage precision `dtype`.
+    pub fn source(self, dtype: Dtype) -> String {
+        let header = match dtype {
+            Dtype::F32 => "alias st = f32;\nalias st4 = vec4<f32>;\n".to_string(),
+            Dtype::F16 => "enable f16;\nalias st = f16;\nalias st4 = vec4<f16>;\n".to_string(),
+        };
+        let params = self.params().concat();
+        let gemm = match self {
+            Family::Matmul | Family::MatmulVec4 => GEMM_COMMON,
+            _ => "",
+        };
+        format!("{header}\n{params}\n{COMMON}\n{gemm}\n{}", self.body())
+    }
+    /// The values of the `override` constants of this family's pipelines.
+    pub fn constants(self) -> Vec<(&'static str, f64)> {
+        match self {
+            Family::Matmul | Family::MatmulVec4 => {
+                vec![("BM", GEMM_TILE.bm as f64), ("BN", GEMM_TILE.bn as f64), ("BK", GEMM_TILE.bk as f64)]
+            }
+            _ => vec![],
         }
     }
 }
 
-/// One compute entry point. The pipeline cache is keyed by this value.
+/// One compute entry point.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Kernel {
     /// Implicit GEMM with workgroup-memory tiles (GPUs).
@@ -81,6 +192,8 @@ pub enum Kernel {
     /// The same product from registers only (software adapters).
     GemmDirect,
     LayerNorm,
+    /// LayerNorm with subgroup reductions (adapters with subgroups).
+    LayerNormSubgroup,
     Add,
     Window,
     Slice,
@@ -103,11 +216,12 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 23] = [
+    pub const ALL: [Kernel; 24] = [
         Kernel::Gemm,
         Kernel::GemmVec4,
         Kernel::GemmDirect,
         Kernel::LayerNorm,
+        Kernel::LayerNormSubgroup,
         Kernel::Add,
         Kernel::Window,
         Kernel::Slice,
@@ -135,6 +249,7 @@ impl Kernel {
             Gemm | GemmDirect => Family::Matmul,
             GemmVec4 => Family::MatmulVec4,
             LayerNorm => Family::LayerNorm,
+            LayerNormSubgroup => Family::LayerNormSubgroup,
             WindowAttention => Family::WindowAttention,
             Attention => Family::Attention,
             DeformAttention => Family::DeformAttention,
@@ -151,6 +266,7 @@ impl Kernel {
             GemmDirect => "gemm_direct",
             GemmVec4 => "gemm_vec4",
             LayerNorm => "layer_norm",
+            LayerNormSubgroup => "layer_norm_sg",
             Add => "add",
             Window => "window",
             Slice => "slice",
@@ -178,7 +294,7 @@ impl Kernel {
         use Kernel::*;
         match self {
             Gemm | GemmDirect | GemmVec4 => 4,
-            LayerNorm => 3,
+            LayerNorm | LayerNormSubgroup => 4,
             Conv3x3 => 3,
             WindowAttention => 2,
             Attention => 5,
@@ -200,10 +316,13 @@ pub fn act_code(a: crate::model::Act) -> (u32, f32) {
     }
 }
 
-/// Compiled pipelines, created once per plan (one per kernel the plan uses).
+/// A compiled pipeline's identity: the entry point and the storage precision.
+pub type PipelineKey = (Kernel, Dtype);
+
+/// Compiled pipelines, created once per model (one per kernel and precision used).
 pub struct PipelineCache {
-    modules: HashMap<Family, wgpu::ShaderModule>,
-    pipelines: HashMap<Kernel, wgpu::ComputePipeline>,
+    modules: HashMap<(Family, Dtype), wgpu::ShaderModule>,
+    pipelines: HashMap<PipelineKey, wgpu::ComputePipeline>,
 }
 
 impl PipelineCache {
@@ -211,30 +330,28 @@ impl PipelineCache {
         PipelineCache { modules: HashMap::new(), pipelines: HashMap::new() }
     }
 
-    pub fn get_or_create(&mut self, device: &wgpu::Device, k: Kernel) -> &wgpu::ComputePipeline {
-        if !self.pipelines.contains_key(&k) {
+    pub fn get_or_create(&mut self, device: &wgpu::Device, key: PipelineKey) -> &wgpu::ComputePipeline {
+        let (k, dtype) = key;
+        if !self.pipelines.contains_key(&key) {
             let family = k.family();
-            let module = self.modules.entry(family).or_insert_with(|| {
+            let module = self.modules.entry((family, dtype)).or_insert_with(|| {
                 device.create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(family.file()),
-                    source: wgpu::ShaderSource::Wgsl(family.source().into()),
+                    source: wgpu::ShaderSource::Wgsl(family.source(dtype).into()),
                 })
             });
+            let constants = family.constants();
             let p = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(k.entry()),
                 layout: None,
                 module,
                 entry_point: Some(k.entry()),
-                compilation_options: Default::default(),
+                compilation_options: wgpu::PipelineCompilationOptions { constants: &constants, ..Default::default() },
                 cache: None,
             });
-            self.pipelines.insert(k, p);
+            self.pipelines.insert(key, p);
         }
-        &self.pipelines[&k]
-    }
-
-    pub fn get(&self, k: Kernel) -> &wgpu::ComputePipeline {
-        &self.pipelines[&k]
+        &self.pipelines[&key]
     }
 
     pub fn len(&self) -> usize {
@@ -248,5 +365,48 @@ impl PipelineCache {
 impl Default for PipelineCache {
     fn default() -> Self {
         Self::new()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn validate(src: &str, what: &str) -> naga::Module {
+        let module = naga::front::wgsl::parse_str(src).unwrap_or_else(|e| panic!("{what}: {}", e.emit_to_string(src)));
+        naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+            .validate(&module)
+            .unwrap_or_else(|e| panic!("{what}: {}", e.emit_to_string(src)));
+        module
+    }
+
+    /// Every family validates with naga in both precisions, and every kernel's entry point
+    /// exists in its family's module.
+    #[test]
+    fn shaders_validate_with_naga() {
+        for dtype in [Dtype::F32, Dtype::F16] {
+            for f in Family::ALL {
+                validate(&f.source(dtype), &format!("{} ({})", f.file(), dtype.name()));
+            }
+        }
+        for k in Kernel::ALL {
+            let module = naga::front::wgsl::parse_str(&k.family().source(Dtype::F32)).unwrap();
+            assert!(module.entry_points.iter().any(|e| e.name == k.entry()), "{:?}: no entry point `{}`", k, k.entry());
+        }
+    }
+
+    /// The generated WGSL struct has the Rust struct's fields in order, 4 bytes each.
+    #[test]
+    fn params_structs_mirror_the_rust_ones() {
+        let src = format!("{}\n@compute @workgroup_size(1) fn main() {{}}", super::super::lower::gemm::GemmParams::WGSL);
+        let module = validate(&src, "GemmParams");
+        let (_, ty) = module.types.iter().find(|(_, t)| t.name.as_deref() == Some("GemmParams")).unwrap();
+        match &ty.inner {
+            naga::TypeInner::Struct { members, span } => {
+                assert_eq!(*span as usize, std::mem::size_of::<super::super::lower::gemm::GemmParams>());
+                assert_eq!(members[0].name.as_deref(), Some("m"));
+            }
+            other => panic!("not a struct: {other:?}"),
+        }
     }
 }

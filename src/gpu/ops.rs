@@ -4,8 +4,10 @@
 
 use super::device::GpuContext;
 use super::execute::{storage_buffer, GpuModel, GpuOptions, GpuSession};
-use super::kernels::Kernel;
-use super::plan::{grid_1d, Plan, PlanLimits};
+use super::kernels::{Dtype, Kernel};
+use super::lower::elementwise::FlowWarpParams;
+use super::lower::grid_1d;
+use super::plan::{Plan, PlanLimits, PlanOptions};
 use crate::cpu::PreparedWeights;
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecSession};
@@ -16,17 +18,23 @@ use std::sync::Arc;
 pub struct GpuOps {
     model: GpuModel,
     session: GpuSession,
-    /// Which GEMM variant ops are planned with (default: the adapter's, see `device`).
-    pub direct_gemm: bool,
+    /// How ops are planned (default: the adapter's limits and GEMM variant, see `device`);
+    /// change it to run another variant.
+    pub plan: PlanOptions,
 }
 
 impl GpuOps {
     /// A device on the best adapter (a software one when there is no hardware one).
     pub fn new() -> Result<GpuOps> {
-        let model = GpuModel::new(&PreparedWeights::default(), None, &GpuOptions::default())?;
+        Self::with_options(&GpuOptions::default())
+    }
+
+    /// A device with `opts` (adapter, precision).
+    pub(crate) fn with_options(opts: &GpuOptions) -> Result<GpuOps> {
+        let model = GpuModel::new(&PreparedWeights::default(), None, opts)?;
         let session = GpuSession::new(model.shared.clone());
-        let direct_gemm = session.limits.direct_gemm;
-        Ok(GpuOps { model, session, direct_gemm })
+        let plan = session.plan;
+        Ok(GpuOps { model, session, plan })
     }
 
     /// The device context (limits, adapter).
@@ -38,28 +46,31 @@ impl GpuOps {
         self.ctx().describe()
     }
 
-    fn limits(&self) -> PlanLimits {
-        PlanLimits { direct_gemm: self.direct_gemm, ..self.model.shared.limits }
+    /// The adapter's own planning options.
+    pub fn default_plan(&self) -> PlanOptions {
+        self.model.shared.plan
     }
 
     /// Evaluate one op exactly as the plan would (inputs in the node's input order).
     pub fn eval_op(&mut self, op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Result<Array> {
-        self.eval_op_with_limits(op, inputs, out_shape, self.limits())
+        let graph = Arc::new(single_op_graph(op, inputs, out_shape));
+        self.eval_graph(&graph, inputs)
     }
 
-    /// Like [`Self::eval_op`] with a smaller binding limit, to exercise split dispatches.
-    pub fn eval_op_with_limits(&mut self, op: &Op, inputs: &[&Array], out_shape: &[usize], limits: PlanLimits) -> Result<Array> {
-        let graph = Arc::new(single_op_graph(op, inputs, out_shape));
-        self.session.limits = limits;
-        let out = self.session.run(&graph, inputs, Capture::None, false);
-        self.session.limits = self.model.shared.limits;
-        Ok(out?.output)
+    /// Run a small graph (its inputs fed in order) with [`Self::plan`]'s options.
+    pub fn eval_graph(&mut self, graph: &Arc<Graph>, inputs: &[&Array]) -> Result<Array> {
+        self.session.plan = self.plan;
+        Ok(self.session.run(graph, inputs, Capture::None, false)?.output)
     }
 
-    /// Number of dispatches the plan makes for one op (to check that splitting happened).
-    pub fn dispatches_for(op: &Op, inputs: &[&Array], out_shape: &[usize], limits: PlanLimits) -> Result<usize> {
-        let graph = Arc::new(single_op_graph(op, inputs, out_shape));
-        Ok(Plan::from_graph(graph, limits, false, &[])?.dispatch_count())
+    /// Number of dispatches the plan makes for one graph (to check that splitting happened).
+    pub fn dispatches_for(graph: &Arc<Graph>, opts: PlanOptions) -> Result<usize> {
+        Ok(Plan::from_graph(graph.clone(), opts, &[], None)?.dispatch_count())
+    }
+
+    /// The limits with a smaller binding size (to exercise split dispatches).
+    pub fn small_limits(&self, max_binding: u64) -> PlanLimits {
+        PlanLimits { max_binding, ..self.plan.limits }
     }
 
     /// Bilinear flow warp: `warped[l,r,c,:] = bilinear(origin[l], x = c + dx[l,r,c], y = r + dy[l,r,c])`,
@@ -77,16 +88,15 @@ impl GpuOps {
         let b = storage_buffer(device, "flow", 4 * flow.len() as u64, wgpu::BufferUsages::empty());
         ctx.queue.write_buffer(&a, 0, bytemuck::cast_slice(&origin.data));
         ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(&flow.data));
-        let mut params = [0u32; 16];
-        params[..4].copy_from_slice(&[n as u32, s[1] as u32, s[2] as u32, s[3] as u32]);
+        let params = FlowWarpParams { n: n as u32, h: s[1] as u32, w: s[2] as u32, c: s[3] as u32 };
         let pbuf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("params"),
-            size: 64,
+            size: 16,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        ctx.queue.write_buffer(&pbuf, 0, bytemuck::cast_slice(&params));
-        let pipeline = self.model.shared.pipeline(Kernel::FlowWarp);
+        ctx.queue.write_buffer(&pbuf, 0, bytemuck::bytes_of(&params));
+        let pipeline = self.model.shared.pipeline(Kernel::FlowWarp, Dtype::F32);
         let layout = pipeline.get_bind_group_layout(0);
         let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("flow_warp"),

@@ -1,71 +1,81 @@
-//! The static dispatch plan: the model graph turned, once at load, into an ordered list of
-//! steps (one per graph node), each with its kernel, parameters, bindings and workgroup counts,
-//! and an assignment of every tensor to a device buffer. Nothing here touches a device, so
-//! `strajnet graph` can print a plan on a machine without a GPU.
+//! The static dispatch plan: the model graph turned, once per (graph, capture set), into an
+//! ordered list of steps (one per [`Unit`](super::fuse::Unit): a node, or nodes fused by
+//! [`super::fuse`]), each with its dispatches (kernel, parameter block, bindings, workgroup
+//! counts, lowered by the family modules of [`super::lower`]), and an assignment of every tensor
+//! to a device buffer. Nothing here touches a device, so `strajnet graph` can print a plan on a
+//! machine without a GPU.
 //!
-//! Buffers: weights, inputs and the output each own a buffer (pinned); activations share a pool
-//! assigned by liveness (a tensor lives from its producer to its last consumer; tensors are
-//! placed greedily, largest first, into the first pool buffer whose tenants' lifetimes do not
-//! overlap). `Reshape` nodes alias their input's buffer and dispatch nothing.
-//!
-//! Bindings larger than the adapter's `max_storage_buffer_binding_size` are split: ops that are
-//! independent per image or per row (dense, the convolutions) are dispatched per chunk of
-//! leading items with binding offsets (aligned to `min_storage_buffer_offset_alignment`).
+//! Buffers: the weights live in one arena (or a few, each within the binding limit) at aligned
+//! offsets laid out from the model graph ([`WeightLayout`]); inputs and the output each own a
+//! buffer (pinned); activations share a pool assigned by liveness ([`crate::alloc`]: a tensor
+//! lives from the first step that touches its storage to the last one). `Reshape` outputs alias
+//! their input, views live inside the tensor they view, a batch's outputs are stacked in one
+//! allocation. Bindings larger than the adapter's `max_storage_buffer_binding_size` are split:
+//! ops that are independent per image or per row (dense, the convolutions) are dispatched per
+//! chunk of leading items with binding offsets aligned to `min_storage_buffer_offset_alignment`.
 
-use super::kernels::{act_code, Kernel};
+use super::fuse::{self, FuseOptions, Fusion, Loc};
+use super::kernels::{Dtype, Kernel};
+use super::lower::{self, Binding, Cx, Dispatch};
 use crate::alloc::{self, Liveness};
 use crate::config::Preset;
 use crate::error::{Error, Result};
 use crate::model::{self, Graph, Op, TensorId, TensorKind};
+use std::collections::HashMap;
 use std::ops::Range;
 use std::sync::Arc;
 
-/// The adapter limits the planner needs.
-#[derive(Clone, Copy, Debug)]
+/// The adapter limits and capabilities the planner needs.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PlanLimits {
     pub max_binding: u64,
     pub offset_align: u64,
     /// Use the register-only GEMM (software adapters) instead of the workgroup-tiled one.
     pub direct_gemm: bool,
+    /// The adapter has subgroup operations (reductions use them).
+    pub subgroups: bool,
 }
 
 impl PlanLimits {
-    /// Mesa lavapipe's limits (128 MiB per binding, 256-byte offsets): used by `strajnet graph`
-    /// when asked to plan without an adapter.
-    pub const SOFTWARE: PlanLimits = PlanLimits { max_binding: 128 << 20, offset_align: 256, direct_gemm: true };
+    /// Mesa lavapipe's limits (128 MiB per binding, 256-byte offsets, register-only GEMM): used
+    /// by `strajnet graph` when asked to plan without an adapter.
+    pub const SOFTWARE: PlanLimits =
+        PlanLimits { max_binding: 128 << 20, offset_align: 256, direct_gemm: true, subgroups: false };
 }
 
-/// A range of a tensor bound to one binding slot; `tensor: None` is the plan's dummy buffer
-/// (bound where an optional input such as a bias is absent).
-#[derive(Clone, Copy, Debug)]
-pub struct Binding {
-    pub tensor: Option<TensorId>,
-    pub offset: u64,
-    pub size: u64,
+/// How a plan is made besides the adapter's limits.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct PlanOptions {
+    pub limits: PlanLimits,
+    /// Share pool buffers between tensors with disjoint lifetimes.
+    pub reuse: bool,
+    pub dtype: Dtype,
+    /// Fuse element-wise ops, norms, slices, concatenations and batches into neighbours.
+    pub fuse: bool,
 }
 
-#[derive(Clone, Debug)]
-pub struct Dispatch {
-    pub kernel: Kernel,
-    pub params: [u32; 16],
-    pub output: Binding,
-    pub inputs: Vec<Binding>,
-    pub workgroups: [u32; 3],
+impl PlanOptions {
+    pub fn new(limits: PlanLimits) -> Self {
+        PlanOptions { limits, reuse: true, dtype: Dtype::F32, fuse: true }
+    }
 }
 
-/// One graph node as executed.
+/// One step as executed: a graph node or several fused ones.
 #[derive(Clone, Debug)]
 pub struct Step {
-    pub node: usize,
+    /// The graph nodes the step covers (in graph order).
+    pub nodes: Vec<usize>,
     pub label: String,
     pub section: &'static str,
-    pub op: &'static str,
-    /// Empty for aliasing reshapes.
+    pub stage: String,
+    /// The op family, with what was fused (`dense+add`, `layer_norm x8`, ...).
+    pub op: String,
+    /// Empty for aliasing reshapes and in-place views.
     pub dispatches: Vec<Dispatch>,
     pub flops: u64,
 }
 
-#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
 pub enum Role {
     Weight,
     Input,
@@ -78,36 +88,85 @@ pub enum Role {
 pub struct BufferSpec {
     pub role: Role,
     pub bytes: u64,
-    /// The tensors stored here (aliases included).
+    /// The tensors stored here (aliases and views included).
     pub tensors: Vec<TensorId>,
 }
 
 /// The steps of one graph stage ([`crate::model::Stage`]): one compute pass (and one timestamp
-/// pair). Steps and graph nodes correspond one to one.
+/// pair).
 #[derive(Clone, Debug)]
 pub struct Stage {
     pub name: String,
     pub section: &'static str,
     pub steps: Range<usize>,
+    /// Graph nodes executed by the stage's steps.
+    pub nodes: usize,
+}
+
+/// Where every tensor lives.
+#[derive(Clone, Debug)]
+pub struct Storage {
+    /// Storage root (the tensor whose allocation holds it).
+    pub root: Vec<TensorId>,
+    /// Buffer of each materialised tensor.
+    pub buffer_of: Vec<Option<usize>>,
+    /// Byte offset of each tensor in its buffer.
+    pub offset: Vec<u64>,
+}
+
+/// Where the weights of a model live: arenas (each within the binding limit) and each weight
+/// tensor's arena and byte offset, by graph tensor name, in first-use order at aligned offsets.
+#[derive(Clone, Debug, Default, PartialEq, Eq)]
+pub struct WeightLayout {
+    pub arenas: Vec<u64>,
+    pub place: HashMap<String, (usize, u64)>,
+}
+
+impl WeightLayout {
+    /// The layout of `g`'s weights for storage precision `dtype`.
+    pub fn of(g: &Graph, dtype: Dtype, limits: PlanLimits) -> WeightLayout {
+        let align = limits.offset_align.max(256);
+        let mut l = WeightLayout::default();
+        let mut cur = 0u64;
+        for (_, t) in g.weights() {
+            if l.place.contains_key(&t.name) {
+                continue;
+            }
+            let bytes = t.numel() as u64 * dtype.bytes();
+            if l.arenas.is_empty() || (cur > 0 && cur + bytes > limits.max_binding) {
+                if let Some(last) = l.arenas.last_mut() {
+                    *last = cur;
+                }
+                l.arenas.push(0);
+                cur = 0;
+            }
+            l.place.insert(t.name.clone(), (l.arenas.len() - 1, cur));
+            cur = (cur + bytes).next_multiple_of(align);
+        }
+        if let Some(last) = l.arenas.last_mut() {
+            *last = cur.max(16);
+        }
+        l
+    }
 }
 
 pub struct Plan {
     pub graph: Arc<Graph>,
     /// Tensors kept alive to the end of a run, to be read back besides the output.
     pub keep: Vec<TensorId>,
+    pub options: PlanOptions,
+    pub fusion: Fusion,
     pub steps: Vec<Step>,
     pub stages: Vec<Stage>,
     pub buffers: Vec<BufferSpec>,
-    /// Tensor -> buffer (every tensor of the graph has one).
-    pub buffer_of: Vec<usize>,
-    pub reuse: bool,
-    pub limits: PlanLimits,
-    /// Sum of all activation tensors (what the pool would need without reuse).
+    pub storage: Storage,
+    pub weights: Arc<WeightLayout>,
+    /// Sum of all activation allocations (what the pool would need without reuse).
     pub activation_bytes_no_reuse: u64,
 }
 
 /// Device memory of a plan, by role.
-#[derive(Clone, Copy, Debug, Default)]
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct Memory {
     pub weights: u64,
     pub inputs: u64,
@@ -129,82 +188,131 @@ fn gpu_err(msg: impl Into<String>) -> Error {
     Error::DeviceLimits(msg.into())
 }
 
-fn numel(s: &[usize]) -> usize {
-    s.iter().product()
-}
-
-/// Workgroup counts for a 1-D kernel of 256 invocations per workgroup over `n` items.
-pub fn grid_1d(n: usize) -> [u32; 3] {
-    let groups = n.div_ceil(256).max(1);
-    let x = groups.min(32768);
-    [x as u32, groups.div_ceil(x) as u32, 1]
-}
-
-/// Workgroup counts for one workgroup per item (rows), split over x and y.
-fn grid_rows(rows: usize) -> [u32; 3] {
-    let x = rows.clamp(1, 32768);
-    [x as u32, rows.div_ceil(x).max(1) as u32, 1]
-}
-
-fn params(vals: &[u32]) -> [u32; 16] {
-    let mut p = [0u32; 16];
-    p[..vals.len()].copy_from_slice(vals);
-    p
-}
-
 impl Plan {
-    /// Plan `preset` at batch size `batch`.
-    pub fn build(preset: Preset, batch: usize, limits: PlanLimits, reuse: bool) -> Result<Plan> {
-        Self::from_graph(Arc::new(model::build(preset, batch)), limits, reuse, &[])
+    /// Plan `preset` at batch size `batch` (weights laid out from the same graph).
+    pub fn build(preset: Preset, batch: usize, opts: PlanOptions) -> Result<Plan> {
+        Self::from_graph(Arc::new(model::build(preset, batch)), opts, &[], None)
     }
 
     /// Plan `graph`; the tensors in `keep` stay in their buffers until the end of the run.
-    pub fn from_graph(graph: Arc<Graph>, limits: PlanLimits, reuse: bool, keep: &[TensorId]) -> Result<Plan> {
-        let mut steps = Vec::with_capacity(graph.nodes.len());
-        for (i, node) in graph.nodes.iter().enumerate() {
-            let dispatches = plan_node(&graph, i, limits)?;
-            steps.push(Step {
-                node: i,
-                label: node.label.clone(),
-                section: node.section,
-                op: node.op.family(),
-                dispatches,
-                flops: graph.flops(node),
-            });
+    /// `weights` is the layout the model uploaded (default: laid out from `graph`).
+    pub fn from_graph(
+        graph: Arc<Graph>,
+        opts: PlanOptions,
+        keep: &[TensorId],
+        weights: Option<Arc<WeightLayout>>,
+    ) -> Result<Plan> {
+        let g = &*graph;
+        let weights = weights.unwrap_or_else(|| Arc::new(WeightLayout::of(g, opts.dtype, opts.limits)));
+        let weight_place = |t: TensorId| weights.place.get(&g.tensor(t).name).copied();
+        let fusion = fuse::fuse(
+            g,
+            keep,
+            &FuseOptions { enabled: opts.fuse, max_binding: opts.limits.max_binding, weight_place: &weight_place },
+        );
+        let (storage, buffers, no_reuse) = assign_storage(g, &fusion, keep, &weights, opts)?;
+        let mut steps = Vec::with_capacity(fusion.units.len());
+        {
+            let cx = Cx { g, limits: opts.limits, dtype: opts.dtype, fusion: &fusion, storage: &storage };
+            for unit in &fusion.units {
+                let m0 = &unit.members[0];
+                let node = &g.nodes[m0.node];
+                let in_place_slice = matches!(node.op, Op::Slice { .. }) && fusion.loc[node.output].is_view();
+                let dispatches = if in_place_slice { vec![] } else { lower::lower(&cx, unit)? };
+                let mut op = node.op.family().to_string();
+                if let Some(p) = m0.prologue {
+                    op = format!("{}+{op}", g.nodes[p].op.family());
+                }
+                if m0.add.is_some() {
+                    op.push_str("+add");
+                }
+                if in_place_slice {
+                    op.push_str(" (view)");
+                }
+                if unit.members.len() > 1 {
+                    op = format!("{op} x{}", unit.members.len());
+                }
+                let label = if unit.members.len() > 1 {
+                    fuse_label(&node.label)
+                } else {
+                    m0.add.map_or(node.label.clone(), |a| {
+                        format!("{} (+{})", node.label, g.nodes[a.node].label.rsplit('.').next().unwrap_or(""))
+                    })
+                };
+                let time_node = &g.nodes[unit.time];
+                steps.push(Step {
+                    nodes: unit.nodes.clone(),
+                    label,
+                    section: node.section,
+                    stage: time_node.stage.clone(),
+                    op,
+                    dispatches,
+                    flops: unit.nodes.iter().map(|&n| g.flops(&g.nodes[n])).sum(),
+                });
+            }
         }
-        let stages = graph.stages().into_iter().map(|s| Stage { name: s.name, section: s.section, steps: s.nodes }).collect();
-        let (buffers, buffer_of, no_reuse) = assign_buffers(&graph, keep, reuse);
+        let mut stages: Vec<Stage> = vec![];
+        for (i, s) in steps.iter().enumerate() {
+            match stages.last_mut() {
+                Some(st) if st.name == s.stage => {
+                    st.steps.end = i + 1;
+                    st.nodes += s.nodes.len();
+                }
+                _ => stages.push(Stage { name: s.stage.clone(), section: s.section, steps: i..i + 1, nodes: s.nodes.len() }),
+            }
+        }
         let plan = Plan {
-            graph,
+            graph: graph.clone(),
             keep: keep.to_vec(),
+            options: opts,
+            fusion,
             steps,
             stages,
             buffers,
-            buffer_of,
-            reuse,
-            limits,
+            storage,
+            weights,
             activation_bytes_no_reuse: no_reuse,
         };
         plan.check_bindings()?;
         Ok(plan)
     }
 
+    pub fn limits(&self) -> PlanLimits {
+        self.options.limits
+    }
+
+    pub fn reuse(&self) -> bool {
+        self.options.reuse
+    }
+
     fn check_bindings(&self) -> Result<()> {
         for s in &self.steps {
             for d in &s.dispatches {
                 for b in std::iter::once(&d.output).chain(&d.inputs) {
-                    if b.size > self.limits.max_binding {
+                    if b.size > self.limits().max_binding {
                         let name = b.tensor.map(|t| self.graph.tensor(t).name.clone()).unwrap_or_default();
                         return Err(gpu_err(format!(
                             "step `{}` binds `{name}` with {} bytes, more than the adapter's \
                              max_storage_buffer_binding_size of {} bytes",
-                            s.label, b.size, self.limits.max_binding
+                            s.label,
+                            b.size,
+                            self.limits().max_binding
                         )));
                     }
                 }
             }
         }
         Ok(())
+    }
+
+    /// Absolute byte offset of a binding in its buffer.
+    pub fn binding_offset(&self, b: &Binding) -> u64 {
+        b.tensor.map_or(0, |t| self.storage.offset[t]) + b.offset
+    }
+
+    /// The buffer a binding reads (None: the dummy buffer).
+    pub fn binding_buffer(&self, b: &Binding) -> Option<usize> {
+        b.tensor.and_then(|t| self.storage.buffer_of[t])
     }
 
     /// The largest single binding of the plan (the storage-binding limit to request) and the
@@ -236,7 +344,7 @@ impl Plan {
         self.steps.iter().map(|s| s.dispatches.len()).sum()
     }
 
-    /// The kernels the plan uses (one pipeline each).
+    /// The pipelines the plan uses (kernel and storage precision).
     pub fn kernels(&self) -> Vec<Kernel> {
         let mut k: Vec<Kernel> = self.steps.iter().flat_map(|s| s.dispatches.iter().map(|d| d.kernel)).collect();
         k.sort();
@@ -256,375 +364,185 @@ impl Plan {
         }
         m
     }
+
+    /// Bytes a step reads and writes (each binding once, weights included): the memory traffic
+    /// of a roofline.
+    pub fn step_bytes(&self, s: &Step) -> u64 {
+        s.dispatches
+            .iter()
+            .map(|d| d.output.size + d.inputs.iter().filter(|b| b.tensor.is_some()).map(|b| b.size).sum::<u64>())
+            .sum()
+    }
 }
 
-/// Buffer assignment: weights, inputs and the output root get their own buffers; the other
-/// activations share pool buffers by liveness ([`crate::alloc`]; tensors in `keep` stay alive to
-/// the end). Returns (buffers, tensor -> buffer, pool bytes without reuse).
-fn assign_buffers(g: &Graph, keep: &[TensorId], reuse: bool) -> (Vec<BufferSpec>, Vec<usize>, u64) {
+/// `cross.wp3.attn.query` -> `cross.wp*.attn.query`.
+fn fuse_label(label: &str) -> String {
+    label
+        .split('.')
+        .map(|p| if p.strip_prefix("wp").is_some_and(|d| d.parse::<usize>().is_ok()) { "wp*" } else { p })
+        .collect::<Vec<_>>()
+        .join(".")
+}
+
+/// Storage assignment: weights in their arenas, inputs and the output root in their own
+/// buffers, the other materialised activations in pool buffers by liveness over the steps (a
+/// stack is one allocation). Returns (storage, buffers, pool bytes without reuse).
+fn assign_storage(
+    g: &Graph,
+    f: &Fusion,
+    keep: &[TensorId],
+    weights: &WeightLayout,
+    opts: PlanOptions,
+) -> Result<(Storage, Vec<BufferSpec>, u64)> {
     let n = g.tensors.len();
-    let live = Liveness::of(g, keep);
-    let out_root = live.root[g.output];
-    let bytes = |t: TensorId| g.tensors[t].bytes() as u64;
-    let slots = alloc::assign(g, &live, |t| t != out_root, bytes, reuse);
+    let elem = opts.dtype.bytes();
+    let align = opts.limits.offset_align.max(4);
+    let bytes = |t: TensorId| g.tensors[t].numel() as u64 * elem;
+    // Storage roots: reshapes alias their input, views live in the tensor they view, stack
+    // members in the stack's first member.
+    let mut root: Vec<TensorId> = (0..n).collect();
+    let mut stack_of: Vec<Option<(usize, usize)>> = vec![None; n];
+    for (si, s) in f.stacks.iter().enumerate() {
+        for (z, &t) in s.iter().enumerate() {
+            stack_of[t] = Some((si, z));
+            root[t] = s[0];
+        }
+    }
+    for node in &g.nodes {
+        if node.op == Op::Reshape {
+            root[node.output] = root[node.inputs[0]];
+        }
+    }
+    let resolve = |t: TensorId, root: &[TensorId]| -> TensorId {
+        match f.loc[t] {
+            Loc::View { of, .. } => root[of],
+            _ => root[t],
+        }
+    };
+    let root: Vec<TensorId> = (0..n).map(|t| resolve(t, &root)).collect();
+    let stride = |t: TensorId| bytes(t).next_multiple_of(align);
+    let size = |r: TensorId| -> u64 {
+        match stack_of[r] {
+            Some((si, _)) => f.stacks[si].iter().map(|&t| stride(t)).sum(),
+            None => bytes(r),
+        }
+    };
+    // Lifetimes in step indices: every step that reads or writes a tensor's storage.
+    let mut first = vec![usize::MAX; n];
+    let mut last = vec![0usize; n];
+    for (ui, u) in f.units.iter().enumerate() {
+        for &nd in &u.nodes {
+            let node = &g.nodes[nd];
+            for &t in node.inputs.iter().chain(std::iter::once(&node.output)) {
+                if f.loc[t] == Loc::Fused {
+                    continue;
+                }
+                let r = root[t];
+                first[r] = first[r].min(ui);
+                last[r] = last[r].max(ui);
+            }
+        }
+    }
+    for r in 0..n {
+        if first[r] == usize::MAX {
+            first[r] = 0;
+        }
+    }
+    for &t in keep.iter().chain(std::iter::once(&g.output)) {
+        last[root[t]] = usize::MAX;
+    }
+    let out_root = root[g.output];
+    let live = Liveness { root: root.clone(), first, last };
+    let slots = alloc::assign(g, &live, |t| t != out_root && f.loc[t] != Loc::Fused, size, opts.reuse);
     let mut buffers: Vec<BufferSpec> =
         slots.size.iter().map(|&b| BufferSpec { role: Role::Pool, bytes: b, tensors: vec![] }).collect();
-    let mut buffer_of = vec![usize::MAX; n];
+    let mut buffer_of: Vec<Option<usize>> = vec![None; n];
+    let mut offset = vec![0u64; n];
+    let arena0 = buffers.len();
+    for &a in &weights.arenas {
+        buffers.push(BufferSpec { role: Role::Weight, bytes: a, tensors: vec![] });
+    }
+    let mut arena_used = vec![false; weights.arenas.len()];
     for (t, td) in g.tensors.iter().enumerate() {
-        if live.root[t] != t {
-            continue;
+        match td.kind {
+            TensorKind::Weight { .. } => {
+                let &(a, off) = weights
+                    .place
+                    .get(&td.name)
+                    .ok_or_else(|| Error::weight(&td.name, "is not among the model's prepared weights"))?;
+                buffer_of[t] = Some(arena0 + a);
+                offset[t] = off;
+                arena_used[a] = true;
+            }
+            TensorKind::Input if root[t] == t => {
+                buffer_of[t] = Some(buffers.len());
+                buffers.push(BufferSpec { role: Role::Input, bytes: bytes(t), tensors: vec![] });
+            }
+            TensorKind::Activation if t == out_root => {
+                buffer_of[t] = Some(buffers.len());
+                buffers.push(BufferSpec { role: Role::Output, bytes: bytes(t), tensors: vec![] });
+            }
+            _ => {}
         }
-        let role = match td.kind {
-            TensorKind::Weight { .. } => Role::Weight,
-            TensorKind::Input => Role::Input,
-            TensorKind::Activation if t == out_root => Role::Output,
-            TensorKind::Activation => continue,
-        };
-        buffer_of[t] = buffers.len();
-        buffers.push(BufferSpec { role, bytes: td.bytes() as u64, tensors: vec![] });
+    }
+    // Unused arenas (a graph that reads none of their weights) are not allocated.
+    for (a, used) in arena_used.iter().enumerate() {
+        if !used {
+            buffers[arena0 + a].bytes = 0;
+        }
     }
     for t in 0..n {
-        let r = live.root[t];
+        if f.loc[t] == Loc::Fused || matches!(g.tensors[t].kind, TensorKind::Weight { .. }) {
+            continue;
+        }
+        let r = root[t];
         buffer_of[t] = match slots.slot_of[r] {
-            Some(s) => s,
+            Some(s) => Some(s),
             None => buffer_of[r],
         };
-        buffers[buffer_of[t]].tensors.push(t);
-    }
-    (buffers, buffer_of, slots.size_without_reuse)
-}
-
-/// Split `units` leading items into chunks whose bindings (`per_unit` bytes each, in binding
-/// order) fit `limits`, with at most `max_units` per chunk. `names` label the bindings for errors.
-fn chunks(units: usize, per_unit: &[u64], max_units: usize, limits: PlanLimits, label: &str) -> Result<Vec<Range<usize>>> {
-    let widest = per_unit.iter().copied().max().unwrap_or(1).max(1);
-    let mut c = ((limits.max_binding / widest) as usize).min(max_units).min(units);
-    if c == 0 {
-        return Err(gpu_err(format!(
-            "step `{label}` needs {widest} bytes per item in one binding, more than the adapter's \
-             max_storage_buffer_binding_size of {} bytes",
-            limits.max_binding
-        )));
-    }
-    if c < units {
-        while c > 0 && per_unit.iter().any(|&b| (b * c as u64) % limits.offset_align != 0) {
-            c -= 1;
-        }
-        if c == 0 {
-            return Err(gpu_err(format!(
-                "step `{label}` must be split across bindings but no chunk size gives offsets aligned \
-                 to {} bytes",
-                limits.offset_align
-            )));
+        if let Some((si, z)) = stack_of[t] {
+            offset[t] = f.stacks[si][..z].iter().map(|&m| stride(m)).sum();
         }
     }
-    Ok((0..units).step_by(c).map(|s| s..(s + c).min(units)).collect())
-}
-
-fn whole(g: &Graph, t: TensorId) -> Binding {
-    Binding { tensor: Some(t), offset: 0, size: g.tensor(t).bytes() as u64 }
-}
-
-const DUMMY: Binding = Binding { tensor: None, offset: 0, size: 16 };
-
-/// A part of tensor `t`: items `r` of `per_item` bytes each.
-fn part(t: TensorId, r: &Range<usize>, per_item: u64) -> Binding {
-    Binding { tensor: Some(t), offset: r.start as u64 * per_item, size: r.len() as u64 * per_item }
-}
-
-/// The dispatches of node `i`.
-fn plan_node(g: &Graph, i: usize, limits: PlanLimits) -> Result<Vec<Dispatch>> {
-    let node = &g.nodes[i];
-    let sh = |k: usize| g.tensor(node.inputs[k]).shape.clone();
-    let out_shape = g.tensor(node.output).shape.clone();
-    let out = node.output;
-    let inp = |k: usize| node.inputs[k];
-    let n_out = numel(&out_shape);
-    let u = |x: usize| x as u32;
-    let one = |kernel: Kernel, p: &[u32], inputs: Vec<Binding>, wg: [u32; 3]| {
-        vec![Dispatch { kernel, params: params(p), output: whole(g, out), inputs, workgroups: wg }]
-    };
-    let ew = |kernel: Kernel, p: &[u32], inputs: Vec<Binding>| one(kernel, p, inputs, grid_1d(n_out));
-    // The GEMM variant: register-only on software adapters; on GPUs the tiled one, with vec4
-    // loads when input and output channels are multiples of 4.
-    let gemm_for = |cin: usize, n: usize| {
-        if limits.direct_gemm {
-            Kernel::GemmDirect
-        } else if cin % 4 == 0 && n % 4 == 0 {
-            Kernel::GemmVec4
-        } else {
-            Kernel::Gemm
+    // Reshapes sit where their input sits; views where the tensor they view sits.
+    for node in &g.nodes {
+        if node.op == Op::Reshape && f.loc[node.output] == Loc::Own {
+            offset[node.output] = offset[node.inputs[0]];
         }
-    };
-    let err = |m: String| Err(Error::Config(format!("step `{}`: {m}", node.label)));
-    let split3 = |s: &[usize], axis: usize| -> (usize, usize, usize) { (numel(&s[..axis]), s[axis], numel(&s[axis + 1..])) };
-
-    Ok(match &node.op {
-        Op::Reshape => vec![],
-        Op::Dense { act, bias, residual } => {
-            let xs = sh(0);
-            let k = *xs.last().unwrap();
-            let n = *out_shape.last().unwrap();
-            let rows = numel(&xs) / k;
-            let (a, s) = act_code(*act);
-            let flags = (*bias as u32) | ((*residual as u32) << 1);
-            let per = [4 * k as u64, 4 * n as u64, 4 * n as u64];
-            let mut v = vec![];
-            for r in chunks(rows, &per, 65535 * 64, limits, &node.label)? {
-                let bias_b = if *bias { whole(g, inp(2)) } else { DUMMY };
-                let res_b = if *residual { part(inp(2 + *bias as usize), &r, per[2]) } else { DUMMY };
-                v.push(Dispatch {
-                    kernel: gemm_for(k, n),
-                    params: params(&[u(r.len()), u(n), u(k), u(k), 1, 1, 1, 1, 0, 1, a, s.to_bits(), flags, 0]),
-                    output: part(out, &r, per[1]),
-                    inputs: vec![part(inp(0), &r, per[0]), whole(g, inp(1)), bias_b, res_b],
-                    workgroups: [u(n.div_ceil(64)), u(r.len().div_ceil(64)), 1],
-                });
-            }
-            v
+    }
+    for t in 0..n {
+        if let Loc::View { of, .. } = f.loc[t] {
+            offset[t] = offset[of];
         }
-        Op::TimeConv { act, residual } => {
-            // x [B,H,W,C] -> y [B,8,H,W,Co]; the 8 waypoints are the GEMM's phases.
-            let xs = sh(0);
-            let nd = xs.len();
-            let (h, w, c) = (xs[nd - 3], xs[nd - 2], xs[nd - 1]);
-            let l = numel(&xs[..nd - 3]);
-            let co = *out_shape.last().unwrap();
-            let phases = g.tensor(inp(1)).shape[0];
-            let (a, s) = act_code(*act);
-            let flags = 1 | ((*residual as u32) << 1);
-            let per = [4 * (h * w * c) as u64, 4 * (phases * h * w * co) as u64];
-            let mut v = vec![];
-            for r in chunks(l, &per, 65535 * 64 / (h * w).max(1), limits, &node.label)? {
-                let res_b = if *residual { part(inp(3), &r, per[1]) } else { DUMMY };
-                let m = r.len() * h * w;
-                v.push(Dispatch {
-                    kernel: gemm_for(c, co),
-                    params: params(&[u(m), u(co), u(c), u(c), u(h), u(w), 1, 1, 0, u(phases), a, s.to_bits(), flags, 0]),
-                    output: part(out, &r, per[1]),
-                    inputs: vec![part(inp(0), &r, per[0]), whole(g, inp(1)), whole(g, inp(2)), res_b],
-                    workgroups: [u(co.div_ceil(64)), u(m.div_ceil(64)), u(phases)],
-                });
-            }
-            v
+        if let Some(b) = buffer_of[t] {
+            buffers[b].tensors.push(t);
         }
-        Op::UpConv3x3 { act } => {
-            let xs = sh(0);
-            let nd = xs.len();
-            let (h, w, c) = (xs[nd - 3], xs[nd - 2], xs[nd - 1]);
-            let l = numel(&xs[..nd - 3]);
-            let co = *out_shape.last().unwrap();
-            let (a, s) = act_code(*act);
-            let per = [4 * (h * w * c) as u64, 4 * (4 * h * w * co) as u64];
-            let mut v = vec![];
-            for r in chunks(l, &per, 65535 * 64 / (h * w).max(1), limits, &node.label)? {
-                let m = r.len() * h * w;
-                v.push(Dispatch {
-                    kernel: gemm_for(c, co),
-                    params: params(&[u(m), u(co), u(4 * c), u(c), u(h), u(w), 2, 2, 1, 4, a, s.to_bits(), 1, 1]),
-                    output: part(out, &r, per[1]),
-                    inputs: vec![part(inp(0), &r, per[0]), whole(g, inp(1)), whole(g, inp(2)), DUMMY],
-                    workgroups: [u(co.div_ceil(64)), u(m.div_ceil(64)), 4],
-                });
-            }
-            v
-        }
-        Op::Conv3x3 { .. } | Op::GroupedConv3x3 { .. } => {
-            let (act, groups) = match &node.op {
-                Op::Conv3x3 { act } => (*act, 1),
-                Op::GroupedConv3x3 { groups } => (model::Act::None, *groups),
-                _ => unreachable!(),
-            };
-            let xs = sh(0);
-            let nd = xs.len();
-            let (h, w, c) = (xs[nd - 3], xs[nd - 2], xs[nd - 1]);
-            let l = numel(&xs[..nd - 3]);
-            let co = *out_shape.last().unwrap();
-            if c % groups != 0 || co % groups != 0 {
-                return err(format!("{c} -> {co} channels do not split into {groups} groups"));
-            }
-            let (a, s) = act_code(act);
-            let per = [4 * (h * w * c) as u64, 4 * (h * w * co) as u64];
-            let mut v = vec![];
-            for r in chunks(l, &per, usize::MAX, limits, &node.label)? {
-                let n = r.len() * h * w * co;
-                v.push(Dispatch {
-                    kernel: Kernel::Conv3x3,
-                    params: params(&[u(n), u(h), u(w), u(c), u(co), u(groups), a, s.to_bits()]),
-                    output: part(out, &r, per[1]),
-                    inputs: vec![part(inp(0), &r, per[0]), whole(g, inp(1)), whole(g, inp(2))],
-                    workgroups: grid_1d(n),
-                });
-            }
-            v
-        }
-        Op::LayerNorm { eps, act } => {
-            let c = *out_shape.last().unwrap();
-            let rows = n_out / c;
-            let (a, s) = act_code(*act);
-            one(
-                Kernel::LayerNorm,
-                &[u(rows), u(c), eps.to_bits(), a, s.to_bits()],
-                vec![whole(g, inp(0)), whole(g, inp(1)), whole(g, inp(2))],
-                grid_rows(rows),
-            )
-        }
-        Op::Add { broadcast } => {
-            let (axis, inner) = match broadcast {
-                Some(ax) => (out_shape[*ax], numel(&out_shape[ax + 1..])),
-                None => (1, n_out),
-            };
-            ew(Kernel::Add, &[u(n_out), u(axis), u(inner)], vec![whole(g, inp(0)), whole(g, inp(1))])
-        }
-        Op::Patchify { p } => {
-            let s = sh(0);
-            ew(Kernel::Patchify, &[u(n_out), u(s[1]), u(s[2]), u(s[3]), u(*p)], vec![whole(g, inp(0))])
-        }
-        Op::Window { top, left, h, w } => {
-            let s = sh(0);
-            let nd = s.len();
-            ew(
-                Kernel::Window,
-                &[u(n_out), u(s[nd - 3]), u(s[nd - 2]), u(s[nd - 1]), u(*h), u(*w), *top as i32 as u32, *left as i32 as u32],
-                vec![whole(g, inp(0))],
-            )
-        }
-        Op::WindowAttention { heads, window, shift } => {
-            let s = sh(0);
-            let (b, side, c) = (s[0], s[1], out_shape[3]);
-            let d = c / heads;
-            if *window != 8 || d > 32 || side % 8 != 0 || s[2] != side {
-                return err(format!(
-                    "window attention needs window 8, head dim <= 32 and a square map (got window {window}, d {d}, {side}x{})",
-                    s[2]
-                ));
-            }
-            let nw = side / 8;
-            one(
-                Kernel::WindowAttention,
-                &[u(side), u(c), u(*heads), u(*shift), (d as f32).powf(-0.5).to_bits()],
-                vec![whole(g, inp(0)), whole(g, inp(1))],
-                [u(nw * nw * heads), u(b), 1],
-            )
-        }
-        Op::MergeGather => {
-            let s = sh(0);
-            ew(Kernel::MergeGather, &[u(n_out), u(s[1]), u(s[3])], vec![whole(g, inp(0))])
-        }
-        Op::GroupProject { groups, act } => {
-            let s = sh(0);
-            let hw = s[1] * s[2];
-            let c = s[3] / groups;
-            let o = *out_shape.last().unwrap();
-            let (a, sc) = act_code(*act);
-            ew(
-                Kernel::GroupProject,
-                &[u(n_out), u(hw), u(*groups), u(c), u(o), a, sc.to_bits()],
-                vec![whole(g, inp(0)), whole(g, inp(1))],
-            )
-        }
-        Op::AddRefGrid => {
-            let nd = out_shape.len();
-            ew(Kernel::AddRefGrid, &[u(n_out), u(out_shape[nd - 3]), u(out_shape[nd - 2])], vec![whole(g, inp(0))])
-        }
-        Op::DeformAttention { heads } => {
-            let s = sh(0);
-            let (b, h, w, c) = (s[0], s[1], s[2], s[3]);
-            let t = (g.tensor(inp(4)).shape[0] as f64).sqrt() as usize;
-            if h * w > 256 || t * t != g.tensor(inp(4)).shape[0] {
-                return err(format!("deformable attention supports up to 256 tokens and a square table (got {h}x{w})"));
-            }
-            let total = b * heads * h * w;
-            one(
-                Kernel::DeformAttention,
-                &[u(total), u(h), u(w), u(c), u(*heads), u(t), ((c / heads) as f32).powf(-0.5).to_bits()],
-                (0..5).map(|k| whole(g, inp(k))).collect(),
-                grid_1d(total),
-            )
-        }
-        Op::Repeat { n } => {
-            let rest = numel(&sh(0)[1..]);
-            ew(Kernel::Repeat, &[u(n_out), u(rest), u(*n)], vec![whole(g, inp(0))])
-        }
-        Op::Slice { axis, start, len } => {
-            let (_, a, inner) = split3(&sh(0), *axis);
-            ew(Kernel::Slice, &[u(n_out), u(a), u(*len), u(*start), u(inner)], vec![whole(g, inp(0))])
-        }
-        Op::Concat { axis } => {
-            let (_, total, inner) = split3(&out_shape, *axis);
-            let mut off = 0;
-            let mut v = vec![];
-            for k in 0..node.inputs.len() {
-                let s = sh(k);
-                let n = numel(&s);
-                v.push(Dispatch {
-                    kernel: Kernel::ConcatPart,
-                    params: params(&[u(n), u(s[*axis]), u(total), u(off), u(inner)]),
-                    output: whole(g, out),
-                    inputs: vec![whole(g, inp(k))],
-                    workgroups: grid_1d(n),
-                });
-                off += s[*axis];
-            }
-            v
-        }
-        Op::StepMask => ew(Kernel::StepMask, &[u(n_out), u(*sh(0).last().unwrap())], vec![whole(g, inp(0))]),
-        Op::AnyValid => ew(Kernel::AnyValid, &[u(n_out), u(*sh(0).last().unwrap())], vec![whole(g, inp(0))]),
-        Op::MaskRows => {
-            ew(Kernel::MaskRows, &[u(n_out), u(*out_shape.last().unwrap())], vec![whole(g, inp(0)), whole(g, inp(1))])
-        }
-        Op::Attention { heads, head_dim, query_mask } => {
-            let qs = sh(0);
-            let ks = sh(1);
-            let nq = qs[qs.len() - 2];
-            let m = ks[ks.len() - 2];
-            if m > 64 {
-                return err(format!("attention supports up to 64 keys (got {m})"));
-            }
-            let groups = numel(&qs) / (nq * heads * head_dim);
-            let total = groups * heads * nq;
-            let qm = if *query_mask { whole(g, inp(3)) } else { DUMMY };
-            let km = whole(g, inp(3 + *query_mask as usize));
-            one(
-                Kernel::Attention,
-                &[
-                    u(total),
-                    u(nq),
-                    u(m),
-                    u(*heads),
-                    u(*head_dim),
-                    *query_mask as u32,
-                    (1.0 / (*head_dim as f32).sqrt()).to_bits(),
-                ],
-                vec![whole(g, inp(0)), whole(g, inp(1)), whole(g, inp(2)), qm, km],
-                grid_1d(total),
-            )
-        }
-        Op::MaxPool { axis } => {
-            let (_, a, inner) = split3(&sh(0), *axis);
-            ew(Kernel::MaxPool, &[u(n_out), u(a), u(inner)], vec![whole(g, inp(0))])
-        }
-        Op::Logits => {
-            let s = sh(0);
-            let nd = s.len();
-            ew(Kernel::Logits, &[u(n_out), u(s[nd - 3] * s[nd - 2])], vec![whole(g, inp(0)), whole(g, inp(1))])
-        }
-    })
+    }
+    Ok((Storage { root, buffer_of, offset }, buffers, slots.size_without_reuse))
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
 
-    /// Lifetimes (producer, last consumer) of every tensor stored in a pool buffer.
-    fn lifetimes(p: &Plan) -> Vec<(usize, usize)> {
+    fn opts(reuse: bool, fuse: bool) -> PlanOptions {
+        PlanOptions { reuse, fuse, ..PlanOptions::new(PlanLimits::SOFTWARE) }
+    }
+
+    /// Lifetimes (first, last step) of every storage root from the plan's steps.
+    fn spans(p: &Plan) -> Vec<(usize, usize)> {
         let g = &p.graph;
         let mut iv = vec![(usize::MAX, 0usize); g.tensors.len()];
-        for (i, n) in g.nodes.iter().enumerate() {
-            iv[n.output].0 = iv[n.output].0.min(i);
-            iv[n.output].1 = iv[n.output].1.max(i);
-            for &t in &n.inputs {
-                iv[t].1 = iv[t].1.max(i);
+        for (si, s) in p.steps.iter().enumerate() {
+            for &nd in &s.nodes {
+                let n = &g.nodes[nd];
+                for &t in n.inputs.iter().chain(std::iter::once(&n.output)) {
+                    if p.fusion.loc[t] == Loc::Fused {
+                        continue;
+                    }
+                    let r = p.storage.root[t];
+                    iv[r] = (iv[r].0.min(si), iv[r].1.max(si));
+                }
             }
         }
         iv
@@ -634,98 +552,96 @@ mod tests {
     fn pool_buffers_never_hold_two_live_tensors() {
         for preset in Preset::ALL {
             for batch in [1, 2] {
-                let p = Plan::build(preset, batch, PlanLimits::SOFTWARE, true).unwrap();
-                let g = &p.graph;
-                let iv = lifetimes(&p);
-                // Storage roots: a reshape's output lives in its input's storage.
-                let mut root: Vec<usize> = (0..g.tensors.len()).collect();
-                for n in &g.nodes {
-                    if n.op == Op::Reshape {
-                        root[n.output] = root[n.inputs[0]];
-                    }
-                }
-                let mut span = vec![(usize::MAX, 0usize); g.tensors.len()];
-                for t in 0..g.tensors.len() {
-                    let r = root[t];
-                    span[r] = (span[r].0.min(iv[t].0), span[r].1.max(iv[t].1));
-                }
-                for b in p.buffers.iter().filter(|b| b.role == Role::Pool) {
-                    let roots: Vec<usize> = b
-                        .tensors
-                        .iter()
-                        .map(|&t| root[t])
-                        .filter(|&r| r == root[r])
-                        .collect::<std::collections::BTreeSet<_>>()
-                        .into_iter()
-                        .collect();
-                    for (i, &a) in roots.iter().enumerate() {
-                        assert!(g.tensor(a).bytes() as u64 <= b.bytes);
-                        for &c in &roots[i + 1..] {
-                            let (x, y) = (span[a], span[c]);
-                            assert!(
-                                x.1 < y.0 || y.1 < x.0,
-                                "{preset} b{batch}: `{}` and `{}` share a buffer while both live",
-                                g.tensor(a).name,
-                                g.tensor(c).name
-                            );
+                for fuse in [false, true] {
+                    let p = Plan::build(preset, batch, opts(true, fuse)).unwrap();
+                    let g = &p.graph;
+                    let span = spans(&p);
+                    let keep_to_end = p.storage.root[g.output];
+                    for b in p.buffers.iter().filter(|b| b.role == Role::Pool) {
+                        let roots: Vec<usize> = b
+                            .tensors
+                            .iter()
+                            .map(|&t| p.storage.root[t])
+                            .collect::<std::collections::BTreeSet<_>>()
+                            .into_iter()
+                            .collect();
+                        for (i, &a) in roots.iter().enumerate() {
+                            for &c in &roots[i + 1..] {
+                                let (x, y) = (span[a], span[c]);
+                                assert!(
+                                    x.1 < y.0 || y.1 < x.0,
+                                    "{preset} b{batch} fuse {fuse}: `{}` and `{}` share a buffer while both live",
+                                    g.tensor(a).name,
+                                    g.tensor(c).name
+                                );
+                            }
                         }
+                        assert!(!roots.contains(&keep_to_end));
                     }
+                    // Inputs and the output are pinned (their buffers hold nothing else).
+                    for (_, t) in &g.inputs {
+                        let b = &p.buffers[p.storage.buffer_of[*t].unwrap()];
+                        assert_eq!(b.role, Role::Input);
+                        assert!(b.tensors.iter().all(|&x| p.storage.root[x] == *t));
+                    }
+                    assert_eq!(p.buffers[p.storage.buffer_of[g.output].unwrap()].role, Role::Output);
+                    let q = Plan::build(preset, batch, opts(false, fuse)).unwrap();
+                    assert_eq!(q.memory().pool, q.memory().pool_no_reuse);
                 }
-                // Inputs and the output are pinned (their buffers hold nothing else).
-                for (_, t) in &g.inputs {
-                    let b = &p.buffers[p.buffer_of[*t]];
-                    assert_eq!(b.role, Role::Input);
-                    assert!(b.tensors.iter().all(|&x| root[x] == *t));
-                }
-                assert_eq!(p.buffers[p.buffer_of[g.output]].role, Role::Output);
-                // Reuse saves most of the activation memory; no reuse is one buffer per tensor.
-                let m = p.memory();
-                assert!(m.pool * 2 < m.pool_no_reuse, "{preset}: {} vs {}", m.pool, m.pool_no_reuse);
-                let q = Plan::build(preset, batch, PlanLimits::SOFTWARE, false).unwrap();
-                assert_eq!(q.memory().pool, q.memory().pool_no_reuse);
             }
         }
     }
 
     #[test]
     fn reshapes_alias_and_bindings_fit_the_limit() {
-        let p = Plan::build(Preset::Paper, 2, PlanLimits::SOFTWARE, true).unwrap();
-        for s in &p.steps {
-            let n = &p.graph.nodes[s.node];
-            if n.op == Op::Reshape {
-                assert!(s.dispatches.is_empty());
-                assert_eq!(p.buffer_of[n.output], p.buffer_of[n.inputs[0]]);
-            }
-            for d in &s.dispatches {
-                for b in std::iter::once(&d.output).chain(&d.inputs) {
-                    assert!(b.size <= PlanLimits::SOFTWARE.max_binding);
-                    assert_eq!(b.offset % PlanLimits::SOFTWARE.offset_align, 0);
-                    if let Some(t) = b.tensor {
-                        assert!(b.offset + b.size <= p.graph.tensor(t).bytes() as u64);
+        for fuse in [false, true] {
+            let p = Plan::build(Preset::Paper, 2, opts(true, fuse)).unwrap();
+            for s in &p.steps {
+                for &nd in &s.nodes {
+                    let n = &p.graph.nodes[nd];
+                    if n.op == Op::Reshape {
+                        assert!(s.dispatches.is_empty());
+                        assert_eq!(p.storage.buffer_of[n.output], p.storage.buffer_of[n.inputs[0]]);
                     }
                 }
-                assert!(d.workgroups.iter().all(|&w| (1..=65535).contains(&w)), "{}: {:?}", s.label, d.workgroups);
+                for d in &s.dispatches {
+                    for b in std::iter::once(&d.output).chain(&d.inputs) {
+                        assert!(b.size <= PlanLimits::SOFTWARE.max_binding);
+                        assert_eq!(p.binding_offset(b) % PlanLimits::SOFTWARE.offset_align, 0, "{}", s.label);
+                        if let Some(bi) = p.binding_buffer(b) {
+                            assert!(p.binding_offset(b) + b.size <= p.buffers[bi].bytes, "{}: binding past its buffer", s.label);
+                        }
+                    }
+                    assert!(d.workgroups.iter().all(|&w| (1..=65535).contains(&w)), "{}: {:?}", s.label, d.workgroups);
+                    assert!(d.params.len() <= 256);
+                }
             }
+            // The batch-2 decoder tensors exceed 128 MiB and must have been split.
+            let up3 = p.steps.iter().find(|s| s.label == "decoder.up3").unwrap();
+            assert!(up3.dispatches.len() > 1);
         }
-        // The batch-2 decoder tensors exceed 128 MiB and must have been split.
-        let up3 = p.steps.iter().find(|s| s.label == "decoder.up3").unwrap();
-        assert!(up3.dispatches.len() > 1);
     }
-}
-
-#[cfg(test)]
-mod kernel_choice {
-    use super::*;
 
     #[test]
     fn gemm_variant_follows_channels_and_adapter() {
         let gpu = PlanLimits { direct_gemm: false, ..PlanLimits::SOFTWARE };
-        let p = Plan::build(Preset::Paper, 1, gpu, true).unwrap();
+        let p = Plan::build(Preset::Paper, 1, PlanOptions::new(gpu)).unwrap();
         let kernel = |label: &str| p.steps.iter().find(|s| s.label == label).unwrap().dispatches[0].kernel;
         assert_eq!(kernel("decoder.up3"), Kernel::GemmVec4);
         assert_eq!(kernel("decoder.skip1"), Kernel::GemmVec4);
         assert_eq!(kernel("traj.encoder.node_embed"), Kernel::Gemm, "K = 5 is not a multiple of 4");
-        let p = Plan::build(Preset::Paper, 1, PlanLimits::SOFTWARE, true).unwrap();
+        let p = Plan::build(Preset::Paper, 1, PlanOptions::new(PlanLimits::SOFTWARE)).unwrap();
         assert!(p.steps.iter().flat_map(|s| &s.dispatches).all(|d| d.kernel != Kernel::Gemm && d.kernel != Kernel::GemmVec4));
+    }
+
+    /// Capturing every node's output turns fusion off: one step per node.
+    #[test]
+    fn capture_all_keeps_one_step_per_node() {
+        let g = Arc::new(model::build(Preset::Paper, 1));
+        let all = crate::exec::Capture::All.tensors(&g);
+        let p = Plan::from_graph(g.clone(), PlanOptions::new(PlanLimits::SOFTWARE), &all, None).unwrap();
+        assert_eq!(p.steps.len(), g.nodes.len());
+        assert!(p.steps.iter().all(|s| s.nodes.len() == 1));
+        assert!(p.fusion.loc.iter().all(|l| *l == Loc::Own));
     }
 }

@@ -3,6 +3,8 @@
 //! model's stages run on their own ([`StageRunner`]).
 
 pub mod compare;
+#[cfg(feature = "gpu")]
+pub mod ops;
 
 pub use compare::{compare_files, crop, error_stats, errors, Comparison};
 

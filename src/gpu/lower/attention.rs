@@ -1,0 +1,99 @@
+//! The attention family (`shaders/attention.wgsl`): the masked MHA core, batched over the
+//! members of a unit (cross-attention's eight waypoints run as one dispatch).
+
+use super::{grid_1d, numel, u, Cx, Dispatch, DUMMY};
+use crate::error::{Error, Result};
+use crate::gpu::fuse::Unit;
+use crate::gpu::kernels::{kernel_params, Kernel};
+use crate::model::Op;
+
+kernel_params! {
+    /// Masked attention of `groups` groups of `n` queries over `m` keys, `heads` heads of `d`
+    /// channels; one invocation per (member, group, head, query), `per_z` per member; each
+    /// operand of member z starts at `*_base + z * *_zstride`.
+    pub struct AttentionParams {
+        pub total: u32,
+        pub per_z: u32,
+        pub n: u32,
+        pub m: u32,
+        pub heads: u32,
+        pub d: u32,
+        pub has_qmask: u32,
+        pub scale: f32,
+        pub q_base: u32,
+        pub q_zstride: u32,
+        pub k_base: u32,
+        pub k_zstride: u32,
+        pub v_base: u32,
+        pub v_zstride: u32,
+        pub y_base: u32,
+        pub y_zstride: u32,
+        pub qm_base: u32,
+        pub qm_zstride: u32,
+        pub km_base: u32,
+        pub km_zstride: u32,
+    }
+}
+
+/// The most keys the kernel holds per query (`MAXM` in the shader).
+pub const MAX_KEYS: usize = 64;
+
+pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
+    let g = cx.g;
+    let i0 = unit.members[0].node;
+    let node = &g.nodes[i0];
+    let Op::Attention { heads, head_dim, query_mask } = node.op else {
+        return Err(Error::Config(format!("attention: cannot lower {:?}", node.op)));
+    };
+    let qs = cx.shape(node.inputs[0]);
+    let ks = cx.shape(node.inputs[1]);
+    let nq = qs[qs.len() - 2];
+    let m = ks[ks.len() - 2];
+    if m > MAX_KEYS {
+        return cx.err(i0, format!("attention supports up to {MAX_KEYS} keys (got {m})"));
+    }
+    let groups = numel(qs) / (nq * heads * head_dim);
+    let per_z = groups * heads * nq;
+    let z = unit.members.len();
+    let bad = || Error::Config(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
+    let col = |i: usize| -> Vec<usize> { unit.members.iter().map(|mm| g.nodes[mm.node].inputs[i]).collect() };
+    let outs: Vec<usize> = unit.members.iter().map(|mm| g.nodes[mm.node].output).collect();
+    let q = cx.view(&col(0)).ok_or_else(bad)?;
+    let k = cx.view(&col(1)).ok_or_else(bad)?;
+    let v = cx.view(&col(2)).ok_or_else(bad)?;
+    let y = cx.view(&outs).ok_or_else(bad)?;
+    let qm = if query_mask { Some(cx.view(&col(3)).ok_or_else(bad)?) } else { None };
+    let km = cx.view(&col(3 + query_mask as usize)).ok_or_else(bad)?;
+    if [&q, &k, &v, &y, &km].iter().any(|v| v.rpo != super::ALL_ROWS) {
+        return Err(bad());
+    }
+    let p = AttentionParams {
+        total: u(per_z * z),
+        per_z: u(per_z),
+        n: u(nq),
+        m: u(m),
+        heads: u(heads),
+        d: u(head_dim),
+        has_qmask: query_mask as u32,
+        scale: 1.0 / (head_dim as f32).sqrt(),
+        q_base: q.base,
+        q_zstride: q.zstride,
+        k_base: k.base,
+        k_zstride: k.zstride,
+        v_base: v.base,
+        v_zstride: v.zstride,
+        y_base: y.base,
+        y_zstride: y.zstride,
+        qm_base: qm.map_or(0, |x| x.base),
+        qm_zstride: qm.map_or(0, |x| x.zstride),
+        km_base: km.base,
+        km_zstride: km.zstride,
+    };
+    Ok(vec![Dispatch::new(
+        Kernel::Attention,
+        &p,
+        y.binding,
+        vec![q.binding, k.binding, v.binding, qm.map_or(DUMMY, |x| x.binding), km.binding],
+        grid_1d(per_z * z),
+    )])
+}
