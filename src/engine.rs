@@ -42,6 +42,8 @@ struct ModelInner {
     graphs: Mutex<HashMap<usize, Arc<Graph>>>,
     #[cfg(feature = "gpu")]
     load_times: Option<crate::gpu::LoadTimes>,
+    /// What loading decided that the caller may want to report (the library never prints).
+    notes: Vec<String>,
 }
 
 impl std::fmt::Debug for Model {
@@ -63,9 +65,10 @@ impl Model {
         if options.precision != Precision::F32 && options.backend == Backend::Cpu {
             return Err(Error::Config(format!("precision {:?} is a GPU mode (the CPU path is f32)", options.precision)));
         }
+        let mut notes: Vec<String> = vec![];
         #[cfg(feature = "gpu")]
         let (exec, load_times): (Box<dyn ExecModel>, _) = {
-            let gpu = |hardware_only: bool| -> Result<(Box<dyn ExecModel>, Option<crate::gpu::LoadTimes>)> {
+            let mut gpu = |hardware_only: bool| -> Result<(Box<dyn ExecModel>, Option<crate::gpu::LoadTimes>)> {
                 let opts = crate::gpu::execute::GpuOptions {
                     adapter: options.adapter.clone(),
                     gemm: options.gemm,
@@ -79,13 +82,19 @@ impl Model {
                 };
                 let m = crate::gpu::execute::GpuModel::new(&prepared, Some(graph1.clone()), &opts)?;
                 let t = m.shared.load;
+                notes.extend(m.notes().iter().cloned());
                 Ok((Box::new(m), Some(t)))
             };
             match options.backend {
                 Backend::Cpu => (cpu(&prepared)?, None),
                 Backend::Gpu => gpu(false)?,
                 Backend::Auto if crate::gpu::device::auto_adapter_available(&options.adapter) => gpu(true)?,
-                Backend::Auto => (cpu(&prepared)?, None),
+                Backend::Auto => {
+                    if options.precision != Precision::F32 {
+                        notes.push("no hardware GPU: the CPU path runs in f32 (the precision option is a GPU mode)".into());
+                    }
+                    (cpu(&prepared)?, None)
+                }
             }
         };
         #[cfg(not(feature = "gpu"))]
@@ -106,6 +115,7 @@ impl Model {
                 graphs: Mutex::new(graphs),
                 #[cfg(feature = "gpu")]
                 load_times,
+                notes,
             }),
         })
     }
@@ -138,6 +148,12 @@ impl Model {
     /// Whether the model runs on a GPU.
     pub fn is_gpu(&self) -> bool {
         self.inner.exec.is_gpu()
+    }
+
+    /// Messages about what loading decided (whether tensor cores are used and why not, a
+    /// precision that does not apply, ...): for the caller to show or log.
+    pub fn load_notes(&self) -> &[String] {
+        &self.inner.notes
     }
 
     /// The one-time costs of loading on a GPU (`None` on the CPU).

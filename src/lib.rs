@@ -34,6 +34,8 @@ pub use engine::{Model, Session};
 pub use error::{Error, Result};
 pub use exec::{StageTime, StepError};
 #[cfg(feature = "gpu")]
+pub use gpu::device::{adapter_features as gpu_adapters, AdapterFeatures};
+#[cfg(feature = "gpu")]
 pub use gpu::roofline;
 #[cfg(feature = "gpu")]
 pub use gpu::summary::{plan_summary, BufferRole, PlanBuffer, PlanMemory, PlanRequest, PlanStage, PlanStep, PlanSummary};

@@ -30,6 +30,23 @@ pub struct Args {
     /// Seed of the deterministic weights (MODEL.md section 13).
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    #[command(flatten)]
+    pub gpu: GpuBenchArgs,
+}
+
+/// The GPU-specific options of `bench` (adapter listing, roofline fractions, JSON report).
+#[derive(clap::Args)]
+pub struct GpuBenchArgs {
+    /// List the GPU adapters with their features (f16, subgroups, cooperative matrices) and exit.
+    #[arg(long)]
+    pub list_adapters: bool,
+    /// Print each GPU stage's achieved fraction of its roofline bound on this named device
+    /// (see `strajnet graph --roofline list`) [default: guessed from the adapter's name]
+    #[arg(long, value_name = "DEVICE")]
+    pub roofline: Option<String>,
+    /// Also write the results as JSON to this file.
+    #[arg(long, value_name = "FILE")]
+    pub json: Option<std::path::PathBuf>,
 }
 
 /// (median, min, max) of `xs` in seconds.
@@ -58,6 +75,9 @@ fn time_runs(warmup: usize, repeat: usize, mut f: impl FnMut() -> anyhow::Result
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
+    if args.gpu.list_adapters {
+        return gpu_report::list_adapters(&args.engine, args.gpu.json.as_deref());
+    }
     anyhow::ensure!(args.repeat >= 1, "--repeat must be at least 1");
     anyhow::ensure!(args.batch >= 1, "--batch must be at least 1");
     let inputs = strajnet::testing::synthetic_inputs(args.preset, args.batch);
@@ -66,6 +86,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     println!("preset {}, batch {}, {gflop:.1} GFLOP per forward pass as executed", args.preset, args.batch);
 
     let profile = RunOptions { profile: true, ..Default::default() };
+    let mut report = gpu_report::Report::new(&args);
     for (path, backend) in [("cpu", Backend::Cpu), ("gpu", Backend::Gpu)] {
         if args.backend != "both" && args.backend != path {
             continue;
@@ -74,6 +95,9 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let model = Model::load(w, &args.engine.options(backend)?).with_context(|| format!("{path} path"))?;
         let mut session = model.session()?;
         println!("{path}  [{}]", model.describe());
+        for note in model.load_notes() {
+            println!("  note: {note}");
+        }
         if let Some(lt) = model.load_times() {
             println!(
                 "  one-time: plan {:.3} s, device {:.3} s, pipelines {:.3} s, weight upload {:.3} s",
@@ -89,8 +113,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let (med, min, max) = summary(&mut times);
         println!("  latency: median {med:.3} s, min {min:.3} s, max {max:.3} s ({:.1} GFLOP/s)", gflop / med);
         print_stages(&session, gflop);
+        if backend == Backend::Gpu {
+            report.gpu(&model, &session, (med, min, max))?;
+        }
     }
-    Ok(())
+    report.finish()
 }
 
 /// The last profiled run's time per stage, with achieved GFLOP/s.
@@ -124,4 +151,133 @@ fn print_stages(session: &Session, gflop: f64) {
         gflop,
         gflop / total.max(1e-12)
     );
+}
+
+/// The GPU side of `bench`: adapters, roofline fractions per stage, the JSON report.
+mod gpu_report {
+    use super::Args;
+    use anyhow::Context;
+    use strajnet::roofline::{self, DevicePeak, Peak};
+    use strajnet::{Model, PlanRequest, Precision, Session};
+
+    pub fn list_adapters(engine: &super::EngineArgs, json_out: Option<&std::path::Path>) -> anyhow::Result<()> {
+        let opts = engine.options(strajnet::Backend::Gpu)?;
+        let all = strajnet::gpu_adapters(&opts.adapter);
+        if all.is_empty() {
+            println!("no GPU adapter");
+        }
+        let mut json = vec![];
+        for a in all {
+            println!("{}", a.describe);
+            println!(
+                "  f16 {}, subgroups {} (sizes {}..{}), timestamps {}, max binding {} MiB, max buffer {} MiB",
+                a.f16,
+                a.subgroups,
+                a.subgroup_sizes.0,
+                a.subgroup_sizes.1,
+                a.timestamps,
+                a.max_binding >> 20,
+                a.max_buffer >> 20
+            );
+            println!(
+                "  cooperative matrices: {}",
+                if a.cooperative_matrix.is_empty() { "none".to_string() } else { a.cooperative_matrix.join(", ") }
+            );
+            json.push(serde_json::json!({
+                "adapter": a.describe, "software": a.software, "f16": a.f16, "subgroups": a.subgroups,
+                "subgroup_sizes": [a.subgroup_sizes.0, a.subgroup_sizes.1], "timestamps": a.timestamps,
+                "cooperative_matrix": a.cooperative_matrix, "max_binding": a.max_binding, "max_buffer": a.max_buffer,
+            }));
+        }
+        if let Some(p) = json_out {
+            std::fs::write(p, serde_json::to_string_pretty(&json)?).with_context(|| p.display().to_string())?;
+        }
+        Ok(())
+    }
+
+    /// The roofline device for an adapter name (`NVIDIA H100 80GB HBM3` -> h100-sxm, ...).
+    fn guess(adapter: &str) -> Option<DevicePeak> {
+        let a = adapter.to_lowercase();
+        let key = if a.contains("h100") && a.contains("pcie") {
+            "h100-pcie"
+        } else if a.contains("h100") || a.contains("h200") {
+            "h100-sxm"
+        } else if a.contains("a100") {
+            "a100"
+        } else if a.contains(" l4") {
+            "l4"
+        } else if a.contains("4090") {
+            "rtx4090"
+        } else if a.contains("apple m2") {
+            "m2"
+        } else {
+            return None;
+        };
+        roofline::device(key)
+    }
+
+    pub struct Report<'a> {
+        args: &'a Args,
+        runs: Vec<serde_json::Value>,
+    }
+
+    impl<'a> Report<'a> {
+        pub fn new(args: &'a Args) -> Self {
+            Report { args, runs: vec![] }
+        }
+
+        /// Stage times beside their roofline bounds, and the run for the JSON report.
+        pub fn gpu(&mut self, model: &Model, session: &Session, (med, min, max): (f64, f64, f64)) -> anyhow::Result<()> {
+            let a = self.args;
+            let precision = model.options().precision;
+            let device = match &a.gpu.roofline {
+                Some(k) => Some(roofline::device(k).ok_or_else(|| anyhow::anyhow!("unknown roofline device `{k}`"))?),
+                None => guess(&model.describe()),
+            };
+            let plan = strajnet::plan_summary(&PlanRequest { precision, ..PlanRequest::new(a.preset, a.batch) })?;
+            let peak = if precision == Precision::F16 { Peak::F16 } else { Peak::F32 };
+            let mut stages = vec![];
+            if let Some(d) = device {
+                println!("  roofline on {} (stage bound = max(FLOPs / peak, bytes / bandwidth)):", d.name);
+                println!("    {:<22} {:>10} {:>10} {:>9}", "stage", "ms", "bound ms", "of bound");
+            }
+            for st in session.stage_times() {
+                let ps = plan.stages.iter().find(|p| p.name == st.stage);
+                let bytes = ps.map_or(0, |p| p.bytes_moved);
+                let bound = device.map(|d| d.bound_s(st.flops, bytes, peak));
+                if let (Some(b), Some(_)) = (bound, device) {
+                    println!(
+                        "    {:<22} {:>10.3} {:>10.4} {:>8.1}%",
+                        st.stage,
+                        st.seconds * 1e3,
+                        b * 1e3,
+                        100.0 * b / st.seconds.max(1e-12)
+                    );
+                }
+                stages.push(serde_json::json!({
+                    "stage": st.stage, "seconds": st.seconds, "flops": st.flops, "bytes": bytes,
+                    "bound_seconds": bound, "fraction_of_bound": bound.map(|b| b / st.seconds.max(1e-12)),
+                }));
+            }
+            self.runs.push(serde_json::json!({
+                "adapter": model.describe(),
+                "preset": a.preset.name(), "batch": a.batch,
+                "precision": if precision == Precision::F16 { "f16" } else { "f32" },
+                "gemm": format!("{:?}", model.options().gemm).to_lowercase(),
+                "notes": model.load_notes(),
+                "latency_s": { "median": med, "min": min, "max": max },
+                "dispatches": plan.dispatches,
+                "roofline_device": device.map(|d| d.key),
+                "stages": stages,
+            }));
+            Ok(())
+        }
+
+        pub fn finish(self) -> anyhow::Result<()> {
+            if let Some(p) = &self.args.gpu.json {
+                std::fs::write(p, serde_json::to_string_pretty(&self.runs)?).with_context(|| p.display().to_string())?;
+            }
+            Ok(())
+        }
+    }
 }

@@ -193,7 +193,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         p.buffers.iter().filter(|b| b.role == BufferRole::Pool).count(),
         mib(m.pool_no_reuse)
     );
-    println!("  peak device memory: {} as planned, {} without buffer reuse", mib(m.total), mib(m.total_no_reuse));
+    println!(
+        "  peak device memory: {} as planned ({} bytes), {} without buffer reuse",
+        mib(m.total),
+        m.total,
+        mib(m.total_no_reuse)
+    );
     println!(
         "  largest binding: {} (`{}`); largest buffer: {}",
         mib(p.largest_binding.0),

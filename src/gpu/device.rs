@@ -179,6 +179,8 @@ pub struct Needs {
     pub f16: bool,
     /// Subgroup operations (`SUBGROUP`).
     pub subgroups: bool,
+    /// Cooperative matrices (`EXPERIMENTAL_COOPERATIVE_MATRIX`).
+    pub cooperative_matrix: bool,
 }
 
 /// A device with its queue and the error slots its callbacks fill.
@@ -240,6 +242,7 @@ impl GpuContext {
         for (want, f, what) in [
             (needs.f16, wgpu::Features::SHADER_F16, "f16 shaders (SHADER_F16)"),
             (needs.subgroups, wgpu::Features::SUBGROUP, "subgroups"),
+            (needs.cooperative_matrix, wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX, "cooperative matrices"),
         ] {
             if want {
                 if !adapter.features().contains(f) {
@@ -253,6 +256,13 @@ impl GpuContext {
             required_features: features,
             required_limits: limits.clone(),
             memory_hints: wgpu::MemoryHints::Performance,
+            // SAFETY: the only experimental feature ever requested is cooperative matrices, used
+            // by one kernel that is checked against the tiled GEMM at load (with a fallback).
+            experimental_features: if needs.cooperative_matrix {
+                unsafe { wgpu::ExperimentalFeatures::enabled() }
+            } else {
+                wgpu::ExperimentalFeatures::disabled()
+            },
             ..Default::default()
         }))
         .map_err(|e| Error::DeviceLimits(format!("adapter `{name}` refused a device: {e}")))?;

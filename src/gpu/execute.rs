@@ -5,7 +5,7 @@
 //! command encoder, copies the output and the captured tensors out, submits once and reads back.
 
 use super::device::{AdapterChoice, GpuContext, Needs};
-use super::kernels::{Dtype, Kernel, PipelineCache};
+use super::kernels::{choose_coop, CoopCaps, Dtype, Kernel, PipelineCache};
 use super::plan::{Plan, PlanLimits, PlanOptions, Role, WeightLayout};
 use crate::cpu::PreparedWeights;
 use crate::error::{Error, Result};
@@ -76,6 +76,7 @@ pub(crate) fn needs(plan: &Plan) -> Needs {
         workgroup_storage: WORKGROUP_STORAGE,
         f16: plan.options.dtype == Dtype::F16,
         subgroups: plan.options.limits.subgroups,
+        cooperative_matrix: plan.options.limits.coop.is_some(),
     }
 }
 
@@ -133,6 +134,8 @@ pub(crate) struct GpuShared {
     pub plan: PlanOptions,
     pub load: LoadTimes,
     dummy: wgpu::Buffer,
+    /// Messages about choices made at load, for the caller (the library never prints).
+    pub notes: Vec<String>,
 }
 
 impl GpuShared {
@@ -159,11 +162,21 @@ impl GpuModel {
         if opts.dtype == Dtype::F16 && !features.contains(wgpu::Features::SHADER_F16) {
             return Err(Error::DeviceLimits(format!("adapter `{}` has no f16 shaders (SHADER_F16)", choice.info.name)));
         }
+        // Tensor cores: a usable cooperative-matrix configuration (f32 accumulation, the
+        // storage precision's operands, one fixed subgroup size), unless a GEMM is forced.
+        let coop = if features.contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX) && opts.gemm == GemmVariant::Auto {
+            let caps: Vec<CoopCaps> = choice.adapter.cooperative_matrix_properties().iter().map(CoopCaps::from).collect();
+            let (lo, hi) = (choice.info.subgroup_min_size, choice.info.subgroup_max_size);
+            choose_coop(&caps, opts.dtype, if lo == hi { hi } else { 0 })
+        } else {
+            None
+        };
         let limits = PlanLimits {
             max_binding: al.max_storage_buffer_binding_size,
             offset_align: al.min_storage_buffer_offset_alignment as u64,
             direct_gemm: super::device::prefer_direct_gemm(&choice.info, opts.gemm),
             subgroups: opts.subgroups && features.contains(wgpu::Features::SUBGROUP),
+            coop,
         };
         let popts = PlanOptions { limits, reuse: opts.buffer_reuse, dtype: opts.dtype, fuse: opts.fuse };
         let plan = plan_graph.as_ref().map(|g| Plan::from_graph(g.clone(), popts, &[], None)).transpose()?;
@@ -184,10 +197,12 @@ impl GpuModel {
                 workgroup_storage: WORKGROUP_STORAGE,
                 f16: opts.dtype == Dtype::F16,
                 subgroups: limits.subgroups,
+                cooperative_matrix: false,
             },
         };
         need.max_buffer = need.max_buffer.max(al.max_buffer_size.min(1 << 40));
         need.subgroups = limits.subgroups;
+        need.cooperative_matrix = limits.coop.is_some();
         let ctx = GpuContext::new(choice, &need)?;
         let device_s = t1.elapsed().as_secs_f64();
         let limits = PlanLimits {
@@ -203,6 +218,7 @@ impl GpuModel {
 
         let t2 = Instant::now();
         let mut pipelines = PipelineCache::new();
+        pipelines.coop = limits.coop;
         if let Some(p) = &plan {
             ctx.scoped("creating pipelines", || {
                 for k in p.kernels() {
@@ -233,17 +249,74 @@ impl GpuModel {
         ctx.wait()?;
         let weight_upload_s = t3.elapsed().as_secs_f64();
         let dummy = storage_buffer(&ctx.device, "dummy", 16, wgpu::BufferUsages::empty());
-        Ok(GpuModel {
-            shared: Arc::new(GpuShared {
-                ctx,
-                pipelines: Mutex::new(pipelines),
-                layout,
-                arenas,
-                plan: popts,
-                load: LoadTimes { plan_s, device_s, pipelines_s, weight_upload_s },
-                dummy,
-            }),
-        })
+        let mut shared = Arc::new(GpuShared {
+            ctx,
+            pipelines: Mutex::new(pipelines),
+            layout,
+            arenas,
+            plan: popts,
+            load: LoadTimes { plan_s, device_s, pipelines_s, weight_upload_s },
+            dummy,
+            notes: vec![],
+        });
+        if let Some(cfg) = popts.limits.coop {
+            let verdict = coop_self_check(&shared);
+            let s = Arc::get_mut(&mut shared).expect("no session holds the model yet");
+            match verdict {
+                Ok(rel) => s.notes.push(format!(
+                    "cooperative matrices: {s}x{s} {} fragments for Dense, TimeConv and the decoder convolutions \
+                     (self-check against the tiled kernel: relative L2 {rel:.1e})",
+                    cfg.ab.name(),
+                    s = cfg.size
+                )),
+                Err(why) => {
+                    s.plan.limits.coop = None;
+                    s.notes.push(format!("cooperative matrices not used: {why}; using the tiled GEMM"));
+                }
+            }
+        }
+        Ok(GpuModel { shared })
+    }
+}
+
+/// Run a small dense product (odd sizes, bias, activation, residual) with the cooperative-matrix
+/// GEMM and with the tiled one; their relative L2 difference, or why they disagree.
+fn coop_self_check(shared: &Arc<GpuShared>) -> std::result::Result<f64, String> {
+    use crate::model::{Act, Op};
+    let (m, k, n) = (70usize, 40usize, 36usize);
+    let gen = |len: usize, seed: u32| -> Vec<f32> {
+        (0..len)
+            .map(|i| (((i as u32).wrapping_mul(2_654_435_761).wrapping_add(seed) >> 8) % 2001) as f32 / 1000.0 - 1.0)
+            .collect()
+    };
+    let x = Array::new(&[m, k], gen(m * k, 1));
+    let w = Array::new(&[k, n], gen(k * n, 2));
+    let b = Array::new(&[n], gen(n, 3));
+    let r = Array::new(&[m, n], gen(m * n, 4));
+    let op = Op::Dense { act: Act::Gelu, bias: true, residual: true };
+    let graph = Arc::new(Graph::single_op(&op, &[&x.shape, &w.shape, &b.shape, &r.shape], &[m, n]));
+    let feeds = [&x, &w, &b, &r];
+    let mut s = GpuSession::new(shared.clone());
+    let coop = s.run(&graph, &feeds, Capture::None, false).map_err(|e| format!("the cooperative-matrix GEMM failed ({e})"))?;
+    s.plan.limits.coop = None;
+    s.plan.limits.direct_gemm = false;
+    let tiled = s.run(&graph, &feeds, Capture::None, false).map_err(|e| format!("the tiled GEMM failed ({e})"))?;
+    let (rel, _, _) = crate::testing::error_stats(&coop.output.data, &tiled.output.data);
+    let limit = match shared.plan.dtype {
+        Dtype::F32 => 1e-5,
+        Dtype::F16 => 1e-2,
+    };
+    if rel.is_finite() && rel <= limit {
+        Ok(rel)
+    } else {
+        Err(format!("they differ from the tiled kernel on a {m}x{k}x{n} product (relative L2 {rel:.2e}, limit {limit:.0e})"))
+    }
+}
+
+impl GpuModel {
+    /// What loading decided that a caller may want to know (tensor cores used or not, ...).
+    pub fn notes(&self) -> &[String] {
+        &self.shared.notes
     }
 }
 

@@ -77,11 +77,85 @@ pub struct GemmTile {
 
 pub const GEMM_TILE: GemmTile = GemmTile { bm: 64, bn: 64, bk: 16 };
 
+/// A scalar type of a cooperative-matrix configuration.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub enum CoopScalar {
+    F16,
+    F32,
+    Other,
+}
+
+/// One cooperative-matrix configuration an adapter reports (`M x N x K`, operand and
+/// accumulator types), as a plain value so that the selection can be tested without one.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct CoopCaps {
+    pub m: u32,
+    pub n: u32,
+    pub k: u32,
+    pub ab: CoopScalar,
+    pub acc: CoopScalar,
+}
+
+impl From<&wgpu::CooperativeMatrixProperties> for CoopCaps {
+    fn from(p: &wgpu::CooperativeMatrixProperties) -> Self {
+        let s = |t: wgpu::CooperativeScalarType| match t {
+            wgpu::CooperativeScalarType::F16 => CoopScalar::F16,
+            wgpu::CooperativeScalarType::F32 => CoopScalar::F32,
+            _ => CoopScalar::Other,
+        };
+        CoopCaps { m: p.m_size, n: p.n_size, k: p.k_size, ab: s(p.ab_type), acc: s(p.cr_type) }
+    }
+}
+
+/// The cooperative-matrix GEMM's configuration: square fragments of side `size`, operands in
+/// `ab`, f32 accumulators, one subgroup of `subgroup` invocations per workgroup computing a
+/// `2 size x 2 size` output tile.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct CoopConfig {
+    pub size: u32,
+    pub ab: Dtype,
+    pub subgroup: u32,
+}
+
+impl CoopConfig {
+    /// Output rows and columns per workgroup.
+    pub fn tile(self) -> u32 {
+        2 * self.size
+    }
+    fn header(self) -> String {
+        let (s, ab) = (self.size, self.ab.name());
+        format!(
+            "const FM: u32 = {s}u;\nalias ab = {ab};\nalias frag_a = coop_mat{s}x{s}<{ab}, A>;\n\
+             alias frag_b = coop_mat{s}x{s}<{ab}, B>;\nalias frag_c = coop_mat{s}x{s}<f32, C>;\n"
+        )
+    }
+}
+
+/// The configuration the cooperative-matrix GEMM uses on an adapter reporting `caps`, for
+/// storage precision `dtype` and a fixed subgroup size `subgroup` (0: unknown or varying):
+/// square 16 or 8 fragments with f32 accumulation; f32 operands for f32 storage (the exact
+/// mode never rounds to f16), f16 operands for f16 storage; the largest fragment first.
+pub fn choose_coop(caps: &[CoopCaps], dtype: Dtype, subgroup: u32) -> Option<CoopConfig> {
+    if subgroup == 0 {
+        return None;
+    }
+    let want = match dtype {
+        Dtype::F32 => CoopScalar::F32,
+        Dtype::F16 => CoopScalar::F16,
+    };
+    [16, 8]
+        .into_iter()
+        .find(|&s| caps.iter().any(|c| c.m == s && c.n == s && c.k == s && c.ab == want && c.acc == CoopScalar::F32))
+        .map(|size| CoopConfig { size, ab: dtype, subgroup })
+}
+
 /// The shader files (operator families).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
 pub enum Family {
     Matmul,
     MatmulVec4,
+    /// The GEMM on cooperative matrices (`matmul_coop.wgsl`).
+    MatmulCoop,
     LayerNorm,
     /// `layer_norm.wgsl` with the subgroup reduction of `layer_norm_subgroup.wgsl`.
     LayerNormSubgroup,
@@ -94,9 +168,10 @@ pub enum Family {
 }
 
 impl Family {
-    pub const ALL: [Family; 10] = [
+    pub const ALL: [Family; 11] = [
         Family::Matmul,
         Family::MatmulVec4,
+        Family::MatmulCoop,
         Family::LayerNorm,
         Family::LayerNormSubgroup,
         Family::Elementwise,
@@ -110,6 +185,7 @@ impl Family {
         match self {
             Family::Matmul => "matmul.wgsl",
             Family::MatmulVec4 => "matmul_vec4.wgsl",
+            Family::MatmulCoop => "matmul_coop.wgsl",
             Family::LayerNorm => "layer_norm.wgsl",
             Family::LayerNormSubgroup => "layer_norm_subgroup.wgsl",
             Family::Elementwise => "elementwise.wgsl",
@@ -124,6 +200,7 @@ impl Family {
         match self {
             Family::Matmul => include_str!("../../shaders/matmul.wgsl"),
             Family::MatmulVec4 => include_str!("../../shaders/matmul_vec4.wgsl"),
+            Family::MatmulCoop => include_str!("../../shaders/matmul_coop.wgsl"),
             Family::LayerNorm => include_str!("../../shaders/layer_norm.wgsl"),
             Family::LayerNormSubgroup => {
                 concat!(
@@ -144,7 +221,7 @@ impl Family {
     fn params(self) -> Vec<&'static str> {
         use super::lower::*;
         match self {
-            Family::Matmul | Family::MatmulVec4 => vec![gemm::GemmParams::WGSL],
+            Family::Matmul | Family::MatmulVec4 | Family::MatmulCoop => vec![gemm::GemmParams::WGSL],
             Family::LayerNorm | Family::LayerNormSubgroup => vec![norm::LayerNormParams::WGSL],
             Family::Elementwise => elementwise::PARAMS.to_vec(),
             Family::WindowAttention => vec![window_attention::WindowAttentionParams::WGSL],
@@ -158,22 +235,39 @@ impl Family {
     pub fn needs_subgroups(self) -> bool {
         self == Family::LayerNormSubgroup
     }
-    /// The complete WGSL source for storage precision `dtype`.
+    /// The complete WGSL source for storage precision `dtype` (the cooperative-matrix family
+    /// also needs its configuration: see [`Self::source_with`]).
     pub fn source(self, dtype: Dtype) -> String {
-        let header = match dtype {
-            Dtype::F32 => "alias st = f32;\nalias st4 = vec4<f32>;\n".to_string(),
-            Dtype::F16 => "enable f16;\nalias st = f16;\nalias st4 = vec4<f16>;\n".to_string(),
+        self.source_with(dtype, None)
+    }
+
+    /// The complete WGSL source for storage precision `dtype` and, for
+    /// [`Family::MatmulCoop`], the cooperative-matrix configuration (default: 16x16 f16).
+    pub fn source_with(self, dtype: Dtype, coop: Option<CoopConfig>) -> String {
+        let coop = (self == Family::MatmulCoop).then(|| coop.unwrap_or(CoopConfig { size: 16, ab: Dtype::F16, subgroup: 32 }));
+        let mut enables = String::new();
+        if dtype == Dtype::F16 || coop.is_some_and(|c| c.ab == Dtype::F16) {
+            enables.push_str("enable f16;\n");
+        }
+        if coop.is_some() {
+            enables.push_str("enable wgpu_cooperative_matrix;\n");
+        }
+        let aliases = match dtype {
+            Dtype::F32 => "alias st = f32;\nalias st4 = vec4<f32>;\n",
+            Dtype::F16 => "alias st = f16;\nalias st4 = vec4<f16>;\n",
         };
         let params = self.params().concat();
         let gemm = match self {
-            Family::Matmul | Family::MatmulVec4 => GEMM_COMMON,
+            Family::Matmul | Family::MatmulVec4 | Family::MatmulCoop => GEMM_COMMON,
             _ => "",
         };
-        format!("{header}\n{params}\n{COMMON}\n{gemm}\n{}", self.body())
+        let coop = coop.map(|c| c.header()).unwrap_or_default();
+        format!("{enables}{aliases}{coop}\n{params}\n{COMMON}\n{gemm}\n{}", self.body())
     }
     /// The values of the `override` constants of this family's pipelines.
-    pub fn constants(self) -> Vec<(&'static str, f64)> {
+    pub fn constants(self, coop: Option<CoopConfig>) -> Vec<(&'static str, f64)> {
         match self {
+            Family::MatmulCoop => vec![("CSG", coop.map_or(32, |c| c.subgroup) as f64)],
             Family::Matmul | Family::MatmulVec4 => {
                 vec![("BM", GEMM_TILE.bm as f64), ("BN", GEMM_TILE.bn as f64), ("BK", GEMM_TILE.bk as f64)]
             }
@@ -191,6 +285,8 @@ pub enum Kernel {
     GemmVec4,
     /// The same product from registers only (software adapters).
     GemmDirect,
+    /// The same product on cooperative matrices (tensor cores).
+    GemmCoop,
     LayerNorm,
     /// LayerNorm with subgroup reductions (adapters with subgroups).
     LayerNormSubgroup,
@@ -216,10 +312,11 @@ pub enum Kernel {
 }
 
 impl Kernel {
-    pub const ALL: [Kernel; 24] = [
+    pub const ALL: [Kernel; 25] = [
         Kernel::Gemm,
         Kernel::GemmVec4,
         Kernel::GemmDirect,
+        Kernel::GemmCoop,
         Kernel::LayerNorm,
         Kernel::LayerNormSubgroup,
         Kernel::Add,
@@ -248,6 +345,7 @@ impl Kernel {
         match self {
             Gemm | GemmDirect => Family::Matmul,
             GemmVec4 => Family::MatmulVec4,
+            GemmCoop => Family::MatmulCoop,
             LayerNorm => Family::LayerNorm,
             LayerNormSubgroup => Family::LayerNormSubgroup,
             WindowAttention => Family::WindowAttention,
@@ -265,6 +363,7 @@ impl Kernel {
             Gemm => "gemm",
             GemmDirect => "gemm_direct",
             GemmVec4 => "gemm_vec4",
+            GemmCoop => "gemm_coop",
             LayerNorm => "layer_norm",
             LayerNormSubgroup => "layer_norm_sg",
             Add => "add",
@@ -293,7 +392,7 @@ impl Kernel {
     pub fn inputs(self) -> usize {
         use Kernel::*;
         match self {
-            Gemm | GemmDirect | GemmVec4 => 4,
+            Gemm | GemmDirect | GemmVec4 | GemmCoop => 4,
             LayerNorm | LayerNormSubgroup => 4,
             Conv3x3 => 3,
             WindowAttention => 2,
@@ -323,24 +422,27 @@ pub type PipelineKey = (Kernel, Dtype);
 pub struct PipelineCache {
     modules: HashMap<(Family, Dtype), wgpu::ShaderModule>,
     pipelines: HashMap<PipelineKey, wgpu::ComputePipeline>,
+    /// The device's cooperative-matrix configuration (for `gemm_coop`).
+    pub coop: Option<CoopConfig>,
 }
 
 impl PipelineCache {
     pub fn new() -> Self {
-        PipelineCache { modules: HashMap::new(), pipelines: HashMap::new() }
+        PipelineCache { modules: HashMap::new(), pipelines: HashMap::new(), coop: None }
     }
 
     pub fn get_or_create(&mut self, device: &wgpu::Device, key: PipelineKey) -> &wgpu::ComputePipeline {
         let (k, dtype) = key;
         if !self.pipelines.contains_key(&key) {
             let family = k.family();
+            let coop = self.coop;
             let module = self.modules.entry((family, dtype)).or_insert_with(|| {
                 device.create_shader_module(wgpu::ShaderModuleDescriptor {
                     label: Some(family.file()),
-                    source: wgpu::ShaderSource::Wgsl(family.source(dtype).into()),
+                    source: wgpu::ShaderSource::Wgsl(family.source_with(dtype, coop).into()),
                 })
             });
-            let constants = family.constants();
+            let constants = family.constants(coop);
             let p = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(k.entry()),
                 layout: None,
@@ -393,6 +495,43 @@ mod tests {
             let module = naga::front::wgsl::parse_str(&k.family().source(Dtype::F32)).unwrap();
             assert!(module.entry_points.iter().any(|e| e.name == k.entry()), "{:?}: no entry point `{}`", k, k.entry());
         }
+    }
+
+    /// The cooperative-matrix GEMM validates and compiles to SPIR-V in every configuration the
+    /// selection can choose (no adapter here has cooperative matrices: naga checks it).
+    #[test]
+    fn cooperative_matrix_gemm_validates_and_compiles_to_spirv() {
+        for (dtype, size) in [(Dtype::F16, 16), (Dtype::F16, 8), (Dtype::F32, 16), (Dtype::F32, 8)] {
+            let cfg = CoopConfig { size, ab: dtype, subgroup: 32 };
+            let src = Family::MatmulCoop.source_with(dtype, Some(cfg));
+            let what = format!("matmul_coop.wgsl ({} {size}x{size})", dtype.name());
+            let module = validate(&src, &what);
+            let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())
+                .validate(&module)
+                .unwrap();
+            let constants: naga::back::PipelineConstants = [("CSG".to_string(), 32.0)].into_iter().collect();
+            let (module, info) = naga::back::pipeline_constants::process_overrides(&module, &info, None, &constants)
+                .unwrap_or_else(|e| panic!("{what}: overrides: {e}"));
+            let opts = naga::back::spv::Options::default();
+            naga::back::spv::write_vec(&module, &info, &opts, None).unwrap_or_else(|e| panic!("{what}: SPIR-V: {e}"));
+        }
+    }
+
+    /// The selection on faked capability lists.
+    #[test]
+    fn cooperative_matrix_selection() {
+        let c = |m, ab, acc| CoopCaps { m, n: m, k: m, ab, acc };
+        use CoopScalar::*;
+        let nvidia = [c(16, F16, F16), c(16, F16, F32)];
+        assert_eq!(choose_coop(&nvidia, Dtype::F16, 32), Some(CoopConfig { size: 16, ab: Dtype::F16, subgroup: 32 }));
+        assert_eq!(choose_coop(&nvidia, Dtype::F32, 32), None, "f32 storage never rounds operands to f16");
+        let apple = [c(8, F32, F32), c(8, F16, F32)];
+        assert_eq!(choose_coop(&apple, Dtype::F32, 32), Some(CoopConfig { size: 8, ab: Dtype::F32, subgroup: 32 }));
+        assert_eq!(choose_coop(&apple, Dtype::F16, 32).map(|c| c.size), Some(8));
+        assert_eq!(choose_coop(&[c(16, F16, F16)], Dtype::F16, 32), None, "f16 accumulation is refused");
+        assert_eq!(choose_coop(&[CoopCaps { m: 16, n: 8, k: 16, ab: F16, acc: F32 }], Dtype::F16, 32), None, "non-square");
+        assert_eq!(choose_coop(&nvidia, Dtype::F16, 0), None, "a varying subgroup size");
+        assert_eq!(choose_coop(&[], Dtype::F16, 32), None, "lavapipe: none");
     }
 
     /// The generated WGSL struct has the Rust struct's fields in order, 4 bytes each.

@@ -34,13 +34,16 @@ pub struct PlanLimits {
     pub direct_gemm: bool,
     /// The adapter has subgroup operations (reductions use them).
     pub subgroups: bool,
+    /// The cooperative-matrix GEMM's configuration, where the adapter has a usable one (and
+    /// it passed its load-time check): Dense, TimeConv and the decoder convolutions use it.
+    pub coop: Option<super::kernels::CoopConfig>,
 }
 
 impl PlanLimits {
     /// Mesa lavapipe's limits (128 MiB per binding, 256-byte offsets, register-only GEMM): used
     /// by `strajnet graph` when asked to plan without an adapter.
     pub const SOFTWARE: PlanLimits =
-        PlanLimits { max_binding: 128 << 20, offset_align: 256, direct_gemm: true, subgroups: false };
+        PlanLimits { max_binding: 128 << 20, offset_align: 256, direct_gemm: true, subgroups: false, coop: None };
 }
 
 /// How a plan is made besides the adapter's limits.

@@ -25,6 +25,8 @@ pub struct PlanRequest {
     pub software: bool,
     /// Subgroup reductions.
     pub subgroups: bool,
+    /// Plan the GEMMs on cooperative matrices (16x16 f16 fragments; f16 precision only).
+    pub cooperative_matrix: bool,
 }
 
 impl PlanRequest {
@@ -38,6 +40,7 @@ impl PlanRequest {
             max_binding: 128 << 20,
             software: false,
             subgroups: false,
+            cooperative_matrix: false,
         }
     }
 }
@@ -132,8 +135,13 @@ pub struct PlanSummary {
 
 /// Plan `req` (no device needed) and summarise it.
 pub fn plan_summary(req: &PlanRequest) -> Result<PlanSummary> {
+    let coop = (req.cooperative_matrix && req.precision == Precision::F16).then_some(super::kernels::CoopConfig {
+        size: 16,
+        ab: Dtype::F16,
+        subgroup: 32,
+    });
     let limits =
-        PlanLimits { max_binding: req.max_binding, offset_align: 256, direct_gemm: req.software, subgroups: req.subgroups };
+        PlanLimits { max_binding: req.max_binding, offset_align: 256, direct_gemm: req.software, subgroups: req.subgroups, coop };
     let dtype = match req.precision {
         Precision::F32 => Dtype::F32,
         Precision::F16 => Dtype::F16,
@@ -193,7 +201,13 @@ pub(crate) fn summarise(plan: &Plan, request: PlanRequest) -> PlanSummary {
         })
         .collect();
     let m = plan.memory();
-    let gemm = if plan.options.limits.direct_gemm { "gemm_direct" } else { "gemm / gemm_vec4 (workgroup tiles)" };
+    let gemm = if plan.options.limits.coop.is_some() {
+        "gemm_coop (cooperative matrices)"
+    } else if plan.options.limits.direct_gemm {
+        "gemm_direct"
+    } else {
+        "gemm / gemm_vec4 (workgroup tiles)"
+    };
     PlanSummary {
         request,
         gemm: gemm.to_string(),

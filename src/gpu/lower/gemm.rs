@@ -78,7 +78,9 @@ impl GemmParams {
 /// The GEMM variant: register-only on software adapters; on GPUs the tiled one, with vec4
 /// loads when channels and view strides are multiples of 4.
 fn kernel_for(cx: &Cx, p: &GemmParams) -> Kernel {
-    if cx.limits.direct_gemm {
+    if cx.limits.coop.is_some() {
+        Kernel::GemmCoop
+    } else if cx.limits.direct_gemm {
         Kernel::GemmDirect
     } else if p.cin % 4 == 0 && p.n % 4 == 0 && p.aligned4() {
         Kernel::GemmVec4
@@ -87,12 +89,16 @@ fn kernel_for(cx: &Cx, p: &GemmParams) -> Kernel {
     }
 }
 
-fn grid(m: usize, n: usize, z: usize) -> [u32; 3] {
-    [u(n.div_ceil(GEMM_TILE.bn as usize)), u(m.div_ceil(GEMM_TILE.bm as usize)), u(z)]
+fn grid(cx: &Cx, m: usize, n: usize, z: usize) -> [u32; 3] {
+    let (bm, bn) = match cx.limits.coop {
+        Some(c) => (c.tile() as usize, c.tile() as usize),
+        None => (GEMM_TILE.bm as usize, GEMM_TILE.bn as usize),
+    };
+    [u(n.div_ceil(bn)), u(m.div_ceil(bm)), u(z)]
 }
 
 /// Most output-row tiles one dispatch may have (the y workgroup count limit).
-const MAX_ROWS: usize = 65535 * GEMM_TILE.bm as usize;
+const MAX_ROWS: usize = 65535 * 16;
 
 pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let node0 = unit.members[0].node;
@@ -149,7 +155,7 @@ fn dense(cx: &Cx, unit: &Unit, act: Act, bias: bool, residual: bool) -> Result<V
                 &q,
                 cx.part(out_of(m0), &r, per[1]),
                 vec![cx.part(node.inputs[0], &r, per[0]), cx.whole(node.inputs[1]), bias_b, res_b],
-                grid(r.len(), n, 1),
+                grid(cx, r.len(), n, 1),
             ));
         }
         return Ok(v);
@@ -191,7 +197,7 @@ fn dense(cx: &Cx, unit: &Unit, act: Act, bias: bool, residual: bool) -> Result<V
         &p,
         y.binding,
         vec![x.binding, w.binding, b.map_or(DUMMY, |b| b.binding), r.map_or(DUMMY, |r| r.binding)],
-        grid(rows, n, unit.members.len()),
+        grid(cx, rows, n, unit.members.len()),
     )])
 }
 
@@ -223,7 +229,7 @@ fn time_conv(cx: &Cx, node_i: usize, act: Act, residual: bool) -> Result<Vec<Dis
             &p,
             cx.part(node.output, &r, per[1]),
             vec![cx.part(node.inputs[0], &r, per[0]), cx.whole(node.inputs[1]), cx.whole(node.inputs[2]), res_b],
-            grid(m, co, phases),
+            grid(cx, m, co, phases),
         ));
     }
     Ok(v)
@@ -264,7 +270,7 @@ fn up_conv(cx: &Cx, node_i: usize, act: Act) -> Result<Vec<Dispatch>> {
             &p,
             cx.part(node.output, &r, per[1]),
             vec![cx.part(node.inputs[0], &r, per[0]), cx.whole(node.inputs[1]), cx.whole(node.inputs[2]), DUMMY],
-            grid(m, co, 4),
+            grid(cx, m, co, 4),
         ));
     }
     Ok(v)

@@ -1,0 +1,119 @@
+//! The GPU path with f16 storage (`Precision::F16`: weights and activations stored as f16,
+//! accumulation, norms and softmax in f32) against the golden TensorFlow logits: every case
+//! within relative L2 1e-2, with the errors of the logits and of the sigmoid occupancies
+//! printed per case; and the seven occupancy-flow metrics of f16 and f32 predictions on the
+//! golden scene records (printed; `--ignored`, it runs six forward passes).
+
+use strajnet::io::sigmoid;
+use strajnet::metrics::{self, Metric};
+use strajnet::tensors::{Array, TensorFile};
+use strajnet::{Backend, Inputs, Model, ModelOptions, Precision, Preset};
+
+fn golden(case: usize) -> TensorFile {
+    let p = format!("{}/tests/golden/case-{case}.safetensors.gz", env!("CARGO_MANIFEST_DIR"));
+    TensorFile::open(&p).unwrap_or_else(|e| panic!("{p}: {e}"))
+}
+
+fn model(preset: Preset, seed: u64, precision: Precision) -> Model {
+    let w = strajnet::weights::Weights::deterministic(preset, seed);
+    Model::load(w, &ModelOptions { backend: Backend::Gpu, precision, ..Default::default() }).unwrap_or_else(|e| {
+        panic!(
+            "no usable GPU adapter with f16 shaders for the GPU tests: {e}\n\
+             Install Mesa's Vulkan driver (apt-get install mesa-vulkan-drivers) and run with WGPU_BACKEND=vulkan."
+        )
+    })
+}
+
+/// The golden logits and the same window of `logits` (full, or the `crop` of the metadata).
+fn expected_and_got(f: &TensorFile, logits: &Array) -> (Vec<f32>, Vec<f32>) {
+    if f.contains("output.logits") {
+        return (f.f32("output.logits").unwrap().data, logits.data.clone());
+    }
+    let want = f.f32("output.logits.crop").unwrap();
+    let crop: serde_json::Value = serde_json::from_str(f.meta("crop").expect("crop metadata")).unwrap();
+    let get = |k: &str| crop[k].as_u64().unwrap_or_else(|| crop[k].as_str().unwrap().parse().unwrap()) as usize;
+    let (y0, x0, h, w) = (get("y0"), get("x0"), get("h"), get("w"));
+    let (side, ch) = (logits.shape[2], logits.shape[3]);
+    let mut got = Vec::with_capacity(h * w * ch);
+    for r in y0..y0 + h {
+        got.extend_from_slice(&logits.data[((r * side) + x0) * ch..((r * side) + x0 + w) * ch]);
+    }
+    (want.data, got)
+}
+
+/// The sigmoid of the occupancy channels (4k + 0, 4k + 1) of logits laid out `[.., 32]`.
+fn occupancies(logits: &[f32]) -> Vec<f32> {
+    logits.iter().enumerate().filter(|(i, _)| i % 4 < 2).map(|(_, &v)| sigmoid(v)).collect()
+}
+
+/// Golden case 2 (paper preset) in f16: the check CI runs (one forward pass on lavapipe).
+#[test]
+fn f16_logits_within_1e_2_of_golden_case_2() {
+    f16_table(&[2]);
+}
+
+/// Every golden case in f16, with the table of docs/gpu.md.
+#[test]
+#[ignore = "five forward passes on the GPU (about 3 minutes on lavapipe); run with --ignored"]
+fn f16_logits_within_1e_2_of_every_golden_case() {
+    f16_table(&[1, 2, 3, 4, 5]);
+}
+
+fn f16_table(cases: &[usize]) {
+    let mut models: Vec<((Preset, u64), Model)> = vec![];
+    println!("| case | preset | logits rel L2 | logits max abs | occupancies rel L2 | occupancies max abs |");
+    println!("|---|---|---|---|---|---|");
+    let mut bad = vec![];
+    for &case in cases {
+        let f = golden(case);
+        let preset = Preset::ALL.into_iter().find(|p| p.name() == f.meta("preset").unwrap()).unwrap();
+        let seed: u64 = f.meta("weights_seed").unwrap().parse().unwrap();
+        if !models.iter().any(|(k, _)| *k == (preset, seed)) {
+            models.push(((preset, seed), model(preset, seed, Precision::F16)));
+        }
+        let m = &models.iter().find(|(k, _)| *k == (preset, seed)).unwrap().1;
+        let out = m.session().unwrap().run(&Inputs::from_file(&f).unwrap()).unwrap();
+        let (want, got) = expected_and_got(&f, &out.logits);
+        assert!(got.iter().all(|v| v.is_finite()), "case-{case}: non-finite logits");
+        let (rel, mx, _) = strajnet::testing::error_stats(&got, &want);
+        let (orel, omx, _) = strajnet::testing::error_stats(&occupancies(&got), &occupancies(&want));
+        println!("| {case} | {preset} | {rel:.2e} | {mx:.2e} | {orel:.2e} | {omx:.2e} |");
+        if !(rel < 1e-2) {
+            bad.push(format!("case-{case}: relative L2 {rel:.3e}"));
+        }
+    }
+    assert!(bad.is_empty(), "f16 logits beyond relative L2 1e-2: {bad:?}");
+}
+
+/// The seven metrics of f32 and f16 predictions (paper preset, deterministic weights, seed 1)
+/// on the golden scene records, against the records' truth.
+#[test]
+#[ignore = "six forward passes on the GPU; run with --ignored"]
+fn f16_metrics_beside_f32_on_the_golden_scenes() {
+    let dir = format!("{}/tests/golden/scenes", env!("CARGO_MANIFEST_DIR"));
+    let models = [model(Preset::Paper, 1, Precision::F32), model(Preset::Paper, 1, Precision::F16)];
+    println!("| record | metric | f32 | f16 | f16 - f32 |");
+    println!("|---|---|---|---|---|");
+    for i in 0..3 {
+        let inputs = Inputs::open(format!("{dir}/record-{i}-inputs.safetensors.gz")).unwrap();
+        let grids = TensorFile::open(format!("{dir}/record-{i}-grids.safetensors.gz")).unwrap();
+        let u8f = |name: &str| -> Vec<f32> {
+            grids.u8(&format!("waypoints/vehicles/{name}")).unwrap().1.iter().map(|&b| b as f32).collect()
+        };
+        let (tobs, tocc, torg) = (u8f("observed_occupancy"), u8f("occluded_occupancy"), u8f("flow_origin_occupancy"));
+        let tflow = grids.f32("waypoints/vehicles/flow").unwrap().data;
+        let truth =
+            metrics::Truth { observed_occupancy: &tobs, occluded_occupancy: &tocc, flow_origin_occupancy: &torg, flow: &tflow };
+        let mut vals = vec![];
+        for m in &models {
+            let out = m.session().unwrap().run(&inputs).unwrap();
+            let (obs, occ, flow) = (out.observed_occupancy(), out.occluded_occupancy(), out.flow());
+            let pred = metrics::Prediction { observed_occupancy: &obs.data, occluded_occupancy: &occ.data, flow: &flow.data };
+            vals.push(metrics::scene_metrics(&pred, &truth, 8, 256, 256).unwrap());
+        }
+        for m in Metric::ALL {
+            let (a, b) = (vals[0].get(m), vals[1].get(m));
+            println!("| {i} | {} | {a:.6} | {b:.6} | {:+.2e} |", m.name(), b - a);
+        }
+    }
+}
