@@ -4,15 +4,16 @@
 #   scripts/device-bench.sh prepare          # HERE (with cargo): build the binaries, pack them,
 #                                            # the golden fixtures' path and Debian's libvulkan1
 #                                            # into .device/ (git-ignored; ~40 MiB)
-#   scripts/device-bench.sh run [--repeat N] [--quick]
+#   scripts/device-bench.sh run [--repeat N] [--quick] [--skip-golden]
 #                                            # THERE: Vulkan loader and NVIDIA ICD, adapters and
 #                                            # features, the GPU golden tests, both presets at
 #                                            # batch 1 and 8, f32 and f16, each GEMM variant;
 #                                            # writes $OUT (or .device/out)/device-bench.json and
 #                                            # device-bench.md
 #
-# `run` also works on a machine with only a software adapter (lavapipe) for a dry run:
-#   WGPU_BACKEND=vulkan scripts/device-bench.sh run --repeat 1 --quick
+# `run` also works on a machine with only a software adapter (lavapipe) for a dry run
+# (--quick: paper batch 1, the default GEMM only, no warm-up):
+#   WGPU_BACKEND=vulkan scripts/device-bench.sh run --repeat 1 --quick --skip-golden
 set -uo pipefail
 cd "$(dirname "$0")/.."
 ROOT=$PWD
@@ -50,10 +51,12 @@ fi
 
 repeat=10
 quick=0
+skip_golden=0
 while [ $# -gt 0 ]; do
     case "$1" in
     --repeat) repeat=$2; shift 2 ;;
     --quick) quick=1; shift ;;
+    --skip-golden) skip_golden=1; shift ;;
     *) echo "unknown option $1" >&2; exit 2 ;;
     esac
 done
@@ -103,27 +106,34 @@ export WGPU_BACKEND=${WGPU_BACKEND:-vulkan}
 say "== adapters"
 "$BIN" bench --list-adapters --json "$out/adapters.json" 2>&1 | tee -a "$log"
 
-say "== GPU golden tests"
-golden=pass
-for t in gpu_golden gpu_f16; do
-    [ -x "$work/$t" ] || continue
-    if ! "$work/$t" --test-threads 1 --nocapture 2>&1 | tee -a "$log" | grep -E '^(case-|\| |test |batch)'; then :; fi
-    grep -q "test result: ok" "$log" || golden=fail
-done
+golden=skipped
+if [ $skip_golden = 0 ]; then
+    say "== GPU golden tests"
+    golden=pass
+    for t in gpu_golden gpu_f16; do
+        [ -x "$work/$t" ] || continue
+        "$work/$t" --include-ignored --test-threads 1 --nocapture >"$out/$t.log" 2>&1
+        status=$?
+        grep -E '^(case-|\| |test |batch)' "$out/$t.log" | tee -a "$log"
+        [ $status = 0 ] || golden=fail
+    done
+fi
 
 say "== benchmarks (repeat $repeat)"
 presets="paper challenge"
 batches="1 8"
-[ $quick = 1 ] && batches=1 && presets=paper
+gemms="auto tiled direct"
+warmup=2
+[ $quick = 1 ] && batches=1 && presets=paper && gemms=auto && warmup=0
 runs=()
 for preset in $presets; do
     for batch in $batches; do
         for precision in f32 f16; do
-            for gemm in auto tiled direct; do
+            for gemm in $gemms; do
                 f=$out/run-$preset-b$batch-$precision-$gemm.json
                 say "-- $preset batch $batch $precision gemm $gemm"
                 if "$BIN" bench --backend gpu --preset "$preset" --batch "$batch" --precision "$precision" --gemm "$gemm" \
-                    --warmup 2 --repeat "$repeat" --json "$f" 2>&1 | tee -a "$log"; then
+                     --warmup $warmup --repeat "$repeat" --json "$f" 2>&1 | tee -a "$log"; then
                     runs+=("$f")
                 else
                     say "   (failed)"

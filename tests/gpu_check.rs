@@ -28,6 +28,6 @@ fn every_step_matches_the_cpu_path() {
     for s in steps.iter().filter(|s| s.tensor.starts_with("inter.")) {
         println!("  {s}");
     }
-    let bad: Vec<_> = steps.iter().filter(|s| !(s.rel_l2 <= 1e-4)).collect();
+    let bad: Vec<_> = steps.iter().filter(|s| s.rel_l2.is_nan() || s.rel_l2 > 1e-4).collect();
     assert!(bad.is_empty(), "steps above 1e-4: {}", bad.iter().map(|s| s.to_string()).collect::<Vec<_>>().join("\n"));
 }

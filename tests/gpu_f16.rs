@@ -78,7 +78,7 @@ fn f16_table(cases: &[usize]) {
         let (rel, mx, _) = strajnet::testing::error_stats(&got, &want);
         let (orel, omx, _) = strajnet::testing::error_stats(&occupancies(&got), &occupancies(&want));
         println!("| {case} | {preset} | {rel:.2e} | {mx:.2e} | {orel:.2e} | {omx:.2e} |");
-        if !(rel < 1e-2) {
+        if rel.is_nan() || rel >= 1e-2 {
             bad.push(format!("case-{case}: relative L2 {rel:.3e}"));
         }
     }

@@ -94,7 +94,11 @@ fn check_case_1_with_intermediates(exec: &mut Session) -> Array {
     for x in &cmp {
         println!("  {:40} rel L2 {:.3e}  max abs {:.3e}", x.name, x.rel_l2, x.max_abs);
     }
-    let bad: Vec<_> = cmp.iter().filter(|x| !(x.rel_l2 < REL_L2)).map(|x| format!("{} ({:.3e})", x.name, x.rel_l2)).collect();
+    let bad: Vec<_> = cmp
+        .iter()
+        .filter(|x| x.rel_l2.is_nan() || x.rel_l2 >= REL_L2)
+        .map(|x| format!("{} ({:.3e})", x.name, x.rel_l2))
+        .collect();
     assert!(bad.is_empty(), "intermediates above {REL_L2:e}: {bad:?}");
     out.logits
 }

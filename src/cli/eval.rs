@@ -50,6 +50,9 @@ pub struct Args {
     /// cpu, gpu or auto (a hardware GPU if there is one, else the CPU)
     #[arg(long, default_value = "auto")]
     pub backend: String,
+    /// GPU storage precision: f32 or f16 (see `strajnet run --help`).
+    #[arg(long, default_value = "f32")]
+    pub precision: strajnet::Precision,
     /// paper (256 grid) or challenge (512 grid); default: the weights file's, else paper
     #[arg(long)]
     pub preset: Option<String>,
@@ -141,7 +144,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     };
     let preset = weights.preset;
     let parameters = weights.parameter_count();
-    let model = Model::load(weights, &ModelOptions { backend, ..Default::default() })?;
+    let model = Model::load(weights, &ModelOptions { backend, precision: args.precision, ..Default::default() })?;
     let mut engine = model.session()?;
     let run_info = RunInfo {
         records: args.records.iter().map(|p| p.display().to_string()).collect(),

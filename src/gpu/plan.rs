@@ -291,6 +291,15 @@ impl Plan {
     fn check_bindings(&self) -> Result<()> {
         for s in &self.steps {
             for d in &s.dispatches {
+                if d.inputs.len() != d.kernel.inputs() {
+                    return Err(Error::Config(format!(
+                        "step `{}`: kernel `{}` reads {} tensors, the lowering bound {}",
+                        s.label,
+                        d.kernel.entry(),
+                        d.kernel.inputs(),
+                        d.inputs.len()
+                    )));
+                }
                 for b in std::iter::once(&d.output).chain(&d.inputs) {
                     if b.size > self.limits().max_binding {
                         let name = b.tensor.map(|t| self.graph.tensor(t).name.clone()).unwrap_or_default();
@@ -446,10 +455,8 @@ fn assign_storage(
             }
         }
     }
-    for r in 0..n {
-        if first[r] == usize::MAX {
-            first[r] = 0;
-        }
+    for f in first.iter_mut().filter(|f| **f == usize::MAX) {
+        *f = 0;
     }
     for &t in keep.iter().chain(std::iter::once(&g.output)) {
         last[root[t]] = usize::MAX;

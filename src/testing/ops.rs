@@ -32,7 +32,7 @@ use crate::tensors::Array;
 use std::sync::{Arc, OnceLock};
 
 /// The seed of the inputs when none is asked for.
-pub const DEFAULT_SEED: u64 = 0x5EED_0F_CA5E;
+pub const DEFAULT_SEED: u64 = 0x005E_ED0F_CA5E;
 
 /// Acceptance limits of one comparison.
 #[derive(Clone, Copy, Debug, PartialEq)]

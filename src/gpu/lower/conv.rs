@@ -35,7 +35,7 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let (h, w, c) = (xs[nd - 3], xs[nd - 2], xs[nd - 1]);
     let l = super::numel(&xs[..nd - 3]);
     let co = *cx.shape(node.output).last().unwrap();
-    if c % groups != 0 || co % groups != 0 {
+    if !c.is_multiple_of(groups) || !co.is_multiple_of(groups) {
         return cx.err(i, format!("{c} -> {co} channels do not split into {groups} groups"));
     }
     let (a, s) = act_code(act);

@@ -71,7 +71,7 @@ impl GemmParams {
         self.act_scale = s;
     }
     fn aligned4(&self) -> bool {
-        [self.x_base, self.x_outer, self.x_ld, self.x_zstride, self.w_base, self.w_zstride].iter().all(|v| v % 4 == 0)
+        [self.x_base, self.x_outer, self.x_ld, self.x_zstride, self.w_base, self.w_zstride].iter().all(|v| v.is_multiple_of(4))
     }
 }
 
@@ -82,7 +82,7 @@ fn kernel_for(cx: &Cx, p: &GemmParams) -> Kernel {
         Kernel::GemmCoop
     } else if cx.limits.direct_gemm {
         Kernel::GemmDirect
-    } else if p.cin % 4 == 0 && p.n % 4 == 0 && p.aligned4() {
+    } else if p.cin.is_multiple_of(4) && p.n.is_multiple_of(4) && p.aligned4() {
         Kernel::GemmVec4
     } else {
         Kernel::Gemm

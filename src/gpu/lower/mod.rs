@@ -140,7 +140,7 @@ impl<'a> Cx<'a> {
             )));
         }
         if c < units {
-            while c > 0 && per_unit.iter().any(|&b| (b * c as u64) % limits.offset_align != 0) {
+            while c > 0 && per_unit.iter().any(|&b| !(b * c as u64).is_multiple_of(limits.offset_align)) {
                 c -= 1;
             }
             if c == 0 {
