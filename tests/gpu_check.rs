@@ -21,7 +21,7 @@ fn every_step_matches_the_cpu_path() {
         )
     });
     let steps = gpu.compare_with_cpu(&inputs()).unwrap();
-    let nodes = strajnet::model::build(Preset::Paper, 1).nodes.len();
+    let nodes = strajnet::plan_summary(&strajnet::PlanRequest::new(Preset::Paper, 1)).unwrap().nodes;
     assert_eq!(steps.len(), nodes, "every step was compared");
     let worst = steps.iter().max_by(|a, b| a.rel_l2.total_cmp(&b.rel_l2)).unwrap();
     println!("{} steps compared; worst: {worst}", steps.len());

@@ -81,8 +81,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.repeat >= 1, "--repeat must be at least 1");
     anyhow::ensure!(args.batch >= 1, "--batch must be at least 1");
     let inputs = strajnet::testing::synthetic_inputs(args.preset, args.batch);
-    let graph = strajnet::model::build(args.preset, args.batch);
-    let gflop = graph.total_flops() as f64 / 1e9;
+    let gflop = strajnet::plan_summary(&strajnet::PlanRequest::new(args.preset, args.batch))?.flops as f64 / 1e9;
     println!("preset {}, batch {}, {gflop:.1} GFLOP per forward pass as executed", args.preset, args.batch);
 
     let profile = RunOptions { profile: true, ..Default::default() };

@@ -492,7 +492,6 @@ fn batch(
             cols.push(us.iter().map(|u| u.members[0].add.unwrap().other).collect());
         }
         let outs: Vec<TensorId> = us.iter().map(|u| out_of(&u.members[0])).collect();
-        let len = us.len();
         let col_ok = |ts: &Vec<TensorId>| -> bool {
             if ts.iter().all(|&t| t == ts[0]) {
                 return true;
@@ -548,7 +547,6 @@ fn batch(
                 nodes,
             },
         ));
-        let _ = len;
     }
     (out, stacks)
 }
