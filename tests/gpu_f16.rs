@@ -86,27 +86,27 @@ fn f16_table(cases: &[usize]) {
 }
 
 /// The seven metrics of f32 and f16 predictions (paper preset, deterministic weights, seed 1)
-/// on the golden scene records, against the records' truth.
+/// on the golden scene records (`tests/golden/scenes/womd-synth.tfrecord.gz` through the scene
+/// pipeline, whose truth equals Waymo's grids), against the records' truth.
 #[test]
 #[ignore = "six forward passes on the GPU; run with --ignored"]
 fn f16_metrics_beside_f32_on_the_golden_scenes() {
-    let dir = format!("{}/tests/golden/scenes", env!("CARGO_MANIFEST_DIR"));
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/scenes/womd-synth.tfrecord.gz");
     let models = [model(Preset::Paper, 1, Precision::F32), model(Preset::Paper, 1, Precision::F16)];
     println!("| record | metric | f32 | f16 | f16 - f32 |");
     println!("|---|---|---|---|---|");
-    for i in 0..3 {
-        let inputs = Inputs::open(format!("{dir}/record-{i}-inputs.safetensors.gz")).unwrap();
-        let grids = TensorFile::open(format!("{dir}/record-{i}-grids.safetensors.gz")).unwrap();
-        let u8f = |name: &str| -> Vec<f32> {
-            grids.u8(&format!("waypoints/vehicles/{name}")).unwrap().1.iter().map(|&b| b as f32).collect()
+    for (i, sample) in strajnet::scene::samples(&path, Preset::Paper).unwrap().enumerate() {
+        let sample = sample.unwrap();
+        let t = &sample.truth;
+        let truth = metrics::Truth {
+            observed_occupancy: &t.observed_occupancy.data,
+            occluded_occupancy: &t.occluded_occupancy.data,
+            flow_origin_occupancy: &t.flow_origin_occupancy.data,
+            flow: &t.flow.data,
         };
-        let (tobs, tocc, torg) = (u8f("observed_occupancy"), u8f("occluded_occupancy"), u8f("flow_origin_occupancy"));
-        let tflow = grids.f32("waypoints/vehicles/flow").unwrap().data;
-        let truth =
-            metrics::Truth { observed_occupancy: &tobs, occluded_occupancy: &tocc, flow_origin_occupancy: &torg, flow: &tflow };
         let mut vals = vec![];
         for m in &models {
-            let out = m.session().unwrap().run(&inputs).unwrap();
+            let out = m.session().unwrap().run(&sample.inputs).unwrap();
             let (obs, occ, flow) = (out.observed_occupancy(), out.occluded_occupancy(), out.flow());
             let pred = metrics::Prediction { observed_occupancy: &obs.data, occluded_occupancy: &occ.data, flow: &flow.data };
             vals.push(metrics::scene_metrics(&pred, &truth, 8, 256, 256).unwrap());

@@ -210,7 +210,7 @@ impl GpuModel {
             offset_align: ctx.limits.min_storage_buffer_offset_alignment as u64,
             ..limits
         };
-        let popts = PlanOptions { limits, ..popts };
+        let mut popts = PlanOptions { limits, ..popts };
         let layout = Arc::new(match &plan_graph {
             Some(g) => WeightLayout::of(g, opts.dtype, limits),
             None => WeightLayout::default(),
@@ -219,6 +219,21 @@ impl GpuModel {
         let t2 = Instant::now();
         let mut pipelines = PipelineCache::new();
         pipelines.coop = limits.coop;
+        let mut notes = vec![];
+        // The cooperative-matrix GEMM compiles in its own error scope: a driver that rejects it
+        // gets the tiled GEMM and a note, not a failed load.
+        let mut plan = plan;
+        if limits.coop.is_some() {
+            let compiled = ctx.scoped("compiling the cooperative-matrix GEMM", || {
+                pipelines.get_or_create(&ctx.device, (Kernel::GemmCoop, opts.dtype));
+            });
+            if let Err(e) = compiled {
+                notes.push(format!("cooperative matrices not used: the kernel did not compile ({e}); using the tiled GEMM"));
+                popts.limits.coop = None;
+                pipelines = PipelineCache::new();
+                plan = plan_graph.as_ref().map(|g| Plan::from_graph(g.clone(), popts, &[], None)).transpose()?;
+            }
+        }
         if let Some(p) = &plan {
             ctx.scoped("creating pipelines", || {
                 for k in p.kernels() {
@@ -257,7 +272,7 @@ impl GpuModel {
             plan: popts,
             load: LoadTimes { plan_s, device_s, pipelines_s, weight_upload_s },
             dummy,
-            notes: vec![],
+            notes,
         });
         if let Some(cfg) = popts.limits.coop {
             let verdict = coop_self_check(&shared);
