@@ -38,6 +38,8 @@ pub use gpu::device::{adapter_features as gpu_adapters, AdapterFeatures};
 #[cfg(feature = "gpu")]
 pub use gpu::roofline;
 #[cfg(feature = "gpu")]
+pub use gpu::LoadTimes;
+#[cfg(feature = "gpu")]
 pub use gpu::summary::{plan_summary, BufferRole, PlanBuffer, PlanMemory, PlanRequest, PlanStage, PlanStep, PlanSummary};
 pub use io::{Inputs, Outputs};
 pub use options::{AdapterOptions, Backend, GemmVariant, ModelOptions, Precision, RunOptions};
