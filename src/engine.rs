@@ -42,6 +42,8 @@ struct ModelInner {
     graphs: Mutex<HashMap<usize, Arc<Graph>>>,
     #[cfg(feature = "gpu")]
     load_times: Option<crate::gpu::LoadTimes>,
+    /// What loading decided that the caller may want to report (the library never prints).
+    notes: Vec<String>,
 }
 
 impl std::fmt::Debug for Model {
@@ -60,27 +62,40 @@ impl Model {
         let cpu = |prepared: &Arc<PreparedWeights>| -> Result<Box<dyn ExecModel>> {
             Ok(Box::new(CpuModel::new(prepared.clone(), options.threads)?))
         };
-        if options.precision != Precision::F32 {
-            return Err(Error::Config("precision f16 is not supported yet (only f32)".into()));
+        if options.precision != Precision::F32 && options.backend == Backend::Cpu {
+            return Err(Error::Config("precision f16 is a GPU mode (the CPU path is f32)".into()));
         }
+        #[cfg_attr(not(feature = "gpu"), allow(unused_mut))]
+        let mut notes: Vec<String> = vec![];
         #[cfg(feature = "gpu")]
         let (exec, load_times): (Box<dyn ExecModel>, _) = {
-            let gpu = |hardware_only: bool| -> Result<(Box<dyn ExecModel>, Option<crate::gpu::LoadTimes>)> {
+            let mut gpu = |hardware_only: bool| -> Result<(Box<dyn ExecModel>, Option<crate::gpu::LoadTimes>)> {
                 let opts = crate::gpu::execute::GpuOptions {
                     adapter: options.adapter.clone(),
                     gemm: options.gemm,
                     buffer_reuse: options.buffer_reuse,
                     hardware_only,
+                    dtype: match options.precision {
+                        Precision::F32 => crate::gpu::kernels::Dtype::F32,
+                        Precision::F16 => crate::gpu::kernels::Dtype::F16,
+                    },
+                    ..Default::default()
                 };
                 let m = crate::gpu::execute::GpuModel::new(&prepared, Some(graph1.clone()), &opts)?;
                 let t = m.shared.load;
+                notes.extend(m.notes().iter().cloned());
                 Ok((Box::new(m), Some(t)))
             };
             match options.backend {
                 Backend::Cpu => (cpu(&prepared)?, None),
                 Backend::Gpu => gpu(false)?,
                 Backend::Auto if crate::gpu::device::auto_adapter_available(&options.adapter) => gpu(true)?,
-                Backend::Auto => (cpu(&prepared)?, None),
+                Backend::Auto => {
+                    if options.precision != Precision::F32 {
+                        notes.push("no hardware GPU: the CPU path runs in f32 (the precision option is a GPU mode)".into());
+                    }
+                    (cpu(&prepared)?, None)
+                }
             }
         };
         #[cfg(not(feature = "gpu"))]
@@ -101,6 +116,7 @@ impl Model {
                 graphs: Mutex::new(graphs),
                 #[cfg(feature = "gpu")]
                 load_times,
+                notes,
             }),
         })
     }
@@ -133,6 +149,12 @@ impl Model {
     /// Whether the model runs on a GPU.
     pub fn is_gpu(&self) -> bool {
         self.inner.exec.is_gpu()
+    }
+
+    /// Messages about what loading decided (whether tensor cores are used and why not, a
+    /// precision that does not apply, ...): for the caller to show or log.
+    pub fn load_notes(&self) -> &[String] {
+        &self.inner.notes
     }
 
     /// The one-time costs of loading on a GPU (`None` on the CPU).

@@ -19,7 +19,7 @@ pub mod error;
 pub mod eval;
 pub(crate) mod exec;
 #[cfg(feature = "gpu")]
-pub mod gpu;
+pub(crate) mod gpu;
 pub mod io;
 #[cfg(feature = "metrics")]
 pub mod metrics;
@@ -39,6 +39,14 @@ pub use config::Preset;
 pub use engine::{Model, Session};
 pub use error::{Error, Result};
 pub use exec::{StageTime, StepError};
+#[cfg(feature = "gpu")]
+pub use gpu::device::{adapter_features as gpu_adapters, AdapterFeatures};
+#[cfg(feature = "gpu")]
+pub use gpu::roofline;
+#[cfg(feature = "gpu")]
+pub use gpu::summary::{plan_summary, BufferRole, PlanBuffer, PlanMemory, PlanRequest, PlanStage, PlanStep, PlanSummary};
+#[cfg(feature = "gpu")]
+pub use gpu::LoadTimes;
 pub use io::{Inputs, Outputs};
 pub use options::{AdapterOptions, Backend, GemmVariant, ModelOptions, Precision, RunOptions};
 pub use weights::Weights;

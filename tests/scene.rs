@@ -51,7 +51,8 @@ fn diff_u8(a: &[u8], b: &[u8]) -> usize {
 /// Values of `a` and `b` further apart than `tol`.
 fn diff_f32(a: &[f32], b: &[f32], tol: f32) -> usize {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).filter(|(x, y)| !((*x - *y).abs() <= tol)).count()
+    a.iter().zip(b).filter(|(x, y)| (*x - *y).abs().partial_cmp(&tol).is_none_or(|o| o.is_gt())).count()
+    // NaN counts as a mismatch
 }
 
 /// Rows [o, o+n) and columns [o, o+n) of a `[G, G, rest...]` tensor.
@@ -356,7 +357,7 @@ fn bad_files_give_named_errors() {
     let first_error = |name: &str| -> String {
         let path = golden(&format!("bad/{name}"));
         let mut it = scene::samples(&path, Preset::Paper).unwrap();
-        let e = it.next().expect("an item").err().expect("an error");
+        let e = it.next().expect("an item").expect_err("an error");
         assert!(it.next().is_none(), "{name}: the stream should end after the error");
         e.to_string()
     };

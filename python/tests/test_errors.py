@@ -59,7 +59,7 @@ def test_grid_of_the_other_preset(engine1):
 
 def test_engine_options():
     with pytest.raises(ValueError, match="f16"):
-        strajnet.Engine(precision="f16")
+        strajnet.Engine(precision="f16", backend="cpu")
     with pytest.raises(ValueError, match="backend `tpu`"):
         strajnet.Engine(backend="tpu")
     with pytest.raises(ValueError, match="preset `huge`"):

@@ -7,7 +7,7 @@
 //! - [`pipeline`]: [`evaluate`]: reader, scene builders, the model (a callback on the calling
 //!   thread) and the metrics, joined by bounded channels; progress through a callback; a
 //!   [`Report`] with the exact sums, counts, busy times and bytes read.
-//! - [`part`]: the part file of one shard and the exact [`merge`](part::merge) of all of them.
+//! - [`part`]: the part file of one shard and the exact [`merge`] of all of them.
 //!
 //! The library prints nothing and reads no environment variable.
 //!

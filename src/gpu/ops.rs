@@ -2,64 +2,49 @@
 //! (a one-node graph on a [`GpuSession`], the executor whole-model runs use), or the bilinear
 //! flow warp. For tests and small jobs, not for the forward pass.
 
-use super::device::GpuContext;
 use super::execute::{storage_buffer, GpuModel, GpuOptions, GpuSession};
-use super::kernels::Kernel;
-use super::plan::{grid_1d, Plan, PlanLimits};
+use super::kernels::{Dtype, Kernel};
+use super::lower::elementwise::FlowWarpParams;
+use super::lower::grid_1d;
+use super::plan::{Plan, PlanOptions};
 use crate::cpu::PreparedWeights;
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecSession};
-use crate::model::{Graph, Op};
+use crate::model::Graph;
 use crate::tensors::Array;
 use std::sync::Arc;
 
 pub struct GpuOps {
     model: GpuModel,
     session: GpuSession,
-    /// Which GEMM variant ops are planned with (default: the adapter's, see `device`).
-    pub direct_gemm: bool,
+    /// How ops are planned (default: the adapter's limits and GEMM variant, see `device`);
+    /// change it to run another variant.
+    pub plan: PlanOptions,
 }
 
 impl GpuOps {
-    /// A device on the best adapter (a software one when there is no hardware one).
-    pub fn new() -> Result<GpuOps> {
-        let model = GpuModel::new(&PreparedWeights::default(), None, &GpuOptions::default())?;
+    /// A device with `opts` (adapter, precision).
+    pub(crate) fn with_options(opts: &GpuOptions) -> Result<GpuOps> {
+        let model = GpuModel::new(&PreparedWeights::default(), None, opts)?;
         let session = GpuSession::new(model.shared.clone());
-        let direct_gemm = session.limits.direct_gemm;
-        Ok(GpuOps { model, session, direct_gemm })
+        let plan = session.plan;
+        Ok(GpuOps { model, session, plan })
     }
 
-    /// The device context (limits, adapter).
-    pub fn ctx(&self) -> &GpuContext {
-        &self.model.shared.ctx
+    /// The adapter's own planning options.
+    pub fn default_plan(&self) -> PlanOptions {
+        self.model.shared.plan
     }
 
-    pub fn describe(&self) -> String {
-        self.ctx().describe()
+    /// Run a small graph (its inputs fed in order) with [`Self::plan`]'s options.
+    pub fn eval_graph(&mut self, graph: &Arc<Graph>, inputs: &[&Array]) -> Result<Array> {
+        self.session.plan = self.plan;
+        Ok(self.session.run(graph, inputs, Capture::None, false)?.output)
     }
 
-    fn limits(&self) -> PlanLimits {
-        PlanLimits { direct_gemm: self.direct_gemm, ..self.model.shared.limits }
-    }
-
-    /// Evaluate one op exactly as the plan would (inputs in the node's input order).
-    pub fn eval_op(&mut self, op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Result<Array> {
-        self.eval_op_with_limits(op, inputs, out_shape, self.limits())
-    }
-
-    /// Like [`Self::eval_op`] with a smaller binding limit, to exercise split dispatches.
-    pub fn eval_op_with_limits(&mut self, op: &Op, inputs: &[&Array], out_shape: &[usize], limits: PlanLimits) -> Result<Array> {
-        let graph = Arc::new(single_op_graph(op, inputs, out_shape));
-        self.session.limits = limits;
-        let out = self.session.run(&graph, inputs, Capture::None, false);
-        self.session.limits = self.model.shared.limits;
-        Ok(out?.output)
-    }
-
-    /// Number of dispatches the plan makes for one op (to check that splitting happened).
-    pub fn dispatches_for(op: &Op, inputs: &[&Array], out_shape: &[usize], limits: PlanLimits) -> Result<usize> {
-        let graph = Arc::new(single_op_graph(op, inputs, out_shape));
-        Ok(Plan::from_graph(graph, limits, false, &[])?.dispatch_count())
+    /// Number of dispatches the plan makes for one graph (to check that splitting happened).
+    pub fn dispatches_for(graph: &Arc<Graph>, opts: PlanOptions) -> Result<usize> {
+        Ok(Plan::from_graph(graph.clone(), opts, &[], None)?.dispatch_count())
     }
 
     /// Bilinear flow warp: `warped[l,r,c,:] = bilinear(origin[l], x = c + dx[l,r,c], y = r + dy[l,r,c])`,
@@ -77,16 +62,15 @@ impl GpuOps {
         let b = storage_buffer(device, "flow", 4 * flow.len() as u64, wgpu::BufferUsages::empty());
         ctx.queue.write_buffer(&a, 0, bytemuck::cast_slice(&origin.data));
         ctx.queue.write_buffer(&b, 0, bytemuck::cast_slice(&flow.data));
-        let mut params = [0u32; 16];
-        params[..4].copy_from_slice(&[n as u32, s[1] as u32, s[2] as u32, s[3] as u32]);
+        let params = FlowWarpParams { n: n as u32, h: s[1] as u32, w: s[2] as u32, c: s[3] as u32 };
         let pbuf = device.create_buffer(&wgpu::BufferDescriptor {
             label: Some("params"),
-            size: 64,
+            size: 16,
             usage: wgpu::BufferUsages::UNIFORM | wgpu::BufferUsages::COPY_DST,
             mapped_at_creation: false,
         });
-        ctx.queue.write_buffer(&pbuf, 0, bytemuck::cast_slice(&params));
-        let pipeline = self.model.shared.pipeline(Kernel::FlowWarp);
+        ctx.queue.write_buffer(&pbuf, 0, bytemuck::bytes_of(&params));
+        let pipeline = self.model.shared.pipeline(Kernel::FlowWarp, Dtype::F32);
         let layout = pipeline.get_bind_group_layout(0);
         let bg = device.create_bind_group(&wgpu::BindGroupDescriptor {
             label: Some("flow_warp"),
@@ -116,9 +100,4 @@ impl GpuOps {
         ctx.scoped("flow warp", || ctx.queue.submit([enc.finish()]))?;
         Ok(Array::new(s, ctx.read_f32(&read, 4 * n as u64)?))
     }
-}
-
-fn single_op_graph(op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Graph {
-    let shapes: Vec<&[usize]> = inputs.iter().map(|a| &a.shape[..]).collect();
-    Graph::single_op(op, &shapes, out_shape)
 }

@@ -15,9 +15,9 @@
 //! | lights | current valid traffic lights | circles by state colour at raw world x, y |
 //!
 //! and draws them the way matplotlib's Agg backend does, step for step: the data-to-pixel
-//! transform of the authors' figure, matplotlib's path clean-up ([`mpl`]: clipping of lines to
+//! transform of the authors' figure, matplotlib's path clean-up (`mpl`: clipping of lines to
 //! the canvas, snapping of rectilinear paths, simplification of paths of 128 vertices or more),
-//! then Agg itself ([`agg`]): dashes, the stroke outline (projecting caps, butt caps on
+//! then Agg itself (`agg`): dashes, the stroke outline (projecting caps, butt caps on
 //! dashes, round joins with Agg's inner miter joins; miter joins on patch edges), Bézier
 //! flattening of the dots and circles, and the scanline rasteriser (24.8 fixed point, exact
 //! area coverage, non-zero rule) with matplotlib's integer "plain" blending. A stroke is one

@@ -3,6 +3,8 @@
 //! model's stages run on their own ([`StageRunner`]).
 
 pub mod compare;
+#[cfg(feature = "gpu")]
+pub mod ops;
 
 /// The CPU path's matrix-product kernel per shape class on this machine (`strajnet bench`).
 pub use crate::cpu::kernel::choices as cpu_kernel_choices;
