@@ -52,6 +52,16 @@ impl std::fmt::Debug for Model {
     }
 }
 
+/// Bytes of activation storage a CPU session allocates for `preset` at batch size `batch` (with
+/// `intermediates`: when they are returned too), from the graph alone: no weights needed. What
+/// [`Model::activation_bytes`] reports for a CPU model; `strajnet graph` prints it beside the
+/// GPU plan's memory.
+pub fn cpu_activation_bytes(preset: Preset, batch: usize, intermediates: bool) -> Result<u64> {
+    check_batch(batch)?;
+    let capture = if intermediates { Capture::Intermediates } else { Capture::None };
+    Ok(crate::cpu::activation_bytes(&crate::model::build(preset, batch), capture))
+}
+
 impl Model {
     /// Prepare `weights` (already validated for their preset) on the backend `options` choose.
     /// With [`Backend::Auto`], a hardware GPU is used when there is one, the CPU otherwise.

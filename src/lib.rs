@@ -36,7 +36,7 @@ pub mod testing;
 pub mod weights;
 
 pub use config::Preset;
-pub use engine::{Model, Session};
+pub use engine::{cpu_activation_bytes, Model, Session};
 pub use error::{Error, Result};
 pub use exec::{StageTime, StepError};
 #[cfg(feature = "gpu")]

@@ -193,6 +193,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         p.buffers.iter().filter(|b| b.role == BufferRole::Pool).count(),
         mib(m.pool_no_reuse)
     );
+    let cpu = strajnet::cpu_activation_bytes(args.preset, args.batch, false)?;
+    println!("  CPU path: activations {} per session (one arena, assigned by the same liveness rule)", mib(cpu));
     println!(
         "  peak device memory: {} as planned ({} bytes), {} without buffer reuse",
         mib(m.total),
