@@ -21,14 +21,19 @@ pub struct Inputs {
     pub occl_actors: Array,
 }
 
-/// The `input.*` tensor names of a file.
+/// Name of the occupancy input `[B,G,G,11,2]` in a file (see [`Inputs::ogm`]).
 pub const OGM: &str = "input.ogm";
+/// Name of [`Inputs::map_image`] in a file.
 pub const MAP_IMAGE: &str = "input.map_image";
+/// Name of [`Inputs::vec_flow`] in a file.
 pub const VEC_FLOW: &str = "input.vec_flow";
+/// Name of [`Inputs::actors`] in a file.
 pub const ACTORS: &str = "input.actors";
+/// Name of [`Inputs::occl_actors`] in a file.
 pub const OCCL_ACTORS: &str = "input.occl_actors";
 
 impl Inputs {
+    /// Batch size `B`.
     pub fn batch(&self) -> usize {
         self.ogm.shape[0]
     }
@@ -99,6 +104,7 @@ impl Inputs {
         })
     }
 
+    /// Open and read an input file (see [`Inputs::from_file`]).
     pub fn open(path: impl AsRef<std::path::Path>) -> Result<Inputs> {
         Self::from_file(&TensorFile::open(path)?)
     }
@@ -163,11 +169,13 @@ pub struct Outputs {
     pub intermediates: BTreeMap<String, Array>,
 }
 
+/// The logistic function `1 / (1 + e^-x)`, turning occupancy logits into probabilities.
 pub fn sigmoid(x: f32) -> f32 {
     1.0 / (1.0 + (-x).exp())
 }
 
 impl Outputs {
+    /// Batch size `B`.
     pub fn batch(&self) -> usize {
         self.logits.shape[0]
     }

@@ -10,6 +10,8 @@
 //! truth), [`metrics`] (the official occupancy-flow metrics), [`render`] (pictures),
 //! [`submit`] (challenge submissions) and [`eval`] (streaming, sharded evaluation).
 
+#![warn(missing_docs)]
+
 pub(crate) mod alloc;
 pub mod config;
 pub(crate) mod cpu;

@@ -12,6 +12,7 @@ use crate::metrics::Aggregate;
 use serde::{Deserialize, Serialize};
 use std::path::Path;
 
+/// The `format` tag of a part file; parts of another format are refused.
 pub const PART_FORMAT: &str = "strajnet-eval-part/2";
 
 /// What a part records about the run, so that only parts of one run are merged.
@@ -21,24 +22,37 @@ pub struct RunInfo {
     pub records: Vec<String>,
     /// Their sizes in bytes (the shard assignment is a function of these and N).
     pub sizes: Vec<u64>,
+    /// `--limit`: only the first N records across all files, if given.
     pub limit: Option<usize>,
+    /// The model preset's name (`paper`, `challenge`).
     pub preset: String,
+    /// The weights file as given, or `deterministic seed S`.
     pub weights: String,
 }
 
+/// One shard's result, as `eval --shard K/N --out-part FILE` writes it (JSON).
 #[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct Part {
+    /// Always [`PART_FORMAT`].
     pub format: String,
+    /// This shard's index `K` (`0 <= K < shards`).
     pub shard: usize,
+    /// The shard count `N`.
     pub shards: usize,
+    /// The run the part belongs to; must be equal in every part merged.
     pub run: RunInfo,
+    /// This shard's share of each file it read.
     pub shares: Vec<FileShare>,
+    /// Number of scenes (records) this shard evaluated.
     pub records: usize,
+    /// Bytes this shard read from the record files (compressed bytes for gzip).
     pub bytes_read: u64,
+    /// The exact metric sums of this shard's scenes.
     pub aggregate: Aggregate,
 }
 
 impl Part {
+    /// Write as pretty-printed JSON to `path`.
     pub fn write(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self).map_err(|e| Error::other(path.display(), e))?;
         std::fs::write(path, text).map_err(|e| Error::io(path.display(), e))

@@ -47,12 +47,15 @@ pub struct Progress {
 
 /// One evaluated scene, handed to [`Hooks::scene`] on the metrics thread.
 pub struct ScoredScene<'a> {
+    /// The record's `scenario/id`.
     pub scenario_id: &'a str,
     /// `[8,256,256]` probabilities.
     pub observed: &'a [f32],
+    /// `[8,256,256]` probabilities.
     pub occluded: &'a [f32],
     /// `[8,256,256,2]` backward flow in cells.
     pub flow: &'a [f32],
+    /// The scene's Waymo metrics.
     pub metrics: &'a SceneMetrics,
 }
 
@@ -60,7 +63,9 @@ pub struct ScoredScene<'a> {
 /// metrics thread for every scene in record order (an error stops the run).
 #[derive(Default)]
 pub struct Hooks<'a> {
+    /// Called on the calling thread after every model pass.
     pub progress: Option<&'a mut dyn FnMut(&Progress)>,
+    /// Called on the metrics thread for every scene, in record order; an error stops the run.
     #[allow(clippy::type_complexity)]
     pub scene: Option<&'a mut (dyn FnMut(&ScoredScene) -> Result<()> + Send)>,
 }
@@ -72,7 +77,9 @@ pub struct Busy {
     pub reading: f64,
     /// Building scenes, summed over the builder threads.
     pub scenes: f64,
+    /// Running the model (the calling thread).
     pub model: f64,
+    /// Scoring scenes (the metrics thread).
     pub metrics: f64,
 }
 
@@ -91,9 +98,11 @@ pub struct Report {
     pub bytes_read: u64,
     /// The size of the files this shard touched.
     pub bytes_total: u64,
+    /// Seconds each stage spent working.
     pub busy: Busy,
     /// Wall-clock seconds of the whole run.
     pub seconds: f64,
+    /// Number of scene-builder threads used.
     pub scene_threads: usize,
 }
 

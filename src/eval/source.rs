@@ -24,7 +24,9 @@ use std::sync::Arc;
 /// Shard `index` of `count` (`0 <= index < count`).
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
 pub struct Shard {
+    /// This shard's index `K`.
     pub index: usize,
+    /// The shard count `N`.
     pub count: usize,
 }
 
@@ -57,11 +59,14 @@ impl std::fmt::Display for Shard {
 pub struct FileShare {
     /// Index into the run's file list.
     pub file: usize,
+    /// How many shards share the file (1: this shard reads all of it).
     pub sharers: usize,
+    /// Which of the sharers this is (`0..sharers`): it takes records `slot, slot + sharers, ...`.
     pub slot: usize,
 }
 
 impl FileShare {
+    /// Whether record `record` (0-based index in the file) belongs to this share.
     pub fn takes(&self, record: usize) -> bool {
         record % self.sharers == self.slot
     }
@@ -113,6 +118,7 @@ pub struct CountingReader<R> {
 }
 
 impl<R> CountingReader<R> {
+    /// Wrap `inner`; every byte read is added to `count`.
     pub fn new(inner: R, count: Arc<AtomicU64>) -> Self {
         CountingReader { inner, count }
     }
@@ -268,6 +274,7 @@ pub struct ShareReader {
 }
 
 impl ShareReader {
+    /// Open `path` (plain or gzip TFRecord) to read the records of `share`.
     pub fn open(path: &Path, share: FileShare) -> Result<ShareReader> {
         let read = Arc::new(AtomicU64::new(0));
         let gzip = is_gzip(path)?;
@@ -283,6 +290,7 @@ impl ShareReader {
         Ok(ShareReader { kind, share, read, gzip, done: false, seen: 0 })
     }
 
+    /// Whether the file is gzip-compressed.
     pub fn is_gzip(&self) -> bool {
         self.gzip
     }

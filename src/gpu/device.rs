@@ -71,18 +71,25 @@ pub fn auto_adapter_available(opts: &AdapterOptions) -> bool {
 /// What an adapter offers the kernels.
 #[derive(Clone, Debug)]
 pub struct AdapterFeatures {
+    /// The adapter's name as the driver reports it.
     pub name: String,
     /// Name, API, type and driver (as the adapter list prints it).
     pub describe: String,
+    /// A software adapter (device type CPU, or llvmpipe/lavapipe, SwiftShader, WARP by name).
     pub software: bool,
+    /// `shader-f16` is supported (needed for f16 precision).
     pub f16: bool,
+    /// Subgroup operations are supported.
     pub subgroups: bool,
     /// Smallest and largest subgroup size.
     pub subgroup_sizes: (u32, u32),
+    /// Timestamp queries are supported (device-side timing of the compute passes).
     pub timestamps: bool,
     /// The cooperative-matrix configurations (`MxNxK a->c`), empty without the feature.
     pub cooperative_matrix: Vec<String>,
+    /// Largest storage-buffer binding, in bytes.
     pub max_binding: u64,
+    /// Largest buffer, in bytes.
     pub max_buffer: u64,
 }
 

@@ -7,10 +7,13 @@
 pub struct DevicePeak {
     /// Short name for `--roofline` (`h100-sxm`, ...).
     pub key: &'static str,
+    /// Full device name (`NVIDIA H100 SXM5 80GB`, ...).
     pub name: &'static str,
-    /// TFLOP/s: f32 vector, f16 vector, f16 on tensor cores (f32 accumulate where stated).
+    /// f32 vector peak, TFLOP/s. (The f16 figures are the vector and the tensor-core peaks.)
     pub f32_tflops: f64,
+    /// f16 vector peak, TFLOP/s.
     pub f16_tflops: f64,
+    /// f16 tensor-core (matrix) peak, TFLOP/s.
     pub tensor_f16_tflops: f64,
     /// Memory bandwidth, GB/s.
     pub mem_gbps: f64,
@@ -70,12 +73,16 @@ pub fn device(key: &str) -> Option<DevicePeak> {
 /// Which compute peak bounds the arithmetic.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Peak {
+    /// The f32 vector peak.
     F32,
+    /// The f16 vector peak.
     F16,
+    /// The f16 tensor-core (matrix) peak.
     TensorF16,
 }
 
 impl DevicePeak {
+    /// Peak `p` of this device, in TFLOP/s.
     pub fn tflops(&self, p: Peak) -> f64 {
         match p {
             Peak::F32 => self.f32_tflops,

@@ -12,8 +12,11 @@ use crate::options::Precision;
 /// What to plan.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct PlanRequest {
+    /// The model preset to plan.
     pub preset: Preset,
+    /// Batch size `B` of the forward pass.
     pub batch: usize,
+    /// Storage precision of weights and activations on the device.
     pub precision: Precision,
     /// Share activation buffers by liveness.
     pub buffer_reuse: bool,
@@ -30,6 +33,8 @@ pub struct PlanRequest {
 }
 
 impl PlanRequest {
+    /// A request for `preset` at batch `batch` with the defaults: f32, buffer reuse and fusion on,
+    /// a 128 MiB binding limit, a GPU (not software) adapter, no subgroups, no cooperative matrices.
     pub fn new(preset: Preset, batch: usize) -> Self {
         PlanRequest {
             preset,
@@ -50,7 +55,9 @@ impl PlanRequest {
 pub enum BufferRole {
     /// A weight arena.
     Weights,
+    /// The model inputs (`input.*`), uploaded per run.
     Input,
+    /// The logits, read back per run.
     Output,
     /// Shared by activations with disjoint lifetimes.
     Pool,
@@ -59,8 +66,12 @@ pub enum BufferRole {
 /// One step of the plan.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanStep {
+    /// MODEL.md section of the step's main node.
     pub section: String,
+    /// The stage (compute pass) the step belongs to.
     pub stage: String,
+    /// Label of the step's main node, with `(+add)` for a fused residual and `wp*` for
+    /// waypoints batched into one step.
     pub label: String,
     /// The op family, with what was fused into it.
     pub op: String,
@@ -68,66 +79,93 @@ pub struct PlanStep {
     pub nodes: usize,
     /// Its first dispatch's kernel entry point (`None` for aliases and in-place views).
     pub kernel: Option<String>,
+    /// Number of compute dispatches it records.
     pub dispatches: usize,
     /// Its first dispatch's workgroup counts.
     pub workgroups: Option<[u32; 3]>,
     /// The buffer its output lives in.
     pub buffer: Option<usize>,
+    /// Size of its output tensor in the plan's precision, in bytes.
     pub out_bytes: u64,
     /// Bytes its dispatches bind (read and written), weights included.
     pub bytes_moved: u64,
+    /// FLOPs of the nodes it executes (2 per multiply-add).
     pub flops: u64,
 }
 
 /// One stage (one compute pass).
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanStage {
+    /// Stage name (`encoder.stage1`, ...).
     pub name: String,
+    /// MODEL.md section of its first node.
     pub section: String,
+    /// Number of plan steps in it.
     pub steps: usize,
+    /// Number of graph nodes in it.
     pub nodes: usize,
+    /// Number of dispatches in it.
     pub dispatches: usize,
+    /// FLOPs of its steps.
     pub flops: u64,
+    /// Bytes its dispatches bind, summed over its steps.
     pub bytes_moved: u64,
 }
 
 /// One device buffer.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanBuffer {
+    /// What the buffer holds.
     pub role: BufferRole,
+    /// Size in bytes.
     pub bytes: u64,
+    /// Number of tensors placed in it.
     pub tensors: usize,
 }
 
 /// Device memory by role, in bytes.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub struct PlanMemory {
+    /// The weight arenas.
     pub weights: u64,
+    /// The input buffers.
     pub inputs: u64,
+    /// The output (logits) buffer.
     pub output: u64,
+    /// The activation pools as planned (with buffer reuse if requested).
     pub pool: u64,
+    /// What the activation pools would take if every activation had its own memory (no reuse).
     pub pool_no_reuse: u64,
+    /// `weights + inputs + output + pool`.
     pub total: u64,
+    /// `weights + inputs + output + pool_no_reuse`.
     pub total_no_reuse: u64,
 }
 
 /// The whole summary.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PlanSummary {
+    /// The request that was planned.
     pub request: PlanRequest,
     /// The GEMM kernels the plan uses.
     pub gemm: String,
+    /// The steps in execution order.
     pub steps: Vec<PlanStep>,
+    /// The stages in execution order.
     pub stages: Vec<PlanStage>,
+    /// Every device buffer.
     pub buffers: Vec<PlanBuffer>,
+    /// Device memory by role.
     pub memory: PlanMemory,
+    /// Dispatches per forward pass.
     pub dispatches: usize,
     /// Pipelines (kernel entry points) it compiles.
     pub pipelines: Vec<String>,
     /// FLOPs per forward pass as executed.
     pub flops: u64,
-    /// The largest binding and the tensor it binds; the largest buffer.
+    /// The largest binding, in bytes, and the name of the tensor it binds.
     pub largest_binding: (u64, String),
+    /// The size of the largest device buffer, in bytes.
     pub largest_buffer: u64,
     /// Graph nodes.
     pub nodes: usize,

@@ -21,6 +21,8 @@ const SCALE: f64 = 18446744073709551616.0; // 2^64
 pub struct ExactSum(i128);
 
 impl ExactSum {
+    /// Add `v` exactly (rounded to 2^-64); fails if `v` is not finite, out of range or the sum
+    /// overflows.
     pub fn add(&mut self, v: f32) -> Result<()> {
         let units = f64::from(v) * SCALE;
         if !units.is_finite() || units.abs() >= 2f64.powi(100) {
@@ -29,10 +31,12 @@ impl ExactSum {
         self.0 = self.0.checked_add(units.round() as i128).ok_or_else(|| Error::other("metrics aggregate", "sum overflow"))?;
         Ok(())
     }
+    /// Add another sum; fails on overflow.
     pub fn merge(&mut self, o: ExactSum) -> Result<()> {
         self.0 = self.0.checked_add(o.0).ok_or_else(|| Error::other("metrics aggregate", "sum overflow"))?;
         Ok(())
     }
+    /// The sum as f64 (rounded once, here).
     pub fn value(self) -> f64 {
         self.0 as f64 / SCALE
     }
@@ -56,15 +60,18 @@ impl<'de> Deserialize<'de> for ExactSum {
 pub struct MetricSums {
     /// Sum over scenes of the scene value (0 for scenes where no waypoint counted).
     pub scene_sum: ExactSum,
-    /// Per waypoint: sum over the scenes where it counted, and how many did.
+    /// Per waypoint: sum over the scenes where it counted.
     pub waypoint_sum: Vec<ExactSum>,
+    /// Per waypoint: how many scenes it counted in.
     pub waypoint_count: Vec<u64>,
 }
 
 /// Mergeable metric state of any number of scenes (the JSON of `eval --shard`).
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Aggregate {
+    /// Number of scenes added.
     pub scenes: u64,
+    /// Waypoints per scene (8); every added scene must have this many.
     pub waypoints: usize,
     /// Keyed by Waymo's names (`vehicles_observed_auc`, ...); all seven are present.
     pub metrics: BTreeMap<String, MetricSums>,
@@ -73,6 +80,7 @@ pub struct Aggregate {
 }
 
 impl Aggregate {
+    /// An empty aggregate for scenes of `waypoints` waypoints.
     pub fn new(waypoints: usize) -> Self {
         let sums = MetricSums {
             scene_sum: ExactSum::default(),
@@ -114,6 +122,7 @@ impl Aggregate {
         self.metrics.get_mut(m.name()).expect("all metrics present")
     }
 
+    /// The sums of metric `m`.
     pub fn sums(&self, m: Metric) -> &MetricSums {
         &self.metrics[m.name()]
     }
@@ -190,7 +199,9 @@ impl Aggregate {
 /// Means over scenes (overall and per waypoint) and the waypoint counts.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Summary {
+    /// Number of scenes.
     pub scenes: u64,
+    /// Mean over scenes of each scene value, indexed by [`Metric::index`].
     pub overall: [f64; NUM_METRICS],
     /// Mean over the scenes where waypoint k counted; `None` where none did.
     pub per_waypoint: Vec<[Option<f64>; NUM_METRICS]>,
@@ -199,6 +210,7 @@ pub struct Summary {
 }
 
 impl Summary {
+    /// The overall mean of metric `m`.
     pub fn get(&self, m: Metric) -> f64 {
         self.overall[m.index()]
     }

@@ -7,28 +7,42 @@ use crate::config::dims::{OUT, WAYPOINTS};
 use crate::error::{Error, Result};
 use crate::tensors::{check_finite, check_shape, Array, DType, TensorFile};
 
+/// Predicted observed-occupancy probabilities `[B,8,256,256]` (sigmoid of the logits).
 pub const OUTPUT_OBSERVED: &str = "output.observed_occupancy";
+/// Predicted occluded-occupancy probabilities `[B,8,256,256]`.
 pub const OUTPUT_OCCLUDED: &str = "output.occluded_occupancy";
+/// Predicted backward flow `[B,8,256,256,2]`, in cells.
 pub const OUTPUT_FLOW: &str = "output.flow";
+/// True observed occupancy `[B,8,256,256]`, 0/1.
 pub const TRUTH_OBSERVED: &str = "truth.observed_occupancy";
+/// True occluded occupancy `[B,8,256,256]`, 0/1.
 pub const TRUTH_OCCLUDED: &str = "truth.occluded_occupancy";
+/// True flow-origin occupancy `[B,8,256,256]`, 0/1.
 pub const TRUTH_FLOW_ORIGIN: &str = "truth.flow_origin_occupancy";
+/// True backward flow `[B,8,256,256,2]`, in cells.
 pub const TRUTH_FLOW: &str = "truth.flow";
 
 /// Predicted probabilities `[B,8,256,256]` and flow `[B,8,256,256,2]`.
 #[derive(Clone, Debug)]
 pub struct PredictionBatch {
+    /// `output.observed_occupancy`, probabilities in `[0, 1]`.
     pub observed_occupancy: Array,
+    /// `output.occluded_occupancy`, probabilities in `[0, 1]`.
     pub occluded_occupancy: Array,
+    /// `output.flow`, `(dx, dy)` in cells.
     pub flow: Array,
 }
 
 /// True occupancies `[B,8,256,256]` (0/1 as f32) and flow `[B,8,256,256,2]`.
 #[derive(Clone, Debug)]
 pub struct TruthBatch {
+    /// `truth.observed_occupancy`.
     pub observed_occupancy: Array,
+    /// `truth.occluded_occupancy`.
     pub occluded_occupancy: Array,
+    /// `truth.flow_origin_occupancy`.
     pub flow_origin_occupancy: Array,
+    /// `truth.flow`, `(dx, dy)` in cells.
     pub flow: Array,
 }
 
@@ -67,6 +81,8 @@ fn read_float(file: &TensorFile, name: &str, pair: bool, batch: Option<usize>) -
 }
 
 impl PredictionBatch {
+    /// Read and check the `output.*` tensors: shapes, one batch size, finite values, occupancies
+    /// in `[0, 1]`.
     pub fn from_file(file: &TensorFile) -> Result<Self> {
         let observed = read_float(file, OUTPUT_OBSERVED, false, None)?;
         let b = Some(observed.shape[0]);
@@ -83,6 +99,7 @@ impl PredictionBatch {
         Ok(PredictionBatch { observed_occupancy: observed, occluded_occupancy: occluded, flow })
     }
 
+    /// Batch size `B`.
     pub fn batch(&self) -> usize {
         self.observed_occupancy.shape[0]
     }
@@ -115,10 +132,12 @@ impl TruthBatch {
         file.contains(TRUTH_OBSERVED)
     }
 
+    /// Batch size `B`.
     pub fn batch(&self) -> usize {
         self.observed_occupancy.shape[0]
     }
 
+    /// Scene `i` of the batch.
     pub fn scene(&self, i: usize) -> Truth<'_> {
         Truth {
             observed_occupancy: item(&self.observed_occupancy, i),

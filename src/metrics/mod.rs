@@ -29,18 +29,27 @@ use crate::error::{Error, Result};
 /// The seven metrics, in the order of Waymo's `OccupancyFlowMetrics` proto.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Metric {
+    /// PR-AUC of observed occupancy.
     ObservedAuc,
+    /// PR-AUC of occluded occupancy.
     OccludedAuc,
+    /// Soft IoU of observed occupancy.
     ObservedIou,
+    /// Soft IoU of occluded occupancy.
     OccludedIou,
+    /// End-point error of the flow, in cells, over cells with non-zero true flow.
     FlowEpe,
+    /// PR-AUC of the flow-warped occupancy.
     FlowWarpedOccupancyAuc,
+    /// Soft IoU of the flow-warped occupancy.
     FlowWarpedOccupancyIou,
 }
 
+/// Number of [`Metric`]s.
 pub const NUM_METRICS: usize = 7;
 
 impl Metric {
+    /// Every metric, in proto order (`ALL[m.index()] == m`).
     pub const ALL: [Metric; NUM_METRICS] = [
         Metric::ObservedAuc,
         Metric::OccludedAuc,
@@ -51,6 +60,7 @@ impl Metric {
         Metric::FlowWarpedOccupancyIou,
     ];
 
+    /// Position in [`Metric::ALL`] and in [`SceneMetrics::values`].
     pub fn index(self) -> usize {
         self as usize
     }
@@ -86,12 +96,17 @@ impl Metric {
 /// The three waypoint-inclusion rules (and the three `num_waypoints_with_*` counts).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Inclusion {
+    /// Waypoint `k` counts if its true observed grid has an occupied cell.
     Observed,
+    /// Waypoint `k` counts if its true occluded grid has an occupied cell.
     Occluded,
+    /// Waypoint `k` counts if (observed at `k` and `k-1`) or (occluded at `k` and `k-1`), `k = -1`
+    /// counting as true.
     Flow,
 }
 
 impl Inclusion {
+    /// The three rules, in the order of [`SceneMetrics::counts`].
     pub const ALL: [Inclusion; 3] = [Inclusion::Observed, Inclusion::Occluded, Inclusion::Flow];
     /// `num_waypoints_with_observed_occupancy` etc.
     pub fn count_name(self) -> &'static str {
@@ -107,17 +122,24 @@ impl Inclusion {
 /// backward flow in cells (dx = columns, dy = rows), waypoint first.
 #[derive(Clone, Copy, Debug)]
 pub struct Prediction<'a> {
+    /// Observed-occupancy probabilities, `[K,H,W]`.
     pub observed_occupancy: &'a [f32],
+    /// Occluded-occupancy probabilities, `[K,H,W]`.
     pub occluded_occupancy: &'a [f32],
+    /// Backward flow `(dx, dy)` in cells, `[K,H,W,2]`.
     pub flow: &'a [f32],
 }
 
 /// One scene's true waypoint grids, borrowed: occupancies `[K,H,W]` (0/1), flow `[K,H,W,2]`.
 #[derive(Clone, Copy, Debug)]
 pub struct Truth<'a> {
+    /// Observed vehicles at each waypoint, `[K,H,W]`.
     pub observed_occupancy: &'a [f32],
+    /// Occluded vehicles at each waypoint, `[K,H,W]`.
     pub occluded_occupancy: &'a [f32],
+    /// All vehicles at the start of each waypoint (warped by the predicted flow), `[K,H,W]`.
     pub flow_origin_occupancy: &'a [f32],
+    /// True backward flow in cells, `[K,H,W,2]`.
     pub flow: &'a [f32],
 }
 
@@ -133,9 +155,11 @@ pub struct SceneMetrics {
 }
 
 impl SceneMetrics {
+    /// The scene value of metric `m`.
     pub fn get(&self, m: Metric) -> f32 {
         self.values[m.index()]
     }
+    /// Number of waypoints scored (`K`).
     pub fn waypoints(&self) -> usize {
         self.per_waypoint.len()
     }

@@ -5,16 +5,21 @@ use super::graph::*;
 use crate::config::Preset;
 use crate::weights::manifest;
 
+/// Builds a [`Graph`] node by node; the model's section builders (`embed`, `swin`, `fgmsa`, ...)
+/// all append through it, so every node gets its MODEL.md section and stage.
 pub struct Builder {
+    /// The graph built so far (`output` is set by the caller once the logits node exists).
     pub g: Graph,
     section: &'static str,
 }
 
 impl Builder {
+    /// An empty graph for `preset` and batch size `batch`.
     pub fn new(preset: Preset, batch: usize) -> Self {
         Builder { g: Graph { preset, batch, tensors: vec![], nodes: vec![], inputs: vec![], output: usize::MAX }, section: "" }
     }
 
+    /// The batch size `B` of the graph being built.
     pub fn batch(&self) -> usize {
         self.g.batch
     }
@@ -24,6 +29,7 @@ impl Builder {
         self.section = s;
     }
 
+    /// The shape of tensor `t`.
     pub fn shape(&self, t: TensorId) -> &[usize] {
         &self.g.tensors[t].shape
     }
@@ -33,6 +39,7 @@ impl Builder {
         self.g.tensors.len() - 1
     }
 
+    /// Declare model input `name` (an `input.*` name) of the given shape.
     pub fn input(&mut self, name: &str, shape: &[usize]) -> TensorId {
         let t = self.push_tensor(name.to_string(), shape.to_vec(), TensorKind::Input);
         self.g.inputs.push((name.to_string(), t));
@@ -63,6 +70,8 @@ impl Builder {
         self.push_tensor(name, shape, TensorKind::Weight { source: source.to_string(), transform })
     }
 
+    /// A weight of weights.tsv used with its stored shape, flattened to `[rows, last]`
+    /// (`Transform::Reshape`).
     pub fn weight(&mut self, source: &str) -> TensorId {
         self.weight_as(source, Transform::Reshape)
     }
@@ -129,6 +138,7 @@ impl Builder {
         self.node(prefix, Op::LayerNorm { eps, act }, &[x, g, b], s)
     }
 
+    /// `a + b`, `b` either of `a`'s shape or missing axis `broadcast` (see [`Op::Add`]).
     pub fn add(&mut self, label: &str, a: TensorId, b: TensorId, broadcast: Option<usize>) -> TensorId {
         let s = self.shape(a).to_vec();
         let mut expect = s.clone();
@@ -139,6 +149,7 @@ impl Builder {
         self.node(label, Op::Add { broadcast }, &[a, b], s)
     }
 
+    /// `x[.., start..start+len, ..]` along `axis` (see [`Op::Slice`]).
     pub fn slice(&mut self, label: &str, x: TensorId, axis: usize, start: usize, len: usize) -> TensorId {
         let mut s = self.shape(x).to_vec();
         assert!(start + len <= s[axis]);
@@ -146,11 +157,13 @@ impl Builder {
         self.node(label, Op::Slice { axis, start, len }, &[x], s)
     }
 
+    /// The same data with a new shape of equal element count.
     pub fn reshape(&mut self, label: &str, x: TensorId, shape: &[usize]) -> TensorId {
         assert_eq!(self.shape(x).iter().product::<usize>(), shape.iter().product::<usize>(), "{label}: reshape");
         self.node(label, Op::Reshape, &[x], shape.to_vec())
     }
 
+    /// Concatenation of `xs` along `axis`; the other axes must match.
     pub fn concat(&mut self, label: &str, xs: &[TensorId], axis: usize) -> TensorId {
         let mut s = self.shape(xs[0]).to_vec();
         s[axis] = xs.iter().map(|&x| self.shape(x)[axis]).sum();

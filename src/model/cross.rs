@@ -7,6 +7,9 @@ use crate::config::dims;
 
 const EPS: f32 = 1e-3;
 
+/// Per-waypoint cross-attention (section 10): each waypoint's `queries [B,8,16,16,384]` slice
+/// attends to the trajectory `keys [B,64,384]` masked by `actor_valid [B,64]`; returns D0
+/// `[B,8,16,16,384]`.
 pub fn cross_attention(b: &mut Builder, queries: TensorId, keys: TensorId, actor_valid: TensorId) -> TensorId {
     b.section("10");
     let s = b.shape(queries).to_vec(); // [B,8,16,16,384]

@@ -5,10 +5,13 @@
 use super::builder::Builder;
 use super::graph::{Act, Op, TensorId};
 
+/// Number of FG-MSA heads, which is also the number of offset groups.
 pub const HEADS: usize = 8;
 /// `tanh(.) * (H/2)` with H = W = 16.
 pub const OFFSET_SCALE: f32 = 8.0;
 
+/// FG-MSA (section 7) on S3 `x [B,16,16,384]`; returns `(Qf, flow_embed)`: Qf `[B,16,16,384]` is
+/// `x` plus the attention output, `flow_embed [B,8,16,16,384]` embeds each group's offsets.
 pub fn fgmsa(b: &mut Builder, x: TensorId) -> (TensorId, TensorId) {
     b.section("7");
     let s = b.shape(x).to_vec(); // [B,16,16,384]

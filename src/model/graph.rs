@@ -8,6 +8,7 @@ pub type TensorId = usize;
 /// An activation fused into the epilogue of an op.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Act {
+    /// No activation (identity).
     None,
     /// GELU, tanh approximation (MODEL.md section 1).
     Gelu,
@@ -33,29 +34,43 @@ pub enum Transform {
     SegRows,
 }
 
+/// What a tensor of the graph holds, and so where its data comes from.
 #[derive(Clone, Debug, PartialEq)]
 pub enum TensorKind {
     /// A model input (`input.*` name).
     Input,
     /// A weight: stored tensor `source` of weights.tsv through `transform`.
-    Weight { source: String, transform: Transform },
+    Weight {
+        /// Name of the stored tensor in weights.tsv / the safetensors file.
+        source: String,
+        /// How the stored data is turned into this tensor.
+        transform: Transform,
+    },
     /// Produced by a node.
     Activation,
 }
 
+/// One tensor of the graph: its name, logical shape and kind. All tensors are `f32` row-major
+/// (NHWC for images), whatever precision a backend stores them in.
 #[derive(Clone, Debug)]
 pub struct TensorDef {
+    /// Unique name: the `input.*` name of an input, the stored name of a weight (`source#Transform`
+    /// when transformed), the node label of an activation.
     pub name: String,
+    /// Logical shape, outermost axis first (e.g. `[B,256,256,32]`).
     pub shape: Vec<usize>,
+    /// Whether it is an input, a weight or an activation.
     pub kind: TensorKind,
     /// The MODEL.md section 14 intermediate this tensor is (`inter.encoder.embed`, ...).
     pub inter: Option<String>,
 }
 
 impl TensorDef {
+    /// Number of elements (product of `shape`).
     pub fn numel(&self) -> usize {
         self.shape.iter().product()
     }
+    /// Size in bytes as `f32` (`4 * numel`).
     pub fn bytes(&self) -> usize {
         4 * self.numel()
     }
@@ -67,39 +82,97 @@ impl TensorDef {
 pub enum Op {
     /// `y = act(x·W + b) (+ r)`; inputs `x [..,K]`, `W [K,N]`, `b [N]` if `bias`, `r [..,N]` if
     /// `residual` (added after the activation).
-    Dense { act: Act, bias: bool, residual: bool },
+    Dense {
+        /// Activation applied to `x·W + b`.
+        act: Act,
+        /// Whether a bias input `b` follows `W`.
+        bias: bool,
+        /// Whether a residual input `r` is added after the activation.
+        residual: bool,
+    },
     /// LayerNorm over the last axis, then `act`; inputs `x, gamma, beta`.
-    LayerNorm { eps: f32, act: Act },
+    LayerNorm {
+        /// Added to the variance before the square root.
+        eps: f32,
+        /// Activation applied after the affine transform.
+        act: Act,
+    },
     /// `a + b`; `b` has `a`'s shape, or `a`'s shape without axis `broadcast` (repeated along it).
-    Add { broadcast: Option<usize> },
+    Add {
+        /// The axis of `a` that `b` lacks and is repeated along, or `None` when the shapes match.
+        broadcast: Option<usize>,
+    },
     /// `[B,H,W,C] -> [B,H/p,W/p,p*p*C]`, patch features ordered `(i, j, c)`: with a Dense after
     /// it, a `p x p` stride-`p` valid conv (section 4).
-    Patchify { p: usize },
+    Patchify {
+        /// Patch side, also the stride.
+        p: usize,
+    },
     /// Spatial window of `[..,H,W,C]`: `y[r,c] = x[r+top, c+left]`, zero outside `x`
     /// (a centre crop with positive offsets, a zero pad with negative ones).
-    Window { top: isize, left: isize, h: usize, w: usize },
+    Window {
+        /// Row offset of the window in `x` (negative: zero rows above).
+        top: isize,
+        /// Column offset of the window in `x` (negative: zero columns to the left).
+        left: isize,
+        /// Output height in cells.
+        h: usize,
+        /// Output width in cells.
+        w: usize,
+    },
     /// Swin (shifted-)window attention (section 5 steps 2-5) on `qkv [B,S,S,3C]` with
     /// `rpe_table [225,heads]`; output `[B,S,S,C]` in the unshifted token order.
-    WindowAttention { heads: usize, window: usize, shift: usize },
+    WindowAttention {
+        /// Number of attention heads (`C` is split evenly among them).
+        heads: usize,
+        /// Window side in tokens (`dims::WINDOW`).
+        window: usize,
+        /// Cyclic shift in tokens: 0 for a plain block, `window/2` for a shifted one.
+        shift: usize,
+    },
     /// Patch-merging gather `[B,S,S,C] -> [B,S/2,S/2,4C]` (order (0,0),(1,0),(0,1),(1,1)).
     MergeGather,
     /// Grouped 3x3 `same` conv; inputs `x [..,H,W,Cin]`, `W [9*Cin/g,Cout]` (the
     /// stored `[3,3,Cin/g,Cout]`, row `(i*3+j)*Cin/g + ci`), `b [Cout]`.
-    GroupedConv3x3 { groups: usize },
+    GroupedConv3x3 {
+        /// Number of channel groups (`Cin` and `Cout` are split evenly among them).
+        groups: usize,
+    },
     /// Per group `g`: `act(x[.., g*c..(g+1)*c] · P)`; inputs `x [B,H,W,g*c]`, `P [c,o]`;
     /// output `[B,g,H,W,o]` (the FG-MSA offsets, section 7 step 2).
-    GroupProject { groups: usize, act: Act },
+    GroupProject {
+        /// Number of groups `g` the channels are split into.
+        groups: usize,
+        /// Activation applied to each projection.
+        act: Act,
+    },
     /// `pos[b,g,r,c] = off[b,g,r,c] + (c, r)` (FG-MSA reference points, section 7 step 3).
     AddRefGrid,
     /// FG-MSA attention (section 7 step 6); inputs `q, k, v [B,H,W,C]`, `pos [B,g,H,W,2]`,
     /// `rpe_table [31*31,g]` (row `a*31 + b`); output `[B,H,W,C]`.
-    DeformAttention { heads: usize },
+    DeformAttention {
+        /// Number of attention heads; also the number of offset groups `g` of `pos`.
+        heads: usize,
+    },
     /// `[B, rest] -> [B, n, rest]`.
-    Repeat { n: usize },
+    Repeat {
+        /// Number of copies (the new axis 1).
+        n: usize,
+    },
     /// `x[.., start..start+len, ..]` along `axis`.
-    Slice { axis: usize, start: usize, len: usize },
+    Slice {
+        /// The axis sliced.
+        axis: usize,
+        /// First index kept along `axis`.
+        start: usize,
+        /// Number of indices kept along `axis`.
+        len: usize,
+    },
     /// Concatenate all inputs along `axis`.
-    Concat { axis: usize },
+    Concat {
+        /// The axis the inputs are joined along (all other axes must match).
+        axis: usize,
+    },
     /// Same data, new shape.
     Reshape,
     /// Step validity `x[...,0] != 0` of actor features `[B,A,T,F] -> [B,A,T]` (0/1).
@@ -111,17 +184,38 @@ pub enum Op {
     /// Masked multi-head attention core (section 1, MHA) on projected `q [..,N,h*d]`,
     /// `k, v [..,M,h*d]`, then optional `qmask [..,N]` and `kmask [..,M]` (0/1): q is scaled
     /// by `1/sqrt(d)`, `logit += -1e10 * (1 - qmask[n]*kmask[m])`; output `[..,N,h*d]`.
-    Attention { heads: usize, head_dim: usize, query_mask: bool },
+    Attention {
+        /// Number of heads `h`.
+        heads: usize,
+        /// Per-head width `d`.
+        head_dim: usize,
+        /// Whether a `qmask` input precedes `kmask` (the key mask is always present).
+        query_mask: bool,
+    },
     /// Maximum over `axis`.
-    MaxPool { axis: usize },
+    MaxPool {
+        /// The axis reduced (and removed).
+        axis: usize,
+    },
     /// Nearest Up2 then 3x3 `same` conv, computed as four 2x2 phase convs on the low-resolution
     /// map; inputs `x [..,H,W,Cin]`, phase kernels `[2,2,2,2,Cin,Cout]`, `b`; output `[..,2H,2W,Cout]`.
-    UpConv3x3 { act: Act },
+    UpConv3x3 {
+        /// Activation applied after the bias.
+        act: Act,
+    },
     /// 3x3 `same` conv; inputs `x [..,H,W,Cin]`, `W [9*Cin,Cout]` (row `(i*3+j)*Cin + ci`), `b`.
-    Conv3x3 { act: Act },
+    Conv3x3 {
+        /// Activation applied after the bias.
+        act: Act,
+    },
     /// TimeConv on a tensor repeated 8 times (section 1): `y[b,t] = act(x[b]·Keff[t] + bias)
     /// (+ r[b,t])`; inputs `x [B,H,W,C]`, `Keff [8,C,Co]`, `bias`, `r [B,8,H,W,Co]` if `residual`.
-    TimeConv { act: Act, residual: bool },
+    TimeConv {
+        /// Activation applied after the bias.
+        act: Act,
+        /// Whether the residual input `r` is added after the activation.
+        residual: bool,
+    },
     /// Output assembly (section 12): `occ, flow [B,8,H,W,2] -> logits [B,H,W,32]`, channel `4k+c`.
     Logits,
 }
@@ -168,17 +262,24 @@ pub struct Node {
     /// The stage the node belongs to (`encoder.stage1`, `decoder.up2`, ...): consecutive nodes of
     /// one stage are timed together on both backends and form one compute pass on the GPU.
     pub stage: String,
+    /// What the node computes.
     pub op: Op,
+    /// Input tensors, in the order the op documents.
     pub inputs: Vec<TensorId>,
+    /// The tensor the node writes.
     pub output: TensorId,
 }
 
 /// The whole model for one preset and batch size.
 #[derive(Clone, Debug)]
 pub struct Graph {
+    /// The model preset (widths, depths) the graph was built for.
     pub preset: crate::config::Preset,
+    /// Batch size `B`: the leading axis of every input and activation.
     pub batch: usize,
+    /// Every tensor, indexed by [`TensorId`].
     pub tensors: Vec<TensorDef>,
+    /// The nodes in execution order (each reads only tensors produced earlier).
     pub nodes: Vec<Node>,
     /// `input.*` name -> tensor.
     pub inputs: Vec<(String, TensorId)>,
@@ -189,9 +290,11 @@ pub struct Graph {
 /// A run of consecutive nodes of one stage (see [`Node::stage`]).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Stage {
+    /// Stage name, as in [`Node::stage`].
     pub name: String,
     /// The MODEL.md section of the stage's first node.
     pub section: &'static str,
+    /// The node indices (into [`Graph::nodes`]) of the stage.
     pub nodes: std::ops::Range<usize>,
 }
 
@@ -211,9 +314,11 @@ pub fn stage_of(label: &str) -> String {
 }
 
 impl Graph {
+    /// The definition of tensor `id`.
     pub fn tensor(&self, id: TensorId) -> &TensorDef {
         &self.tensors[id]
     }
+    /// The tensor of model input `name` (`input.ogm`, ... as in `crate::io`). Panics if there is none.
     pub fn input(&self, name: &str) -> TensorId {
         self.inputs.iter().find(|(n, _)| n == name).unwrap_or_else(|| panic!("graph has no input `{name}`")).1
     }
@@ -255,6 +360,7 @@ impl Graph {
         }
     }
 
+    /// Sum of [`Graph::flops`] over all nodes: the FLOPs of one forward pass of the batch.
     pub fn total_flops(&self) -> u64 {
         self.nodes.iter().map(|n| self.flops(n)).sum()
     }

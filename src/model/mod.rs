@@ -21,9 +21,13 @@ use builder::Builder;
 
 /// The encoder's skip tensors (MODEL.md section 6), already cropped for `challenge`.
 pub struct Skips {
+    /// F, the flow-stage skip `[B,64,64,96]`.
     pub flow: TensorId,
+    /// S1, the stage-1 skip `[B,64,64,96]`.
     pub s1: TensorId,
+    /// S2, the stage-2 skip `[B,32,32,192]`.
     pub s2: TensorId,
+    /// S3, the stage-3 output `[B,16,16,384]` (input to the queries, section 8).
     pub s3: TensorId,
 }
 

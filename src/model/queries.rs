@@ -4,6 +4,8 @@ use super::builder::Builder;
 use super::graph::{Op, TensorId};
 use crate::config::{dims, Preset};
 
+/// The per-waypoint queries `[B,8,16,16,384]` from S3 (section 8): `paper` adds the FG-MSA flow
+/// embedding to Qf per waypoint, `challenge` repeats S3 eight times.
 pub fn queries(b: &mut Builder, s3: TensorId) -> TensorId {
     let q = match b.g.preset {
         Preset::Paper => {

@@ -6,6 +6,7 @@ use crate::config::dims;
 
 const EPS: f32 = 1e-3;
 
+/// The outputs of the trajectory branch that the cross-attention (section 10) consumes.
 pub struct Traj {
     /// Kt `[B,64,384]`.
     pub keys: TensorId,
@@ -31,6 +32,8 @@ pub fn mha(b: &mut Builder, prefix: &str, x: TensorId, y: TensorId, qmask: Optio
     b.dense(&format!("{prefix}.out"), o, true, Act::None, None)
 }
 
+/// The trajectory branch (section 9) on `actors [B,48,11,8]` and `occl [B,16,11,8]`: the 64
+/// actors are encoded over their 11 steps, then interact; returns the keys and actor validity.
 pub fn trajectory_branch(b: &mut Builder, actors: TensorId, occl: TensorId) -> Traj {
     b.section("9");
     let bs = b.batch();

@@ -15,16 +15,25 @@ use crate::error::Result;
 /// An `OccupancyFlowTaskConfig` (only the fields the grids use).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct GridConfig {
+    /// Grid width in cells (columns).
     pub width: usize,
+    /// Grid height in cells (rows).
     pub height: usize,
-    /// The SDC's column and row.
+    /// The SDC's column and row (`sdc_x`, `sdc_y`), in cells.
     pub sdc_x: i32,
+    /// See `sdc_x`.
     pub sdc_y: i32,
+    /// Cells per metre (3.2: a cell is 0.3125 m).
     pub pixels_per_meter: f32,
+    /// Lattice points sampled along an agent box's length.
     pub points_length: usize,
+    /// Lattice points sampled across an agent box's width.
     pub points_width: usize,
+    /// History steps before the current one (10 at 10 Hz).
     pub num_past_steps: usize,
+    /// Future steps after the current one (80: 8 s at 10 Hz).
     pub num_future_steps: usize,
+    /// Waypoints the future is divided into (8, one per second).
     pub num_waypoints: usize,
 }
 
@@ -53,6 +62,7 @@ impl GridConfig {
             Self::DEFAULT
         }
     }
+    /// Steps per waypoint (`num_future_steps / num_waypoints`, 10).
     pub fn waypoint_size(&self) -> usize {
         self.num_future_steps / self.num_waypoints
     }
@@ -62,6 +72,7 @@ impl GridConfig {
         let r = round_even(-y * self.pixels_per_meter);
         (sat(c) + self.sdc_x, sat(r) + self.sdc_y)
     }
+    /// Whether cell `(column, row)` lies inside the grid.
     pub fn in_fov(&self, (c, r): (i32, i32)) -> bool {
         c >= 0 && r >= 0 && (c as usize) < self.width && (r as usize) < self.height
     }
@@ -89,13 +100,18 @@ fn sat(v: f32) -> i32 {
 /// Agent classes of the occupancy task (`state/type` values).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum AgentType {
+    /// `TYPE_VEHICLE`.
     Vehicle = 1,
+    /// `TYPE_PEDESTRIAN`.
     Pedestrian = 2,
+    /// `TYPE_CYCLIST`.
     Cyclist = 3,
 }
 
 impl AgentType {
+    /// The three types, in `state/type` code order.
     pub const ALL: [AgentType; 3] = [AgentType::Vehicle, AgentType::Pedestrian, AgentType::Cyclist];
+    /// Plural lower-case name (`vehicles`, `pedestrians`, `cyclists`), as Waymo's metric names use it.
     pub fn name(self) -> &'static str {
         match self {
             AgentType::Vehicle => "vehicles",
@@ -108,6 +124,7 @@ impl AgentType {
 /// Which agents a future grid shows.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum Who {
+    /// Every agent of the type.
     All,
     /// Agents valid at some history step (past or current).
     Observed,
@@ -118,17 +135,25 @@ pub enum Who {
 /// The SDC's current pose and the rotation into its frame.
 #[derive(Clone, Copy, Debug)]
 pub struct SdcFrame {
+    /// The SDC's agent slot (`0..AGENTS`).
     pub index: usize,
+    /// The SDC's current world x, metres.
     pub x: f32,
+    /// The SDC's current world y, metres.
     pub y: f32,
+    /// The SDC's current heading (`state/current/bbox_yaw`), radians.
     pub yaw: f32,
-    /// `pi/2 - yaw` (f32), and its cosine and sine.
+    /// The rotation into the SDC frame, `pi/2 - yaw` (f32), radians.
     pub angle: f32,
+    /// `cos(angle)`.
     pub cos: f32,
+    /// `sin(angle)`.
     pub sin: f32,
 }
 
 impl SdcFrame {
+    /// The SDC frame of scenario `w`; `index` is the record's index, for error messages. Fails
+    /// unless exactly one agent is the SDC.
     pub fn new(w: &Womd, index: usize) -> Result<SdcFrame> {
         let sdc = w.sdc_index(index)?;
         let i = w.at(sdc, CURRENT);
@@ -165,10 +190,12 @@ pub struct AgentBoxes {
     agent_type: Vec<f32>,
     /// Valid at some history step.
     observed: Vec<bool>,
+    /// The SDC frame the boxes are in.
     pub sdc: SdcFrame,
 }
 
 impl AgentBoxes {
+    /// Every agent box of scenario `w` (record `index`, for errors) moved into the SDC frame.
     pub fn new(w: &Womd, index: usize) -> Result<AgentBoxes> {
         let sdc = SdcFrame::new(w, index)?;
         let mut boxes = vec![BoxState::default(); AGENTS * STEPS];
@@ -295,12 +322,19 @@ fn lattice(i: usize, n: usize) -> f32 {
 /// Waypoint grids of one agent type: `[K, H, W]` occupancies, `[K, H, W, 2]` flow.
 #[derive(Clone, Debug)]
 pub struct WaypointGrids {
+    /// Observed agents (valid in the history) at the end of each waypoint, `[K,H,W]` 0/1.
     pub observed_occupancy: Vec<u8>,
+    /// Occluded agents (never valid in the history) at the end of each waypoint, `[K,H,W]` 0/1.
     pub occluded_occupancy: Vec<u8>,
+    /// All agents at the start of each waypoint (where the backward flow points), `[K,H,W]` 0/1.
     pub flow_origin_occupancy: Vec<u8>,
+    /// Backward flow `(dx, dy)` in cells at the end of each waypoint, `[K,H,W,2]`.
     pub flow: Vec<f32>,
+    /// Number of waypoints `K`.
     pub waypoints: usize,
+    /// Grid height `H` in cells.
     pub height: usize,
+    /// Grid width `W` in cells.
     pub width: usize,
 }
 

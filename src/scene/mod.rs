@@ -28,9 +28,12 @@ use std::path::Path;
 /// The vehicle ground truth of the 8 waypoints on the 256 grid, batch axis first.
 #[derive(Clone, Debug)]
 pub struct Truth {
-    /// `[B,8,256,256]`, 0.0 / 1.0.
+    /// `[B,8,256,256]`, 0.0 / 1.0: vehicles valid in the history, at the end of each waypoint.
     pub observed_occupancy: Array,
+    /// `[B,8,256,256]`, 0.0 / 1.0: vehicles never valid in the history, at the end of each waypoint.
     pub occluded_occupancy: Array,
+    /// `[B,8,256,256]`, 0.0 / 1.0: all vehicles at the start of each waypoint interval (where the
+    /// backward flow points to).
     pub flow_origin_occupancy: Array,
     /// `[B,8,256,256,2]` backward flow (dx, dy) in cells.
     pub flow: Array,
@@ -39,8 +42,11 @@ pub struct Truth {
 /// One scene: model inputs (batch 1) and truth.
 #[derive(Clone, Debug)]
 pub struct SceneSample {
+    /// The record's `scenario/id`.
     pub scenario_id: String,
+    /// The model inputs for the preset, batch of one.
     pub inputs: Inputs,
+    /// The waypoint ground truth, batch of one.
     pub truth: Truth,
     /// The full occupancy input `[1,G,G,11,2]` as 0/1 bytes (channel 1, pedestrians and
     /// cyclists, is not kept by [`Inputs`]).
@@ -49,10 +55,13 @@ pub struct SceneSample {
     pub map_rgb: Vec<u8>,
 }
 
-/// Names of the truth tensors in a scene file.
+/// Name of [`Truth::observed_occupancy`] in a scene file.
 pub const TRUTH_OBSERVED: &str = "truth.observed_occupancy";
+/// Name of [`Truth::occluded_occupancy`] in a scene file.
 pub const TRUTH_OCCLUDED: &str = "truth.occluded_occupancy";
+/// Name of [`Truth::flow_origin_occupancy`] in a scene file.
 pub const TRUTH_FLOW_ORIGIN: &str = "truth.flow_origin_occupancy";
+/// Name of [`Truth::flow`] in a scene file.
 pub const TRUTH_FLOW: &str = "truth.flow";
 /// The map raster's RGB bytes (for pictures).
 pub const MAP_RGB: &str = "scene.map_rgb";
@@ -134,6 +143,7 @@ fn occ_bytes(out: &mut Vec<u8>, a: &Array) {
 }
 
 impl SceneBatch {
+    /// An empty batch of `preset` scenes.
     pub fn new(preset: Preset) -> SceneBatch {
         SceneBatch {
             preset,
@@ -151,12 +161,15 @@ impl SceneBatch {
         }
     }
 
+    /// Number of scenes pushed.
     pub fn len(&self) -> usize {
         self.ids.len()
     }
+    /// Whether no scene has been pushed.
     pub fn is_empty(&self) -> bool {
         self.ids.is_empty()
     }
+    /// The scenes' scenario ids, in push order.
     pub fn scenario_ids(&self) -> &[String] {
         &self.ids
     }

@@ -36,6 +36,7 @@ use super::grids::{GridConfig, SdcFrame};
 use super::womd::{Womd, ROADGRAPH};
 use agg::{Cells, Cmd, LineCap, LineJoin, Path, Rasterizer, Stroker};
 
+/// Side of the map raster in pixels (`map_image` is `[256,256,3]`).
 pub const SIZE: usize = 256;
 
 /// The authors' line-width multiplier (`big`).

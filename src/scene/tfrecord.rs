@@ -18,6 +18,7 @@ pub struct Record {
     pub index: usize,
     /// Byte offset of the record's header in the (decompressed) stream.
     pub offset: u64,
+    /// The record's data (for WOMD, a serialised `tf.Example`), checksum verified.
     pub payload: Vec<u8>,
 }
 
@@ -27,11 +28,28 @@ pub enum TfRecordErrorKind {
     /// The very first header's checksum does not match: the input is not a TFRecord file.
     NotATfRecord,
     /// The stream ended inside a record (`what` names the part that is incomplete).
-    Truncated { what: &'static str, expected: u64, got: u64 },
+    Truncated {
+        /// `header`, `payload` or `payload checksum`.
+        what: &'static str,
+        /// Bytes that part needs.
+        expected: u64,
+        /// Bytes that were present.
+        got: u64,
+    },
     /// A later record's length header fails its checksum.
-    BadLengthCrc { stored: u32, computed: u32 },
+    BadLengthCrc {
+        /// The masked CRC32C in the file.
+        stored: u32,
+        /// The masked CRC32C of the 8 length bytes as read.
+        computed: u32,
+    },
     /// The payload fails its checksum.
-    BadDataCrc { stored: u32, computed: u32 },
+    BadDataCrc {
+        /// The masked CRC32C in the file.
+        stored: u32,
+        /// The masked CRC32C of the payload as read.
+        computed: u32,
+    },
     /// The underlying reader failed (including a corrupt gzip stream).
     Io(String),
 }
@@ -39,9 +57,13 @@ pub enum TfRecordErrorKind {
 /// A TFRecord error with the record's index and byte offset.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct TfRecordError {
+    /// Names the stream in messages (usually the file path).
     pub origin: String,
+    /// 0-based index of the record that failed.
     pub index: usize,
+    /// Byte offset of that record's header in the (decompressed) stream.
     pub offset: u64,
+    /// What went wrong.
     pub kind: TfRecordErrorKind,
 }
 

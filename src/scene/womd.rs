@@ -10,13 +10,19 @@ use super::example::{Example, Kind};
 use crate::error::{Error, Result};
 use prost::Message;
 
+/// Agent slots per scenario (`state/*` features are `[128, steps]`).
 pub const AGENTS: usize = 128;
+/// History steps before the current one (10 Hz, so 1 s).
 pub const PAST: usize = 10;
+/// Future steps after the current one (10 Hz, so 8 s).
 pub const FUTURE: usize = 80;
 /// Past + current + future steps; step 10 is the current one.
 pub const STEPS: usize = PAST + 1 + FUTURE;
+/// Index of the current step in the concatenated steps.
 pub const CURRENT: usize = PAST;
+/// Road-graph samples per scenario (`roadgraph_samples/*`).
 pub const ROADGRAPH: usize = 20_000;
+/// Traffic-light slots per step (`traffic_light_state/*`).
 pub const LIGHTS: usize = 16;
 
 /// The value type a feature must have.
@@ -83,30 +89,49 @@ fn schema() -> Vec<(String, Ty, usize)> {
 /// One decoded scenario (only what the scene pipeline reads).
 #[derive(Clone, Debug)]
 pub struct Womd {
+    /// `scenario/id`.
     pub scenario_id: String,
     /// `state/type` (1 vehicle, 2 pedestrian, 3 cyclist, 4 other, -1 padding).
     pub agent_type: Vec<f32>,
+    /// `state/is_sdc` per agent (1 for the self-driving car).
     pub is_sdc: Vec<i64>,
-    /// Per agent and step, index `agent * STEPS + step`.
+    /// World x, metres. Like every per-agent-and-step field: `[AGENTS * STEPS]`, index
+    /// `agent * STEPS + step`.
     pub x: Vec<f32>,
+    /// World y, metres.
     pub y: Vec<f32>,
+    /// World z, metres.
     pub z: Vec<f32>,
+    /// Box heading, radians (world frame).
     pub bbox_yaw: Vec<f32>,
+    /// Box length, metres.
     pub length: Vec<f32>,
+    /// Box width, metres.
     pub width: Vec<f32>,
+    /// Velocity x, m/s (world frame).
     pub velocity_x: Vec<f32>,
+    /// Velocity y, m/s (world frame).
     pub velocity_y: Vec<f32>,
+    /// Validity of the state (1 valid, 0 padding).
     pub valid: Vec<i64>,
-    /// Road graph samples: xyz `[20000,3]`, dir `[20000,3]`, type / id / valid `[20000]`.
+    /// `roadgraph_samples/xyz`, metres, `[20000,3]`.
     pub rg_xyz: Vec<f32>,
+    /// `roadgraph_samples/dir`, unit direction to the next sample, `[20000,3]`.
     pub rg_dir: Vec<f32>,
+    /// `roadgraph_samples/type` (lane, road line, edge, ... codes), `[20000]`.
     pub rg_type: Vec<i64>,
+    /// `roadgraph_samples/id`, the polyline a sample belongs to, `[20000]`.
     pub rg_id: Vec<i64>,
+    /// `roadgraph_samples/valid` (1 valid), `[20000]`.
     pub rg_valid: Vec<i64>,
-    /// Current traffic lights `[16]`.
+    /// `traffic_light_state/current/x`, metres. The `tl_*` fields are the current step's `[16]`
+    /// light slots.
     pub tl_x: Vec<f32>,
+    /// `traffic_light_state/current/y`, metres.
     pub tl_y: Vec<f32>,
+    /// `traffic_light_state/current/state` (signal state code).
     pub tl_state: Vec<i64>,
+    /// `traffic_light_state/current/valid` (1 valid).
     pub tl_valid: Vec<i64>,
 }
 
@@ -318,6 +343,7 @@ impl Womd {
         }
     }
 
+    /// Index of `(agent, step)` in the per-agent-and-step fields (`agent * STEPS + step`).
     pub fn at(&self, agent: usize, step: usize) -> usize {
         agent * STEPS + step
     }

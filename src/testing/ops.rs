@@ -622,6 +622,7 @@ pub struct Variant {
     pub direct_gemm: bool,
     /// Subgroup reductions in the layer norm.
     pub subgroups: bool,
+    /// Storage precision of weights and activations (f16 needs `shader-f16`).
     pub precision: Precision,
 }
 
@@ -652,10 +653,16 @@ pub struct OpDevice {
 /// The result of one case on one device and variant.
 #[derive(Clone, Debug)]
 pub struct CaseResult {
+    /// Relative L2 error of the GPU result against the CPU reference (NaN if not compared).
     pub rel_l2: f64,
+    /// Largest absolute difference from the CPU reference (NaN if not compared).
     pub max_abs: f64,
+    /// Compute dispatches the case recorded.
     pub dispatches: usize,
+    /// The limits the case was held to.
     pub tolerance: Tolerance,
+    /// Whether both errors are within `tolerance` and there was no `problem` (for an error case:
+    /// whether planning failed with the expected words).
     pub passed: bool,
     /// What went wrong besides the numbers (too few dispatches, non-finite values, ...).
     pub problem: Option<String>,
