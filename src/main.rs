@@ -41,6 +41,14 @@ enum Command {
 }
 
 fn main() {
+    // Mesa's Vulkan device-select layer probes for a Wayland display while the adapters are
+    // listed, and libwayland prints "error: XDG_RUNTIME_DIR is invalid or not set" on machines
+    // without one (twice, for the auto-backend probe). The layer only reorders devices, which
+    // strajnet ranks itself, so it is turned off unless the user has set its variable. Done
+    // first thing, while the process has a single thread.
+    if std::env::var_os("NODEVICE_SELECT").is_none() {
+        std::env::set_var("NODEVICE_SELECT", "1");
+    }
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Info(a) => cli::info::run(a),

@@ -87,3 +87,21 @@ fn help_for_every_subcommand() {
         assert!(ok && stdout.contains("Usage"), "{sub} --help: {stdout}");
     }
 }
+
+/// With a Vulkan driver installed but no Wayland session (no XDG_RUNTIME_DIR), the default
+/// backend probe prints nothing but strajnet's own lines; an explicit CPU run with f16 is refused.
+#[test]
+fn plain_run_prints_no_driver_noise_and_cpu_f16_is_an_error() {
+    let probe = Command::new(env!("CARGO_BIN_EXE_strajnet"))
+        .args(["run", "--repeat", "0", "-o", &tmp("noise.safetensors")])
+        .env_remove("XDG_RUNTIME_DIR")
+        .env_remove("WGPU_BACKEND")
+        .output()
+        .unwrap();
+    let stderr = String::from_utf8_lossy(&probe.stderr);
+    assert!(probe.status.success(), "{stderr}");
+    assert!(!stderr.contains("XDG_RUNTIME_DIR"), "driver noise on stderr: {stderr}");
+    let (ok, code, _, err) = strajnet(&["run", "--backend", "cpu", "--precision", "f16", "-o", &tmp("f16.safetensors")]);
+    assert!(!ok && code == Some(1), "{err}");
+    assert!(err.contains("--precision f16 is a GPU mode"), "{err}");
+}

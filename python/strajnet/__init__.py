@@ -24,7 +24,12 @@ from typing import Any, Dict, Iterable, Iterator, List, Mapping, Optional, Seque
 
 import numpy as np
 
-from . import _strajnet as _native
+# Mesa's Vulkan device-select layer probes for a Wayland display when adapters are listed and
+# libwayland then prints an XDG_RUNTIME_DIR error on headless machines; the layer only reorders
+# devices, which the engine ranks itself (the command-line tool does the same).
+os.environ.setdefault("NODEVICE_SELECT", "1")
+
+from . import _strajnet as _native  # noqa: E402
 
 __version__: str = _native.__version__
 

@@ -6,7 +6,7 @@ use strajnet::config::resolve_preset;
 use strajnet::io::Inputs;
 use strajnet::tensors::TensorFile;
 use strajnet::weights::Weights;
-use strajnet::{AdapterOptions, Backend, GemmVariant, ModelOptions, Precision, Preset};
+use strajnet::{AdapterOptions, Backend, GemmVariant, Model, ModelOptions, Precision, Preset};
 
 /// How the model is loaded: adapter, kernels, threads (shared by `run`, `bench`, `eval`).
 /// The environment variables `WGPU_BACKEND`, `WGPU_ADAPTER_NAME` and `STRAJNET_GPU_GEMM` are
@@ -39,7 +39,21 @@ pub struct EngineArgs {
 }
 
 impl EngineArgs {
-    /// The model options these flags (and the environment) ask for, on `backend`.
+    /// Load `weights` with these flags on `backend` (an explicit `--backend cpu` with
+    /// `--precision f16` is an error, not a silent f32 run) and print the model's load notes.
+    pub fn load_model(&self, weights: Weights, backend: Backend) -> Result<Model> {
+        if backend == Backend::Cpu && self.precision != Precision::F32 {
+            anyhow::bail!("--precision f16 is a GPU mode: the CPU path (--backend cpu) is always f32");
+        }
+        let model = Model::load(weights, &self.options(backend)?)?;
+        for note in model.load_notes() {
+            eprintln!("note: {note}");
+        }
+        Ok(model)
+    }
+
+    /// The model options these flags (and the environment) ask for, on `backend`. The CPU
+    /// backend always gets f32 (so that `bench --backend both --precision f16` can run both).
     pub fn options(&self, backend: Backend) -> Result<ModelOptions> {
         let env = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
         let gemm = match (&self.gemm, env("STRAJNET_GPU_GEMM")) {

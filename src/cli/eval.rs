@@ -9,7 +9,7 @@ use std::path::PathBuf;
 use strajnet::config::Preset;
 use strajnet::eval::{self, Hooks, Options, Part, RunInfo, ScoredScene, Shard};
 use strajnet::submit::{self, SubmissionHeader, SubmissionWriter};
-use strajnet::{Backend, Model};
+use strajnet::Backend;
 
 /// Run the model over every record of the given TFRecord files (plain or gzip) and print the
 /// seven Waymo occupancy-flow metrics (vehicles), overall and per waypoint: each scene's values
@@ -93,7 +93,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let weights = super::common::load_weights(args.weights.as_ref(), explicit, args.seed, None)?;
     let weights_name = args.weights.as_ref().map_or(format!("deterministic seed {}", args.seed), |p| p.display().to_string());
     let (preset, parameters) = (weights.preset, weights.parameter_count());
-    let model = Model::load(weights, &args.engine.options(backend)?)?;
+    let model = args.engine.load_model(weights, backend)?;
     let mut session = model.session()?;
     let scene_threads = args.scene_threads.unwrap_or(if model.is_gpu() {
         std::thread::available_parallelism().map_or(1, |c| c.get().saturating_sub(1)).clamp(1, 8)

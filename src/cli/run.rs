@@ -5,7 +5,7 @@ use anyhow::{Context, Result};
 use std::path::PathBuf;
 use std::time::Instant;
 use strajnet::tensors::TensorWriter;
-use strajnet::{Backend, Model, Preset, RunOptions};
+use strajnet::{Backend, Preset, RunOptions};
 
 #[derive(clap::Args)]
 pub struct Args {
@@ -55,7 +55,7 @@ pub fn run(a: Args) -> Result<()> {
     let preset = weights.preset;
     let wdesc = weights.origin.clone();
     let t_load = Instant::now();
-    let model = Model::load(weights, &a.engine.options(a.backend)?)?;
+    let model = a.engine.load_model(weights, a.backend)?;
     eprintln!(
         "strajnet: preset {preset}, batch {}, weights: {wdesc}, input: {origin}, backend: {} (prepared in {:.0} ms)",
         inputs.batch(),
