@@ -5,18 +5,80 @@
 /// EPE of one grid; both slices hold interleaved (dx, dy) pairs.
 pub fn flow_epe(true_flow: &[f32], pred_flow: &[f32]) -> f32 {
     debug_assert_eq!(true_flow.len(), pred_flow.len());
-    let (mut sum, mut count) = (0f64, 0u64);
-    for (t, p) in true_flow.chunks_exact(2).zip(pred_flow.chunks_exact(2)) {
-        if t[0] != 0.0 || t[1] != 0.0 {
-            let (dx, dy) = (t[0] - p[0], t[1] - p[1]);
-            sum += f64::from((dx * dx + dy * dy).sqrt());
-            count += 1;
-        }
-    }
+    let (sum, count) = sum_moving(true_flow, pred_flow);
     // TF sums both in f32 (tree reduction, see iou::soft_iou) and divides with divide_no_nan.
     if count == 0 {
         0.0
     } else {
         sum as f32 / count as f32
+    }
+}
+
+/// The f64 sum of the cells' errors and their number over the cells whose true flow is
+/// non-zero, in 8 lanes added pairwise at the end (as `iou::soft_iou`'s sums), branch-free:
+/// a still cell adds +0.0, which leaves a lane's sum unchanged.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn sum_moving(true_flow: &[f32], pred_flow: &[f32]) -> (f64, u64) {
+    const L: usize = 8;
+    let (mut sum, mut count) = ([0f64; L], [0u32; L]);
+    let cell = |t: &[f32], p: &[f32]| -> (f64, u32) {
+        let moving = t[0] != 0.0 || t[1] != 0.0;
+        let (dx, dy) = (t[0] - p[0], t[1] - p[1]);
+        let e = (dx * dx + dy * dy).sqrt();
+        (if moving { f64::from(e) } else { 0.0 }, u32::from(moving))
+    };
+    let (t8, p8) = (true_flow.chunks_exact(2 * L), pred_flow.chunks_exact(2 * L));
+    let (t_rest, p_rest) = (t8.remainder(), p8.remainder());
+    for (t, p) in t8.zip(p8) {
+        for l in 0..L {
+            let (e, m) = cell(&t[2 * l..2 * l + 2], &p[2 * l..2 * l + 2]);
+            sum[l] += e;
+            count[l] += m;
+        }
+    }
+    for (l, (t, p)) in t_rest.chunks_exact(2).zip(p_rest.chunks_exact(2)).enumerate() {
+        let (e, m) = cell(t, p);
+        sum[l] += e;
+        count[l] += m;
+    }
+    let total = ((sum[0] + sum[1]) + (sum[2] + sum[3])) + ((sum[4] + sum[5]) + (sum[6] + sum[7]));
+    (total, count.iter().map(|&c| u64::from(c)).sum())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The definition: one f64 sum over the moving cells in cell order.
+    fn sequential(true_flow: &[f32], pred_flow: &[f32]) -> f32 {
+        let (mut sum, mut count) = (0f64, 0u64);
+        for (t, p) in true_flow.chunks_exact(2).zip(pred_flow.chunks_exact(2)) {
+            if t[0] != 0.0 || t[1] != 0.0 {
+                sum += f64::from(((t[0] - p[0]).powi(2) + (t[1] - p[1]).powi(2)).sqrt());
+                count += 1;
+            }
+        }
+        if count == 0 {
+            0.0
+        } else {
+            sum as f32 / count as f32
+        }
+    }
+
+    #[test]
+    fn lanes_equal_the_sequential_sum() {
+        let mut state = 7u32;
+        let mut next = || {
+            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+            (state >> 8) as f32 / (1u32 << 24) as f32
+        };
+        for cells in [0, 1, 3, 8, 9, 1000, 65536] {
+            // Mostly still cells, some moving ones with only dx or only dy, errors of all sizes.
+            let truth: Vec<f32> = (0..2 * cells).map(|_| if next() < 0.7 { 0.0 } else { (next() - 0.5) * 20.0 }).collect();
+            let pred: Vec<f32> = (0..2 * cells).map(|_| (next() - 0.5) * 20.0).collect();
+            assert_eq!(flow_epe(&truth, &pred).to_bits(), sequential(&truth, &pred).to_bits(), "{cells} cells");
+        }
+        assert_eq!(flow_epe(&[0.0; 16], &[1.0; 16]), 0.0);
+        assert_eq!(flow_epe(&[3.0, 0.0, 0.0, 0.0], &[0.0, 4.0, 9.0, 9.0]), 5.0);
     }
 }

@@ -12,14 +12,7 @@ pub fn soft_iou(truth: &[f32], pred: &[f32]) -> f32 {
     if n == 0 {
         return 0.0;
     }
-    // Three f64 sums, each in cell order from -0.0 (where `Sum` for f64 starts), in one pass:
-    // three independent chains of additions rather than three passes over the grid.
-    let (mut sum_i, mut sum_t, mut sum_p) = (-0f64, -0f64, -0f64);
-    for (&t, &p) in truth.iter().zip(pred) {
-        sum_i += f64::from(p * t);
-        sum_t += f64::from(t);
-        sum_p += f64::from(p);
-    }
+    let [sum_i, sum_t, sum_p] = sums(truth, pred);
     let (intersection, true_mean, pred_mean) = (sum_i as f32 / n as f32, sum_t as f32 / n as f32, sum_p as f32 / n as f32);
     let union = pred_mean + true_mean - intersection;
     if union == 0.0 {
@@ -27,6 +20,44 @@ pub fn soft_iou(truth: &[f32], pred: &[f32]) -> f32 {
     } else {
         intersection / union
     }
+}
+
+/// The three f64 sums `sum(p * t)`, `sum(t)`, `sum(p)`. Each is kept in 8 lanes (cell `i` goes
+/// to lane `i % 8`) that are added pairwise at the end, like TF's own tree reduction: eight
+/// independent chains of additions that vectorise, instead of one chain whose latency bounds
+/// the loop. An f64 sum of f32 terms carries 29 more bits than the f32 result, so the order of
+/// the additions does not show in it (see the tests).
+fn sums(truth: &[f32], pred: &[f32]) -> [f64; 3] {
+    [lane_sum(truth, Some(pred)), lane_sum(truth, None), lane_sum(pred, None)]
+}
+
+/// `sum(a * b)` (or `sum(a)` without `b`) in f64, in 8 lanes added pairwise at the end.
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn lane_sum(a: &[f32], b: Option<&[f32]>) -> f64 {
+    const L: usize = 8;
+    let mut acc = [-0f64; L];
+    let term = |i: usize| b.map_or(a[i], |b| b[i] * a[i]);
+    let blocks = a.len() / L * L;
+    match b {
+        Some(b) => {
+            for (x, y) in a[..blocks].chunks_exact(L).zip(b[..blocks].chunks_exact(L)) {
+                for l in 0..L {
+                    acc[l] += f64::from(y[l] * x[l]);
+                }
+            }
+        }
+        None => {
+            for x in a[..blocks].chunks_exact(L) {
+                for l in 0..L {
+                    acc[l] += f64::from(x[l]);
+                }
+            }
+        }
+    }
+    for (l, i) in (blocks..a.len()).enumerate() {
+        acc[l] += f64::from(term(i));
+    }
+    ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
 }
 
 #[cfg(test)]

@@ -170,27 +170,37 @@ fn clipped_sum(a: &[f32], b: &[f32]) -> Vec<f32> {
     a.iter().zip(b).map(|(&x, &y)| (x + y).clamp(0.0, 1.0)).collect()
 }
 
-/// Check the grids of one scene: lengths consistent with `waypoints` x `h` x `w`, values finite,
-/// probabilities in [0, 1] (Keras' AUC asserts this too).
-fn check(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize) -> Result<()> {
+/// The grids of one scene with their names, values per cell (2 for a flow) and whether they
+/// hold probabilities, in the order their errors are reported.
+fn grids<'a>(pred: &Prediction<'a>, truth: &Truth<'a>) -> [(&'static str, &'a [f32], usize, bool); 7] {
+    [
+        ("prediction observed_occupancy", pred.observed_occupancy, 1, true),
+        ("prediction occluded_occupancy", pred.occluded_occupancy, 1, true),
+        ("prediction flow", pred.flow, 2, false),
+        ("truth observed_occupancy", truth.observed_occupancy, 1, false),
+        ("truth occluded_occupancy", truth.occluded_occupancy, 1, false),
+        ("truth flow_origin_occupancy", truth.flow_origin_occupancy, 1, false),
+        ("truth flow", truth.flow, 2, false),
+    ]
+}
+
+/// Check the grids of one scene: lengths consistent with `waypoints` x `h` x `w` and, with
+/// `values`, values finite and probabilities in [0, 1] (Keras' AUC asserts this too).
+fn check(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize, values: bool) -> Result<()> {
     let n = waypoints * h * w;
-    let grids = [
-        ("prediction observed_occupancy", pred.observed_occupancy, n, true),
-        ("prediction occluded_occupancy", pred.occluded_occupancy, n, true),
-        ("prediction flow", pred.flow, 2 * n, false),
-        ("truth observed_occupancy", truth.observed_occupancy, n, false),
-        ("truth occluded_occupancy", truth.occluded_occupancy, n, false),
-        ("truth flow_origin_occupancy", truth.flow_origin_occupancy, n, false),
-        ("truth flow", truth.flow, 2 * n, false),
-    ];
-    for (name, data, len, probability) in grids {
+    for (name, data, per_cell, _) in grids(pred, truth) {
+        let len = per_cell * n;
         if data.len() != len {
             return Err(Error::tensor(name, format!("{} values, expected {len} ({waypoints} waypoints of {h}x{w})", data.len())));
         }
+    }
+    if !values {
+        return Ok(());
+    }
+    for (name, data, _, probability) in grids(pred, truth) {
         let bad = |v: &f32| !v.is_finite() | (probability & !(0.0..=1.0).contains(v));
-        // A branch-free scan of blocks first (it vectorises); the position only on a failure.
-        let all_good = data.chunks(1024).all(|c| !c.iter().fold(false, |any_bad, v| any_bad | bad(v)));
-        if let Some(i) = if all_good { None } else { data.iter().position(bad) } {
+        // A branch-free scan first (it vectorises); the position only on a failure.
+        if let Some(i) = if all_valid(data, probability) { None } else { data.iter().position(bad) } {
             let what = if probability { "not a probability in [0, 1]" } else { "not finite" };
             return Err(Error::tensor(name, format!("value {} at flat index {i} is {what}", data[i])));
         }
@@ -198,9 +208,25 @@ fn check(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize)
     Ok(())
 }
 
+/// Whether every value is finite and, for a probability, in [0, 1]: a scan without branches or
+/// early exits over blocks, on integer masks (NaN fails both comparisons; a value is finite when
+/// its exponent bits are not all ones).
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn all_valid(data: &[f32], probability: bool) -> bool {
+    let block_ok = |c: &[f32]| -> bool {
+        let bad = if probability {
+            c.iter().fold(0u32, |acc, &v| acc | u32::from(!(v >= 0.0) | !(v <= 1.0)))
+        } else {
+            c.iter().fold(0u32, |acc, &v| acc | u32::from(v.to_bits() & 0x7f80_0000 == 0x7f80_0000))
+        };
+        bad == 0
+    };
+    data.chunks(4096).all(block_ok)
+}
+
 /// The official metrics of one scene with `waypoints` waypoints of `h` x `w` cells.
 pub fn scene_metrics(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize) -> Result<SceneMetrics> {
-    check(pred, truth, waypoints, h, w)?;
+    check(pred, truth, waypoints, h, w, false)?;
     let n = h * w;
     fn at(s: &[f32], k: usize, n: usize) -> &[f32] {
         &s[k * n..(k + 1) * n]
@@ -216,11 +242,19 @@ pub fn scene_metrics(pred: &Prediction, truth: &Truth, waypoints: usize, h: usiz
         .collect();
     let counts = [&has_observed, &has_occluded, &has_flow].map(|h| h.iter().filter(|&&b| b).count() as u32);
 
-    // The waypoints are independent: score them in parallel.
+    // The waypoints are independent: score them in parallel. Each task first checks its
+    // waypoint's values (while they come into its core's cache); on a bad value the whole scene
+    // is checked in order for the error that names the first one.
     use rayon::prelude::*;
-    let per_waypoint: Vec<[Option<f32>; NUM_METRICS]> = (0..waypoints)
+    let scored: Option<Vec<[Option<f32>; NUM_METRICS]>> = (0..waypoints)
         .into_par_iter()
         .map(|k| {
+            let valid = grids(pred, truth)
+                .iter()
+                .all(|&(_, data, per_cell, probability)| all_valid(&data[k * per_cell * n..(k + 1) * per_cell * n], probability));
+            if !valid {
+                return None;
+            }
             let (t_obs, t_occ) = (at(truth.observed_occupancy, k, n), at(truth.occluded_occupancy, k, n));
             let (p_obs, p_occ) = (at(pred.observed_occupancy, k, n), at(pred.occluded_occupancy, k, n));
             let mut values = [None; NUM_METRICS];
@@ -243,9 +277,14 @@ pub fn scene_metrics(pred: &Prediction, truth: &Truth, waypoints: usize, h: usiz
                 values[Metric::FlowWarpedOccupancyAuc.index()] = Some(auc::pr_auc(&true_all, &grounded));
                 values[Metric::FlowWarpedOccupancyIou.index()] = Some(iou::soft_iou(&true_all, &grounded));
             }
-            values
+            Some(values)
         })
         .collect();
+    let Some(per_waypoint) = scored else {
+        check(pred, truth, waypoints, h, w, true)?;
+        return Err(Error::tensor("prediction", "a value failed the checks but none was found"));
+        // unreachable
+    };
 
     // Waymo's `_mean`: `tf.add_n` of the f32 values, divided by their number, stored in an
     // f32 proto field; 0 when no waypoint counts.
