@@ -214,12 +214,12 @@ fn check(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize,
 #[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+sse4.1"))]
 fn all_valid(data: &[f32], probability: bool) -> bool {
     let block_ok = |c: &[f32]| -> bool {
-        let bad = if probability {
-            c.iter().fold(0u32, |acc, &v| acc | u32::from(!(v >= 0.0) | !(v <= 1.0)))
+        let good = if probability {
+            c.iter().fold(1u32, |acc, &v| acc & u32::from((v >= 0.0) & (v <= 1.0)))
         } else {
-            c.iter().fold(0u32, |acc, &v| acc | u32::from(v.to_bits() & 0x7f80_0000 == 0x7f80_0000))
+            c.iter().fold(1u32, |acc, &v| acc & u32::from(v.to_bits() & 0x7f80_0000 != 0x7f80_0000))
         };
-        bad == 0
+        good == 1
     };
     data.chunks(4096).all(block_ok)
 }
