@@ -213,13 +213,16 @@ fn check(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize,
 /// its exponent bits are not all ones).
 #[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+sse4.1"))]
 fn all_valid(data: &[f32], probability: bool) -> bool {
+    // Negated comparisons (true for NaN) or-ed into a mask: this form vectorises, where
+    // `contains` or and-ed comparisons stayed scalar.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     let block_ok = |c: &[f32]| -> bool {
-        let good = if probability {
-            c.iter().fold(1u32, |acc, &v| acc & u32::from((v >= 0.0) & (v <= 1.0)))
+        let bad = if probability {
+            c.iter().fold(0u32, |acc, &v| acc | u32::from(!(v >= 0.0) | !(v <= 1.0)))
         } else {
-            c.iter().fold(1u32, |acc, &v| acc & u32::from(v.to_bits() & 0x7f80_0000 != 0x7f80_0000))
+            c.iter().fold(0u32, |acc, &v| acc | u32::from(v.to_bits() & 0x7f80_0000 == 0x7f80_0000))
         };
-        good == 1
+        bad == 0
     };
     data.chunks(4096).all(block_ok)
 }
