@@ -87,12 +87,13 @@ impl PrHistogram {
 /// The counting loop of [`PrHistogram::add_all`], also compiled for wider instruction sets
 /// (`ceil` is one instruction with SSE4.1). Cells go in blocks of 8 whose buckets are computed
 /// side by side (the same f32 operations as [`bucket`], lane by lane, so they vectorise), and
-/// into four interleaved histograms, summed at the end, so that runs of cells in one bucket do
-/// not wait on each other's increments.
+/// into eight interleaved histograms (one per lane), summed at the end, so that runs of cells in
+/// one bucket (most cells of a sparse grid are negatives in bucket 0) do not wait on each
+/// other's increments.
 #[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
 fn count_cells(positives: &mut [u32; NUM_THRESHOLDS], negatives: &mut [u32; NUM_THRESHOLDS], truth: &[f32], pred: &[f32]) {
     // [lane][negative 0 / positive 1][bucket]
-    let mut h = [[[0u32; NUM_THRESHOLDS]; 2]; 4];
+    let mut h = [[[0u32; NUM_THRESHOLDS]; 2]; 8];
     let (t8, p8) = (truth.chunks_exact(8), pred.chunks_exact(8));
     let (t_rest, p_rest) = (t8.remainder(), p8.remainder());
     for (t, p) in t8.zip(p8) {
@@ -103,7 +104,7 @@ fn count_cells(positives: &mut [u32; NUM_THRESHOLDS], negatives: &mut [u32; NUM_
             b[lane] = unsafe { bucket_value(p[lane]).to_int_unchecked::<u32>() };
         }
         for lane in 0..8 {
-            h[lane % 4][(t[lane] != 0.0) as usize][b[lane] as usize] += 1;
+            h[lane][(t[lane] != 0.0) as usize][b[lane] as usize] += 1;
         }
     }
     for (&t, &p) in t_rest.iter().zip(p_rest) {
