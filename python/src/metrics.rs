@@ -171,18 +171,26 @@ impl<'py> Borrowed<'py> {
     }
 }
 
-/// Occupancy `b` of a batch as 0/1 f32; `None` if a cell is neither 0 nor 1.
-fn occupancy_f32(t: &OccupancySlice<'_>, b: usize, n: usize) -> Option<Vec<f32>> {
+/// Occupancy `b` of a batch as 0/1 f32 into `out`; `None` if a cell is neither 0 nor 1.
+fn occupancy_f32(t: &OccupancySlice<'_>, b: usize, n: usize, out: &mut Vec<f32>) -> Option<()> {
+    out.clear();
     match t {
         OccupancySlice::U8(s) => {
             let s = &s[b * n..(b + 1) * n];
             if s.iter().any(|&v| v > 1) {
                 return None;
             }
-            Some(s.iter().map(|&v| f32::from(v)).collect())
+            out.extend(s.iter().map(|&v| f32::from(v)));
         }
-        OccupancySlice::Bool(s) => Some(s[b * n..(b + 1) * n].iter().map(|&v| f32::from(u8::from(v))).collect()),
+        OccupancySlice::Bool(s) => out.extend(s[b * n..(b + 1) * n].iter().map(|&v| f32::from(u8::from(v)))),
     }
+    Some(())
+}
+
+thread_local! {
+    /// The three truth occupancies as f32, kept between calls: fresh pages for every scene cost
+    /// a page fault each (after numpy or TensorFlow have given memory back to the system).
+    static TRUTH_F32: std::cell::RefCell<[Vec<f32>; 3]> = std::cell::RefCell::default();
 }
 
 fn score_slices(
@@ -193,19 +201,32 @@ fn score_slices(
     truth_flow: &[f32],
 ) -> Option<strajnet::Result<()>> {
     let n = WAYPOINTS * OUT * OUT;
+    TRUTH_F32.with_borrow_mut(|buffers| score_batch(agg, batch, pred, truth, truth_flow, n, buffers))
+}
+
+fn score_batch(
+    agg: &mut Aggregate,
+    batch: usize,
+    pred: &[&[f32]],
+    truth: &[OccupancySlice<'_>],
+    truth_flow: &[f32],
+    n: usize,
+    [t_obs, t_occ, t_origin]: &mut [Vec<f32>; 3],
+) -> Option<strajnet::Result<()>> {
     let mut sum = agg.clone();
     for b in 0..batch {
-        let (t_obs, t_occ, t_origin) =
-            (occupancy_f32(&truth[0], b, n)?, occupancy_f32(&truth[1], b, n)?, occupancy_f32(&truth[2], b, n)?);
+        occupancy_f32(&truth[0], b, n, t_obs)?;
+        occupancy_f32(&truth[1], b, n, t_occ)?;
+        occupancy_f32(&truth[2], b, n, t_origin)?;
         let p = metrics::Prediction {
             observed_occupancy: &pred[0][b * n..(b + 1) * n],
             occluded_occupancy: &pred[1][b * n..(b + 1) * n],
             flow: &pred[2][2 * b * n..2 * (b + 1) * n],
         };
         let t = metrics::Truth {
-            observed_occupancy: &t_obs,
-            occluded_occupancy: &t_occ,
-            flow_origin_occupancy: &t_origin,
+            observed_occupancy: t_obs,
+            occluded_occupancy: t_occ,
+            flow_origin_occupancy: t_origin,
             flow: &truth_flow[2 * b * n..2 * (b + 1) * n],
         };
         // A value the rules reject: let the library's readers report it.

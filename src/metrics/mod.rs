@@ -165,9 +165,25 @@ impl SceneMetrics {
     }
 }
 
-/// `clip(a + b, 0, 1)`, the "all vehicles" occupancy of the flow-grounded metrics.
-fn clipped_sum(a: &[f32], b: &[f32]) -> Vec<f32> {
-    a.iter().zip(b).map(|(&x, &y)| (x + y).clamp(0.0, 1.0)).collect()
+/// `clip(a + b, 0, 1)`, the "all vehicles" occupancy of the flow-grounded metrics, into `out`.
+fn clipped_sum_into(a: &[f32], b: &[f32], out: &mut Vec<f32>) {
+    out.clear();
+    out.extend(a.iter().zip(b).map(|(&x, &y)| (x + y).clamp(0.0, 1.0)));
+}
+
+/// Per-thread buffers of the flow-grounded metrics, kept from one waypoint (and one scene) to
+/// the next: fresh pages for every grid cost a page fault each, about a quarter of the metrics'
+/// time when an allocator has just given its memory back to the system.
+#[derive(Default)]
+struct FlowScratch {
+    padded: Vec<f32>,
+    warped: Vec<f32>,
+    true_all: Vec<f32>,
+    grounded: Vec<f32>,
+}
+
+thread_local! {
+    static FLOW_SCRATCH: std::cell::RefCell<FlowScratch> = std::cell::RefCell::default();
 }
 
 /// The grids of one scene with their names, values per cell (2 for a flow) and whether they
@@ -274,11 +290,17 @@ pub fn scene_metrics(pred: &Prediction, truth: &Truth, waypoints: usize, h: usiz
                 values[Metric::FlowEpe.index()] = Some(epe::flow_epe(t_flow, p_flow));
                 // Flow-grounded occupancy: right only where both the occupancy and the flow
                 // (tracing the occupancy one second earlier forward) are right.
-                let warped = warp::flow_warp(at(truth.flow_origin_occupancy, k, n), p_flow, h, w);
-                let true_all = clipped_sum(t_obs, t_occ);
-                let grounded: Vec<f32> = clipped_sum(p_obs, p_occ).iter().zip(&warped).map(|(p, w)| p * w).collect();
-                values[Metric::FlowWarpedOccupancyAuc.index()] = Some(auc::pr_auc(&true_all, &grounded));
-                values[Metric::FlowWarpedOccupancyIou.index()] = Some(iou::soft_iou(&true_all, &grounded));
+                FLOW_SCRATCH.with_borrow_mut(|FlowScratch { padded, warped, true_all, grounded }| {
+                    let origin = at(truth.flow_origin_occupancy, k, n);
+                    warp::flow_warp_into(origin, p_flow, h, w, padded, warped);
+                    clipped_sum_into(t_obs, t_occ, true_all);
+                    clipped_sum_into(p_obs, p_occ, grounded);
+                    for (g, w) in grounded.iter_mut().zip(warped.iter()) {
+                        *g *= w;
+                    }
+                    values[Metric::FlowWarpedOccupancyAuc.index()] = Some(auc::pr_auc(true_all, grounded));
+                    values[Metric::FlowWarpedOccupancyIou.index()] = Some(iou::soft_iou(true_all, grounded));
+                });
             }
             Some(values)
         })

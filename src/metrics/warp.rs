@@ -16,18 +16,27 @@
 /// The result equals [`sample`] at every cell, bit for bit (the same f32 operations); it reads
 /// a zero-padded copy of the origin instead of testing every corner against the border.
 pub fn flow_warp(origin: &[f32], flow: &[f32], h: usize, w: usize) -> Vec<f32> {
+    let mut out = vec![];
+    flow_warp_into(origin, flow, h, w, &mut vec![], &mut out);
+    out
+}
+
+/// [`flow_warp`] into `out`, with `padded` as scratch: both are resized and overwritten, so
+/// that a caller warping many grids reuses their memory (fresh pages cost a fault each).
+pub fn flow_warp_into(origin: &[f32], flow: &[f32], h: usize, w: usize, padded: &mut Vec<f32>, out: &mut Vec<f32>) {
     assert_eq!(origin.len(), h * w, "flow_warp: origin must hold h*w values");
     assert_eq!(flow.len(), h * w * 2, "flow_warp: flow must hold h*w*2 values");
     assert!(h.max(w) < i32::MAX as usize / 2, "flow_warp: a {h}x{w} grid is too large");
     // The twice-padded image of `sample`: padded (r, c) is original (r - 2, c - 2), else 0.
     let pw = w + 4;
-    let mut padded = vec![0f32; (h + 4) * pw];
+    padded.clear();
+    padded.resize((h + 4) * pw, 0.0);
     for r in 0..h {
         padded[(r + 2) * pw + 2..][..w].copy_from_slice(&origin[r * w..][..w]);
     }
-    let mut out = vec![0f32; h * w];
-    warp_padded(&padded, flow, h, w, &mut out);
-    out
+    out.clear();
+    out.resize(h * w, 0.0);
+    warp_padded(padded, flow, h, w, out);
 }
 
 /// The loop of [`flow_warp`], compiled for wider instruction sets too (`floor` is one
