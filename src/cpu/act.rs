@@ -76,6 +76,7 @@ pub fn apply_slice(act: Act, xs: &mut [f32]) {
 /// Bilinear sample of a single-channel image `img [h,w]` at `(x = column, y = row)`, pixel
 /// centres at integer coordinates, zero outside; computed as TF does (pad one ring of zeros,
 /// shift by one, clamp the floor to the padded image, interpolate top then bottom).
+#[cfg(test)]
 pub fn bilinear_zero_border(img: &[f32], h: usize, w: usize, x: f32, y: f32) -> f32 {
     let (hp, wp) = (h as i64 + 2, w as i64 + 2);
     let at = |r: i64, c: i64| -> f32 {

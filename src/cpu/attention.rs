@@ -2,7 +2,7 @@
 //! and FG-MSA's attention with the sampled relative-position bias (section 7). All three share
 //! [`attend`]: logits by a matrix product, an op-specific bias, softmax, then the value product.
 
-use super::act::{bilinear_zero_border, exp};
+use super::act::exp;
 use super::kernel::{self, Epilogue, Seg, SharedOut};
 use super::matmul::{matmul_strided, Parallelism};
 use super::workspace::Workspace;
@@ -70,12 +70,36 @@ fn attend(
     out_rs: usize,
     mut logit: impl FnMut(usize, usize, f32) -> f32,
 ) {
-    matmul_strided(n, m, d, q, (q_rs, 1), k, (1, k_rs), logits, (m, 1), false, Parallelism::None);
-    for i in 0..n {
-        let row = &mut logits[i * m..(i + 1) * m];
+    let rows = |i: usize, row: &mut [f32]| {
         for (j, l) in row.iter_mut().enumerate() {
             *l = logit(i, j, *l);
         }
+    };
+    attend_rows(q, q_rs, k, k_rs, v, v_rs, n, m, d, logits, out, out_rs, rows);
+}
+
+/// [`attend`] with the logits of query `i` turned into the softmax's inputs a whole row at a
+/// time (`row_logits(i, row)`), for callers whose per-key work vectorises over the row.
+#[allow(clippy::too_many_arguments)]
+fn attend_rows(
+    q: &[f32],
+    q_rs: usize,
+    k: &[f32],
+    k_rs: usize,
+    v: &[f32],
+    v_rs: usize,
+    n: usize,
+    m: usize,
+    d: usize,
+    logits: &mut [f32],
+    out: &mut [f32],
+    out_rs: usize,
+    mut row_logits: impl FnMut(usize, &mut [f32]),
+) {
+    matmul_strided(n, m, d, q, (q_rs, 1), k, (1, k_rs), logits, (m, 1), false, Parallelism::None);
+    for i in 0..n {
+        let row = &mut logits[i * m..(i + 1) * m];
+        row_logits(i, row);
         softmax(row);
     }
     matmul_strided(n, d, m, logits, (m, 1), v, (v_rs, 1), out, (out_rs, 1), false, Parallelism::None);
@@ -329,6 +353,34 @@ pub fn masked_attention(
     });
 }
 
+/// Side of FG-MSA's relative-position bias table (section 7.6).
+const TABLE: usize = 31;
+
+/// One query's FG-MSA logits: `row[j] = row[j] * scale + bilinear(table, x = ri - pos[j].1,
+/// y = ci - pos[j].0)`, with the sampler of `act::bilinear_zero_border` written for a table
+/// padded with a ring of zeros (`(TABLE + 2)^2`): the same f32 operations in the same order, so
+/// the values are bitwise those of the sampler (a unit test checks), but no branches, so the row
+/// vectorises (the clamped floors are whole numbers in 0..=TABLE; a NaN becomes 0, as the
+/// sampler's integer conversion makes it).
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn deform_bias_row(row: &mut [f32], scale: f32, padded: &[f32], ri: f32, ci: f32, pos: &[f32]) {
+    const PW: usize = TABLE + 2;
+    let top_left = (TABLE) as f32; // the largest floor: `wp - 2` of the sampler
+    for (j, l) in row.iter_mut().enumerate() {
+        let (qx, qy) = ((ri - pos[2 * j + 1]) + 1.0, (ci - pos[2 * j]) + 1.0);
+        let fx = qx.floor().max(0.0).min(top_left);
+        let fy = qy.floor().max(0.0).min(top_left);
+        let ax = (qx - fx).clamp(0.0, 1.0);
+        let ay = (qy - fy).clamp(0.0, 1.0);
+        // SAFETY: fx and fy are whole numbers in 0..=TABLE (never NaN: `max` drops it).
+        let at = unsafe { fy.to_int_unchecked::<u32>() as usize * PW + fx.to_int_unchecked::<u32>() as usize };
+        let (tl, tr, bl, br) = (padded[at], padded[at + 1], padded[at + PW], padded[at + PW + 1]);
+        let top = tl + ax * (tr - tl);
+        let bottom = bl + ax * (br - bl);
+        *l = *l * scale + (top + ay * (bottom - top));
+    }
+}
+
 /// FG-MSA attention: `q, k, v [B,H,W,C]`, `pos [B,g,H,W,2]`, `rpe [31*31, g]`.
 #[allow(clippy::too_many_arguments)]
 pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32], shape: &[usize], heads: usize, y: &mut [f32]) {
@@ -336,21 +388,26 @@ pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32
     let d = c / heads;
     let t = h * w;
     let scale = (d as f32).powf(-0.5);
-    const TABLE: usize = 31;
     let mut per_head: Vec<(usize, Vec<f32>)> = (0..b * heads)
         .into_par_iter()
         .map(|bg| {
             let (bi, g) = (bg / heads, bg % heads);
-            let table: Vec<f32> = (0..TABLE * TABLE).map(|e| rpe[e * heads + g]).collect();
+            // The head's bias table with a ring of zeros: `bilinear_zero_border`'s reads, without
+            // its border tests.
+            let mut padded = vec![0f32; (TABLE + 2) * (TABLE + 2)];
+            for r in 0..TABLE {
+                for col in 0..TABLE {
+                    padded[(r + 1) * (TABLE + 2) + col + 1] = rpe[(r * TABLE + col) * heads + g];
+                }
+            }
             let p = &pos[bg * t * 2..][..t * 2];
             let base = bi * t * c + g * d;
             let mut logits = vec![0.0f32; t * t];
             let mut out = vec![0.0f32; t * d];
-            attend(&q[base..], c, &k[base..], c, &v[base..], c, t, t, d, &mut logits, &mut out, d, |i, j, l| {
-                let (ri, ci) = ((i / w) as f32, (i % w) as f32);
+            attend_rows(&q[base..], c, &k[base..], c, &v[base..], c, t, t, d, &mut logits, &mut out, d, |i, row| {
                 // column x = ri - pos[j].1, row y = ci - pos[j].0 (no centring, section 7.6);
                 // the scale applies to the product, after it (section 7.6)
-                l * scale + bilinear_zero_border(&table, TABLE, TABLE, ri - p[2 * j + 1], ci - p[2 * j])
+                deform_bias_row(row, scale, &padded, (i / w) as f32, (i % w) as f32, p);
             });
             (bg, out)
         })
@@ -366,7 +423,36 @@ pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32
 
 #[cfg(test)]
 mod tests {
+    use super::super::act::bilinear_zero_border;
     use super::*;
+
+    /// The padded, branch-free bias row gives bitwise the sampler's values, at positions inside,
+    /// on and far outside the table, and at infinities and NaN.
+    #[test]
+    fn deform_bias_row_equals_the_sampler() {
+        let mut seed = 17u64;
+        let table = rnd(&mut seed, TABLE * TABLE);
+        let mut padded = vec![0f32; (TABLE + 2) * (TABLE + 2)];
+        for r in 0..TABLE {
+            padded[(r + 1) * (TABLE + 2) + 1..][..TABLE].copy_from_slice(&table[r * TABLE..][..TABLE]);
+        }
+        let specials = [0.0, 1.0, -1.0, 15.5, 30.0, 31.0, 32.0, -40.0, 1e9, f32::INFINITY, f32::NEG_INFINITY, f32::NAN];
+        let n = 300;
+        let mut pos: Vec<f32> = rnd(&mut seed, 2 * n).iter().map(|v| v * 40.0).collect();
+        for (i, s) in specials.iter().enumerate() {
+            pos[2 * i] = *s;
+            pos[2 * (n - 1 - i) + 1] = *s;
+        }
+        for (ri, ci) in [(0.0, 0.0), (7.0, 12.0), (15.0, 15.0)] {
+            let products = rnd(&mut seed, n);
+            let mut row = products.clone();
+            deform_bias_row(&mut row, 0.125, &padded, ri, ci, &pos);
+            for j in 0..n {
+                let want = products[j] * 0.125 + bilinear_zero_border(&table, TABLE, TABLE, ri - pos[2 * j + 1], ci - pos[2 * j]);
+                assert!(row[j].to_bits() == want.to_bits() || (row[j].is_nan() && want.is_nan()), "j {j}: {} vs {want}", row[j]);
+            }
+        }
+    }
 
     fn rnd(seed: &mut u64, n: usize) -> Vec<f32> {
         (0..n)
