@@ -79,12 +79,20 @@ pub fn epilogue(y: &mut [f32], n: usize, bias: Option<&[f32]>, act: Act, residua
     });
 }
 
-/// Sum with 16 independent partial sums (vectorises).
+/// Sum of `f(x)` over `xs` with 16 independent partial sums (element `i` into lane `i % 16`,
+/// lanes added in order at the end), in blocks of 16 so that it vectorises.
 #[inline(always)]
-fn lane_sum(xs: impl Iterator<Item = f32>) -> f32 {
+fn lane_sum(xs: &[f32], f: impl Fn(f32) -> f32) -> f32 {
     let mut acc = [0f32; 16];
-    for (i, v) in xs.enumerate() {
-        acc[i % 16] += v;
+    let blocks = xs.chunks_exact(16);
+    let rest = blocks.remainder();
+    for block in blocks {
+        for l in 0..16 {
+            acc[l] += f(block[l]);
+        }
+    }
+    for (l, &v) in rest.iter().enumerate() {
+        acc[l] += f(v);
     }
     acc.iter().sum()
 }
@@ -94,11 +102,12 @@ fn lane_sum(xs: impl Iterator<Item = f32>) -> f32 {
 #[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
 fn layer_norm_rows(x: &[f32], y: &mut [f32], c: usize, gamma: &[f32], beta: &[f32], eps: f32) {
     for (yr, xr) in y.chunks_mut(c).zip(x.chunks(c)) {
-        let mean = lane_sum(xr.iter().copied()) / c as f32;
-        let var = lane_sum(xr.iter().map(|&v| (v - mean) * (v - mean))) / c as f32;
+        let mean = lane_sum(xr, |v| v) / c as f32;
+        let var = lane_sum(xr, |v| (v - mean) * (v - mean)) / c as f32;
         let inv = 1.0 / (var + eps).sqrt();
-        for i in 0..c {
-            yr[i] = (xr[i] - mean) * inv * gamma[i] + beta[i];
+        // Zipped, so that there are no bounds checks and the loop vectorises.
+        for (((y, &x), &g), &b) in yr.iter_mut().zip(xr).zip(gamma).zip(beta) {
+            *y = (x - mean) * inv * g + b;
         }
     }
 }

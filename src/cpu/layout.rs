@@ -2,6 +2,8 @@
 //! windows, patchify, patch-merging gather, repeat, masks, max pooling, logits assembly. Each
 //! writes every element of its output `out`.
 
+use rayon::prelude::*;
+
 /// `(outer, mid, inner)` of `shape` around `axis`.
 pub fn split_at_axis(shape: &[usize], axis: usize) -> (usize, usize, usize) {
     (shape[..axis].iter().product(), shape[axis], shape[axis + 1..].iter().product())
@@ -79,17 +81,17 @@ pub fn window(x: &[f32], shape: &[usize], top: isize, left: isize, h: usize, w: 
 pub fn patchify(x: &[f32], shape: &[usize], p: usize, out: &mut [f32]) {
     let (b, h, w, c) = (shape[0], shape[1], shape[2], shape[3]);
     let (ho, wo) = (h / p, w / p);
-    for bi in 0..b {
-        for r in 0..ho {
-            for col in 0..wo {
-                let dst = ((bi * ho + r) * wo + col) * p * p * c;
-                for i in 0..p {
-                    let src = ((bi * h + r * p + i) * w + col * p) * c;
-                    out[dst + i * p * c..dst + (i + 1) * p * c].copy_from_slice(&x[src..src + p * c]);
-                }
+    // One task per row of patches (`wo` patches of `p*p*c` values).
+    out[..b * ho * wo * p * p * c].par_chunks_mut(wo * p * p * c).enumerate().for_each(|(row, dst_row)| {
+        let (bi, r) = (row / ho, row % ho);
+        for col in 0..wo {
+            let dst = col * p * p * c;
+            for i in 0..p {
+                let src = ((bi * h + r * p + i) * w + col * p) * c;
+                dst_row[dst + i * p * c..dst + (i + 1) * p * c].copy_from_slice(&x[src..src + p * c]);
             }
         }
-    }
+    });
 }
 
 /// Patch-merging gather `[B,S,S,C] -> [B,S/2,S/2,4C]`: (0,0), (1,0), (0,1), (1,1).
