@@ -63,19 +63,18 @@ fn four_cpu_threads_share_one_model() {
     threads_match_single_thread(&model, &[case(1).inputs, case(2).inputs], 2);
 }
 
-/// `Backend::Gpu` through the public API: golden case 1 within tolerance, and four threads with
-/// their own sessions on the one model bitwise equal to it (one pass each: on lavapipe a pass
-/// takes half a minute).
+/// `Backend::Gpu` through the public API: the model loads on an adapter with its one-time costs
+/// and describes it. (Its outputs against the golden cases, and four threads with their own
+/// sessions on one GPU model bitwise equal to a single-threaded run, are in
+/// `tests/gpu_golden.rs`, where the single-threaded run is one the golden checks make anyway: on
+/// lavapipe every pass takes half a minute.)
 #[test]
-fn four_gpu_threads_share_one_model() {
+fn backend_gpu_loads_a_gpu_model() {
     let model = gpu_model();
     assert!(model.is_gpu() && model.load_times().is_some());
+    assert!(model.describe().starts_with("gpu"), "{}", model.describe());
     println!("{}", model.describe());
-    let c = case(1);
-    let want = threads_match_single_thread(&model, std::slice::from_ref(&c.inputs), 1);
-    let logits = strajnet::tensors::Array::new(&[1, 256, 256, 32], want[0].clone());
-    let cmp = logits_error(&strajnet::Outputs { logits, intermediates: Default::default() }, &c);
-    assert!(cmp.within(REL_TOL, ABS_TOL), "rel L2 {:.3e}, max abs {:.3e}", cmp.rel_l2, cmp.max_abs);
+    drop(model.session().unwrap());
 }
 
 /// `Auto` takes a hardware GPU when there is one, else the CPU; a software adapter only when

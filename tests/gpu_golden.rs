@@ -22,9 +22,13 @@ fn preset_and_seed(f: &TensorFile) -> (Preset, u64) {
 }
 
 fn executor(preset: Preset, seed: u64) -> Session {
+    gpu_model(preset, seed).session().unwrap()
+}
+
+fn gpu_model(preset: Preset, seed: u64) -> Model {
     let w = strajnet::weights::Weights::deterministic(preset, seed);
     let opts = ModelOptions { backend: Backend::Gpu, ..Default::default() };
-    Model::load(w, &opts).and_then(|m| m.session()).unwrap_or_else(|e| {
+    Model::load(w, &opts).unwrap_or_else(|e| {
         panic!(
             "no usable GPU adapter for the GPU tests: {e}\n\
              Install Mesa's Vulkan driver (apt-get install mesa-vulkan-drivers) and run with WGPU_BACKEND=vulkan."
@@ -104,14 +108,29 @@ fn check_case_1_with_intermediates(exec: &mut Session) -> Array {
 }
 
 /// Cases 1 and 2 share preset and weights: one loaded plan runs both (the replay test: each
-/// run gets its own correct output, nothing stale or aliased), then the same plan at batch 2 on
-/// both inputs must give the two batch-1 results.
+/// run gets its own correct output, nothing stale or aliased); four threads with their own
+/// sessions on the same model then run case 2 at once and must give bitwise the logits of the
+/// single-threaded run; then the first session's plan at batch 2 on both inputs must give the
+/// two batch-1 results.
 #[test]
-fn paper_cases_replay_and_batch2() {
-    let mut exec = executor(Preset::Paper, 1);
+fn paper_cases_replay_threads_and_batch2() {
+    let model = gpu_model(Preset::Paper, 1);
+    let mut exec = model.session().unwrap();
     let one = check_case_1_with_intermediates(&mut exec);
     let two = check_case(&mut exec, 2);
     assert_ne!(one.data, two.data, "two different scenes gave identical logits");
+
+    let inputs = std::sync::Arc::new(Inputs::from_file(&golden(2)).unwrap());
+    let threads: Vec<_> = (0..4)
+        .map(|_| {
+            let (model, inputs) = (model.clone(), inputs.clone());
+            std::thread::spawn(move || model.session().and_then(|mut s| s.run(&inputs)).map(|o| o.logits.data))
+        })
+        .collect();
+    for (t, h) in threads.into_iter().enumerate() {
+        let got = h.join().expect("thread panicked").unwrap();
+        assert!(got == two.data, "thread {t}: not bitwise equal to the single-threaded run");
+    }
 
     let (f1, f2) = (golden(1), golden(2));
     let both = Inputs::concat(&[Inputs::from_file(&f1).unwrap(), Inputs::from_file(&f2).unwrap()]).unwrap();
