@@ -51,37 +51,21 @@ fn bias_softmax(row: &mut [f32], bias: Option<&[f32]>, mask: Option<(&[usize], u
     }
 }
 
-/// One head of attention: `logits[i,j] = scale * (q_i · k_j) + bias(i, j, dot)`, softmax over
-/// `j`, `out_i = sum_j a_ij v_j`. Rows of `q`, `k`, `v`, `out` are `d` wide with the given row
-/// strides. `logits` is scratch of `n*m`. `bias` receives the scaled product and returns the logit.
-#[allow(clippy::too_many_arguments)]
-fn attend(
-    q: &[f32],
-    q_rs: usize,
-    k: &[f32],
-    k_rs: usize,
-    v: &[f32],
-    v_rs: usize,
-    n: usize,
-    m: usize,
-    d: usize,
-    logits: &mut [f32],
-    out: &mut [f32],
-    out_rs: usize,
-    mut logit: impl FnMut(usize, usize, f32) -> f32,
-) {
-    let rows = |i: usize, row: &mut [f32]| {
+/// A per-key logit rule `f(i, j, product) -> logit` as the row rule [`attend`] takes.
+fn per_key(mut f: impl FnMut(usize, usize, f32) -> f32) -> impl FnMut(usize, &mut [f32]) {
+    move |i, row| {
         for (j, l) in row.iter_mut().enumerate() {
-            *l = logit(i, j, *l);
+            *l = f(i, j, *l);
         }
-    };
-    attend_rows(q, q_rs, k, k_rs, v, v_rs, n, m, d, logits, out, out_rs, rows);
+    }
 }
 
-/// [`attend`] with the logits of query `i` turned into the softmax's inputs a whole row at a
-/// time (`row_logits(i, row)`), for callers whose per-key work vectorises over the row.
+/// One head of attention: `logits[i,j] = q_i · k_j`, turned into the softmax's inputs a row at
+/// a time by `row_logits(i, row)` (the scale, biases and masks; see [`per_key`] for a per-key
+/// rule), softmax over `j`, `out_i = sum_j a_ij v_j`. Rows of `q`, `k`, `v`, `out` are `d` wide
+/// with the given row strides. `logits` is scratch of `n*m`.
 #[allow(clippy::too_many_arguments)]
-fn attend_rows(
+fn attend(
     q: &[f32],
     q_rs: usize,
     k: &[f32],
@@ -235,14 +219,14 @@ pub fn window_attention(
                     &mut logits,
                     &mut out[h * d..],
                     c,
-                    |i, j, l| {
+                    per_key(|i, j, l| {
                         let l = l + hb[i * n + j];
                         if masked && labels[i] != labels[j] {
                             l + -100.0
                         } else {
                             l
                         }
-                    },
+                    }),
                 );
             }
             (w_id, out)
@@ -347,7 +331,7 @@ pub fn masked_attention(
                 &mut logits,
                 &mut og[h * d..],
                 hd,
-                |i, j, l| l + (-1e10f32) * (1.0 - qm[i] * km[j]),
+                per_key(|i, j, l| l + (-1e10f32) * (1.0 - qm[i] * km[j])),
             );
         }
     });
@@ -404,7 +388,7 @@ pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32
             let base = bi * t * c + g * d;
             let mut logits = vec![0.0f32; t * t];
             let mut out = vec![0.0f32; t * d];
-            attend_rows(&q[base..], c, &k[base..], c, &v[base..], c, t, t, d, &mut logits, &mut out, d, |i, row| {
+            attend(&q[base..], c, &k[base..], c, &v[base..], c, t, t, d, &mut logits, &mut out, d, |i, row| {
                 // column x = ri - pos[j].1, row y = ci - pos[j].0 (no centring, section 7.6);
                 // the scale applies to the product, after it (section 7.6)
                 deform_bias_row(row, scale, &padded, (i / w) as f32, (i % w) as f32, p);
