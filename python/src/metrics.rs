@@ -76,11 +76,6 @@ enum Occupancy<'py> {
     Bool(PyReadonlyArrayDyn<'py, bool>),
 }
 
-enum OccupancySlice<'a> {
-    U8(&'a [u8]),
-    Bool(&'a [bool]),
-}
-
 /// The dict's arrays borrowed in place, when they are already in the layout the metrics read
 /// (float32 predictions and flow, uint8 or bool truth occupancies, C order, the expected
 /// shapes): the common case, scored without copying the predictions.
@@ -153,80 +148,44 @@ impl<'py> Borrowed<'py> {
     /// range, a non-finite value, a truth cell not 0 or 1); the library's readers then say which.
     fn score(&self, py: Python<'_>, agg: &mut Aggregate) -> Option<strajnet::Result<()>> {
         let pred: Vec<&[f32]> = self.pred.iter().map(|a| a.as_slice().ok()).collect::<Option<_>>()?;
-        let truth: Vec<OccupancySlice<'_>> = self
+        // A numpy bool is one byte, 0 or 1: the metrics read both dtypes as u8 occupancies.
+        let truth: Vec<&[u8]> = self
             .truth
             .iter()
             .map(|t| match t {
-                Occupancy::U8(a) => a.as_slice().ok().map(OccupancySlice::U8),
-                Occupancy::Bool(a) => a.as_slice().ok().map(OccupancySlice::Bool),
+                Occupancy::U8(a) => a.as_slice().ok(),
+                Occupancy::Bool(a) => a.as_slice().ok().map(bytemuck::cast_slice::<bool, u8>),
             })
             .collect::<Option<_>>()?;
         let truth_flow = self.truth_flow.as_slice().ok()?;
         let batch = self.batch;
         py.detach(move || {
             let guarded =
-                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| score_slices(agg, batch, &pred, &truth, truth_flow)));
+                std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| score_batch(agg, batch, &pred, &truth, truth_flow)));
             guarded.unwrap_or(None)
         })
     }
-}
-
-/// Occupancy `b` of a batch as 0/1 f32 into `out`; `None` if a cell is neither 0 nor 1.
-fn occupancy_f32(t: &OccupancySlice<'_>, b: usize, n: usize, out: &mut Vec<f32>) -> Option<()> {
-    out.clear();
-    match t {
-        OccupancySlice::U8(s) => {
-            let s = &s[b * n..(b + 1) * n];
-            if s.iter().any(|&v| v > 1) {
-                return None;
-            }
-            out.extend(s.iter().map(|&v| f32::from(v)));
-        }
-        OccupancySlice::Bool(s) => out.extend(s[b * n..(b + 1) * n].iter().map(|&v| f32::from(u8::from(v)))),
-    }
-    Some(())
-}
-
-thread_local! {
-    /// The three truth occupancies as f32, kept between calls: fresh pages for every scene cost
-    /// a page fault each (after numpy or TensorFlow have given memory back to the system).
-    static TRUTH_F32: std::cell::RefCell<[Vec<f32>; 3]> = std::cell::RefCell::default();
-}
-
-fn score_slices(
-    agg: &mut Aggregate,
-    batch: usize,
-    pred: &[&[f32]],
-    truth: &[OccupancySlice<'_>],
-    truth_flow: &[f32],
-) -> Option<strajnet::Result<()>> {
-    let n = WAYPOINTS * OUT * OUT;
-    TRUTH_F32.with_borrow_mut(|buffers| score_batch(agg, batch, pred, truth, truth_flow, n, buffers))
 }
 
 fn score_batch(
     agg: &mut Aggregate,
     batch: usize,
     pred: &[&[f32]],
-    truth: &[OccupancySlice<'_>],
+    truth: &[&[u8]],
     truth_flow: &[f32],
-    n: usize,
-    [t_obs, t_occ, t_origin]: &mut [Vec<f32>; 3],
 ) -> Option<strajnet::Result<()>> {
+    let n = WAYPOINTS * OUT * OUT;
     let mut sum = agg.clone();
     for b in 0..batch {
-        occupancy_f32(&truth[0], b, n, t_obs)?;
-        occupancy_f32(&truth[1], b, n, t_occ)?;
-        occupancy_f32(&truth[2], b, n, t_origin)?;
         let p = metrics::Prediction {
             observed_occupancy: &pred[0][b * n..(b + 1) * n],
             occluded_occupancy: &pred[1][b * n..(b + 1) * n],
             flow: &pred[2][2 * b * n..2 * (b + 1) * n],
         };
         let t = metrics::Truth {
-            observed_occupancy: t_obs,
-            occluded_occupancy: t_occ,
-            flow_origin_occupancy: t_origin,
+            observed_occupancy: &truth[0][b * n..(b + 1) * n],
+            occluded_occupancy: &truth[1][b * n..(b + 1) * n],
+            flow_origin_occupancy: &truth[2][b * n..(b + 1) * n],
             flow: &truth_flow[2 * b * n..2 * (b + 1) * n],
         };
         // A value the rules reject: let the library's readers report it.

@@ -28,14 +28,54 @@ impl Default for PrHistogram {
 /// [0, 1], so p = 0 lands in bucket 0 and p = 1 in bucket 98 (bucket 99 stays empty).
 #[inline]
 pub fn bucket(p: f32) -> usize {
-    bucket_value(p) as usize
+    bucket_index(p) as usize
 }
 
-/// The bucket as an f32, always a whole number in 0..=98 (a NaN lands in 0: `max` ignores it).
-#[inline]
-fn bucket_value(p: f32) -> f32 {
+/// [`bucket`] as a `u32`, in operations that vectorise.
+#[inline(always)]
+pub(crate) fn bucket_index(p: f32) -> u32 {
     let p = p.clamp(0.0, 1.0);
-    ((p * (NUM_THRESHOLDS - 1) as f32).ceil() - 1.0).max(0.0)
+    // A whole number in 0..=98, never NaN or infinite (a NaN lands in 0: `max` ignores it).
+    let b = ((p * (NUM_THRESHOLDS - 1) as f32).ceil() - 1.0).max(0.0);
+    // SAFETY: `b` is a whole number in 0..=98, so the conversion is exact; unchecked (and to a
+    // signed integer, which every x86 vector unit converts to), it is one instruction and a
+    // block of cells vectorises.
+    unsafe { b.to_int_unchecked::<i32>() as u32 }
+}
+
+/// Eight interleaved histograms of one AUC (one per lane of a block of 8 cells, summed at the
+/// end), so that runs of cells in one bucket (most cells of a sparse grid are negatives in one
+/// bucket) do not wait on each other's increments.
+pub(crate) struct LaneHistograms {
+    /// `[lane][negative 0 / positive 1][bucket]`
+    counts: [[[u32; NUM_THRESHOLDS]; 2]; 8],
+}
+
+impl LaneHistograms {
+    pub(crate) fn new() -> Self {
+        LaneHistograms { counts: [[[0; NUM_THRESHOLDS]; 2]; 8] }
+    }
+
+    /// Count one cell of lane `lane` (0..8): the label is `truth != 0`, as Keras casts `y_true`
+    /// to bool.
+    #[inline(always)]
+    pub(crate) fn add(&mut self, lane: usize, truth: f32, bucket: u32) {
+        self.counts[lane][(truth != 0.0) as usize][bucket as usize] += 1;
+    }
+
+    /// The lanes summed into one histogram.
+    pub(crate) fn total(&self) -> PrHistogram {
+        let mut h = PrHistogram::default();
+        for [negatives, positives] in &self.counts {
+            for (total, n) in h.negatives.iter_mut().zip(negatives) {
+                *total += n;
+            }
+            for (total, p) in h.positives.iter_mut().zip(positives) {
+                *total += p;
+            }
+        }
+        h
+    }
 }
 
 impl PrHistogram {
@@ -52,7 +92,7 @@ impl PrHistogram {
     /// Count every cell of two equally long slices (as [`PrHistogram::add`] on each).
     pub fn add_all(&mut self, truth: &[f32], pred: &[f32]) {
         debug_assert_eq!(truth.len(), pred.len());
-        count_cells(&mut self.positives, &mut self.negatives, truth, pred);
+        count_cells(self, truth, pred);
     }
 
     /// Keras' `interpolate_pr_auc` over the accumulated counts.
@@ -86,35 +126,24 @@ impl PrHistogram {
 
 /// The counting loop of [`PrHistogram::add_all`], also compiled for wider instruction sets
 /// (`ceil` is one instruction with SSE4.1). Cells go in blocks of 8 whose buckets are computed
-/// side by side (the same f32 operations as [`bucket`], lane by lane, so they vectorise), and
-/// into eight interleaved histograms (one per lane), summed at the end, so that runs of cells in
-/// one bucket (most cells of a sparse grid are negatives in bucket 0) do not wait on each
-/// other's increments.
+/// side by side (so they vectorise), into [`LaneHistograms`].
 #[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
-fn count_cells(positives: &mut [u32; NUM_THRESHOLDS], negatives: &mut [u32; NUM_THRESHOLDS], truth: &[f32], pred: &[f32]) {
-    // [lane][negative 0 / positive 1][bucket]
-    let mut h = [[[0u32; NUM_THRESHOLDS]; 2]; 8];
+fn count_cells(total: &mut PrHistogram, truth: &[f32], pred: &[f32]) {
+    let mut h = LaneHistograms::new();
     let (t8, p8) = (truth.chunks_exact(8), pred.chunks_exact(8));
     let (t_rest, p_rest) = (t8.remainder(), p8.remainder());
     for (t, p) in t8.zip(p8) {
-        let mut b = [0u32; 8];
+        let b: [u32; 8] = std::array::from_fn(|lane| bucket_index(p[lane]));
         for lane in 0..8 {
-            // SAFETY: `bucket_value` is a whole number in 0..=98 (never NaN or infinite), so the
-            // conversion is exact; unchecked, it is one instruction and the block vectorises.
-            b[lane] = unsafe { bucket_value(p[lane]).to_int_unchecked::<u32>() };
-        }
-        for lane in 0..8 {
-            h[lane][(t[lane] != 0.0) as usize][b[lane] as usize] += 1;
+            h.add(lane, t[lane], b[lane]);
         }
     }
-    for (&t, &p) in t_rest.iter().zip(p_rest) {
-        h[0][(t != 0.0) as usize][bucket(p)] += 1;
+    for (lane, (&t, &p)) in t_rest.iter().zip(p_rest).enumerate() {
+        h.add(lane, t, bucket_index(p));
     }
-    for lane in &h {
-        for b in 0..NUM_THRESHOLDS {
-            negatives[b] += lane[0][b];
-            positives[b] += lane[1][b];
-        }
+    let h = h.total();
+    for (t, c) in total.positives.iter_mut().zip(&h.positives).chain(total.negatives.iter_mut().zip(&h.negatives)) {
+        *t += c;
     }
 }
 

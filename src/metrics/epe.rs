@@ -5,44 +5,61 @@
 /// EPE of one grid; both slices hold interleaved (dx, dy) pairs.
 pub fn flow_epe(true_flow: &[f32], pred_flow: &[f32]) -> f32 {
     debug_assert_eq!(true_flow.len(), pred_flow.len());
-    let (sum, count) = sum_moving(true_flow, pred_flow);
-    // TF sums both in f32 (tree reduction, see iou::soft_iou) and divides with divide_no_nan.
-    if count == 0 {
-        0.0
-    } else {
-        sum as f32 / count as f32
-    }
+    sum_moving(true_flow, pred_flow).value()
 }
 
 /// The f64 sum of the cells' errors and their number over the cells whose true flow is
-/// non-zero, in 8 lanes added pairwise at the end (as `iou::soft_iou`'s sums), branch-free:
-/// a still cell adds +0.0, which leaves a lane's sum unchanged.
-#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
-fn sum_moving(true_flow: &[f32], pred_flow: &[f32]) -> (f64, u64) {
-    const L: usize = 8;
-    let (mut sum, mut count) = ([0f64; L], [0u32; L]);
-    let cell = |t: &[f32], p: &[f32]| -> (f64, u32) {
+/// non-zero, in 8 lanes (cell `i` in lane `i % 8`) added pairwise at the end (as
+/// [`super::iou::IouLanes`]), branch-free: a still cell adds +0.0, which leaves a lane's sum
+/// unchanged.
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct EpeLanes {
+    sum: [f64; 8],
+    moving: [u32; 8],
+}
+
+impl EpeLanes {
+    pub(crate) fn new() -> Self {
+        EpeLanes { sum: [0.0; 8], moving: [0; 8] }
+    }
+
+    /// Add cell `i` (true and predicted `(dx, dy)`) to lane `i % 8`.
+    #[inline(always)]
+    pub(crate) fn add(&mut self, lane: usize, t: [f32; 2], p: [f32; 2]) {
         let moving = t[0] != 0.0 || t[1] != 0.0;
         let (dx, dy) = (t[0] - p[0], t[1] - p[1]);
         let e = (dx * dx + dy * dy).sqrt();
-        (if moving { f64::from(e) } else { 0.0 }, u32::from(moving))
-    };
-    let (t8, p8) = (true_flow.chunks_exact(2 * L), pred_flow.chunks_exact(2 * L));
+        self.sum[lane] += if moving { f64::from(e) } else { 0.0 };
+        self.moving[lane] += u32::from(moving);
+    }
+
+    /// The mean error: TF sums both in f32 (tree reduction, see `iou::soft_iou`) and divides
+    /// with `divide_no_nan`.
+    pub(crate) fn value(&self) -> f32 {
+        let count: u64 = self.moving.iter().map(|&c| u64::from(c)).sum();
+        if count == 0 {
+            0.0
+        } else {
+            super::iou::pairwise(&self.sum) as f32 / count as f32
+        }
+    }
+}
+
+/// The sums of [`flow_epe`], in blocks of 8 cells (so that they vectorise).
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn sum_moving(true_flow: &[f32], pred_flow: &[f32]) -> EpeLanes {
+    let mut s = EpeLanes::new();
+    let (t8, p8) = (true_flow.chunks_exact(16), pred_flow.chunks_exact(16));
     let (t_rest, p_rest) = (t8.remainder(), p8.remainder());
     for (t, p) in t8.zip(p8) {
-        for l in 0..L {
-            let (e, m) = cell(&t[2 * l..2 * l + 2], &p[2 * l..2 * l + 2]);
-            sum[l] += e;
-            count[l] += m;
+        for l in 0..8 {
+            s.add(l, [t[2 * l], t[2 * l + 1]], [p[2 * l], p[2 * l + 1]]);
         }
     }
     for (l, (t, p)) in t_rest.chunks_exact(2).zip(p_rest.chunks_exact(2)).enumerate() {
-        let (e, m) = cell(t, p);
-        sum[l] += e;
-        count[l] += m;
+        s.add(l, [t[0], t[1]], [p[0], p[1]]);
     }
-    let total = ((sum[0] + sum[1]) + (sum[2] + sum[3])) + ((sum[4] + sum[5]) + (sum[6] + sum[7]));
-    (total, count.iter().map(|&c| u64::from(c)).sum())
+    s
 }
 
 #[cfg(test)]

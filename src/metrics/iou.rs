@@ -8,56 +8,72 @@
 /// to f32 gives that exact sum (a plain f32 running sum of 65,536 cells would drift by ~1e-5).
 pub fn soft_iou(truth: &[f32], pred: &[f32]) -> f32 {
     debug_assert_eq!(truth.len(), pred.len());
-    let n = truth.len();
-    if n == 0 {
-        return 0.0;
+    sums(truth, pred).value(truth.len())
+}
+
+/// The three f64 sums of a soft IoU, `sum(p * t)`, `sum(t)`, `sum(p)`. Each is kept in 8 lanes
+/// (cell `i` goes to lane `i % 8`) that are added pairwise at the end, like TF's own tree
+/// reduction: eight independent chains of additions that vectorise, instead of one chain whose
+/// latency bounds the loop. An f64 sum of f32 terms carries 29 more bits than the f32 result,
+/// so the order of the additions does not show in it (see the tests).
+#[derive(Clone, Copy, Debug)]
+pub(crate) struct IouLanes {
+    intersection: [f64; 8],
+    truth: [f64; 8],
+    pred: [f64; 8],
+}
+
+impl IouLanes {
+    pub(crate) fn new() -> Self {
+        // -0.0, the identity of addition: a sum of -0.0 terms stays -0.0, as in f32.
+        IouLanes { intersection: [-0.0; 8], truth: [-0.0; 8], pred: [-0.0; 8] }
     }
-    let [sum_i, sum_t, sum_p] = sums(truth, pred);
-    let (intersection, true_mean, pred_mean) = (sum_i as f32 / n as f32, sum_t as f32 / n as f32, sum_p as f32 / n as f32);
-    let union = pred_mean + true_mean - intersection;
-    if union == 0.0 {
-        0.0
-    } else {
-        intersection / union
+
+    /// Add cell `i`'s terms to lane `i % 8`.
+    #[inline(always)]
+    pub(crate) fn add(&mut self, lane: usize, truth: f32, pred: f32) {
+        self.intersection[lane] += f64::from(pred * truth);
+        self.truth[lane] += f64::from(truth);
+        self.pred[lane] += f64::from(pred);
+    }
+
+    /// `I / (mean(p) + mean(t) - I)` with `I = mean(p * t)` over `n` cells, 0 where the divisor
+    /// is 0 (`tf.math.divide_no_nan`).
+    pub(crate) fn value(&self, n: usize) -> f32 {
+        if n == 0 {
+            return 0.0;
+        }
+        let mean = |lanes: &[f64; 8]| pairwise(lanes) as f32 / n as f32;
+        let (intersection, true_mean, pred_mean) = (mean(&self.intersection), mean(&self.truth), mean(&self.pred));
+        let union = pred_mean + true_mean - intersection;
+        if union == 0.0 {
+            0.0
+        } else {
+            intersection / union
+        }
     }
 }
 
-/// The three f64 sums `sum(p * t)`, `sum(t)`, `sum(p)`. Each is kept in 8 lanes (cell `i` goes
-/// to lane `i % 8`) that are added pairwise at the end, like TF's own tree reduction: eight
-/// independent chains of additions that vectorise, instead of one chain whose latency bounds
-/// the loop. An f64 sum of f32 terms carries 29 more bits than the f32 result, so the order of
-/// the additions does not show in it (see the tests).
-fn sums(truth: &[f32], pred: &[f32]) -> [f64; 3] {
-    [lane_sum(truth, Some(pred)), lane_sum(truth, None), lane_sum(pred, None)]
-}
-
-/// `sum(a * b)` (or `sum(a)` without `b`) in f64, in 8 lanes added pairwise at the end.
-#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+sse4.1"))]
-fn lane_sum(a: &[f32], b: Option<&[f32]>) -> f64 {
-    const L: usize = 8;
-    let mut acc = [-0f64; L];
-    let term = |i: usize| b.map_or(a[i], |b| b[i] * a[i]);
-    let blocks = a.len() / L * L;
-    match b {
-        Some(b) => {
-            for (x, y) in a[..blocks].chunks_exact(L).zip(b[..blocks].chunks_exact(L)) {
-                for l in 0..L {
-                    acc[l] += f64::from(y[l] * x[l]);
-                }
-            }
-        }
-        None => {
-            for x in a[..blocks].chunks_exact(L) {
-                for l in 0..L {
-                    acc[l] += f64::from(x[l]);
-                }
-            }
-        }
-    }
-    for (l, i) in (blocks..a.len()).enumerate() {
-        acc[l] += f64::from(term(i));
-    }
+/// Eight lanes added pairwise.
+pub(crate) fn pairwise(acc: &[f64; 8]) -> f64 {
     ((acc[0] + acc[1]) + (acc[2] + acc[3])) + ((acc[4] + acc[5]) + (acc[6] + acc[7]))
+}
+
+/// The sums of [`soft_iou`], in blocks of 8 cells (so that they vectorise).
+#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn sums(truth: &[f32], pred: &[f32]) -> IouLanes {
+    let mut s = IouLanes::new();
+    let (t8, p8) = (truth.chunks_exact(8), pred.chunks_exact(8));
+    let (t_rest, p_rest) = (t8.remainder(), p8.remainder());
+    for (t, p) in t8.zip(p8) {
+        for l in 0..8 {
+            s.add(l, t[l], p[l]);
+        }
+    }
+    for (l, (&t, &p)) in t_rest.iter().zip(p_rest).enumerate() {
+        s.add(l, t, p);
+    }
+    s
 }
 
 #[cfg(test)]

@@ -20,6 +20,7 @@ pub mod epe;
 pub mod files;
 pub mod iou;
 pub mod warp;
+mod waypoint;
 
 pub use aggregate::{Aggregate, Summary};
 pub use files::{PredictionBatch, TruthBatch};
@@ -130,17 +131,55 @@ pub struct Prediction<'a> {
     pub flow: &'a [f32],
 }
 
-/// One scene's true waypoint grids, borrowed: occupancies `[K,H,W]` (0/1), flow `[K,H,W,2]`.
+/// One scene's true waypoint grids, borrowed: occupancies `[K,H,W]`, flow `[K,H,W,2]`. The
+/// occupancies are 0/1 as `f32` (any finite value is scored as it is) or as `u8` (0 or 1), see
+/// [`Occupancy`].
 #[derive(Clone, Copy, Debug)]
-pub struct Truth<'a> {
+pub struct Truth<'a, T = f32> {
     /// Observed vehicles at each waypoint, `[K,H,W]`.
-    pub observed_occupancy: &'a [f32],
+    pub observed_occupancy: &'a [T],
     /// Occluded vehicles at each waypoint, `[K,H,W]`.
-    pub occluded_occupancy: &'a [f32],
+    pub occluded_occupancy: &'a [T],
     /// All vehicles at the start of each waypoint (warped by the predicted flow), `[K,H,W]`.
-    pub flow_origin_occupancy: &'a [f32],
+    pub flow_origin_occupancy: &'a [T],
     /// True backward flow in cells, `[K,H,W,2]`.
     pub flow: &'a [f32],
+}
+
+/// The cell type of a true occupancy grid: `f32` (what files and scenes hold after reading) or
+/// `u8` (what TFRecords, numpy users and the grids themselves hold, a quarter of the memory to
+/// read).
+pub trait Occupancy: Copy + Send + Sync + 'static {
+    /// The cell as the metrics score it.
+    fn value(self) -> f32;
+    /// Whether the metrics reject the cell: a non-finite `f32`, a `u8` other than 0 or 1.
+    fn invalid(self) -> bool;
+    /// What a rejected cell is not, for the error.
+    const RULE: &'static str;
+}
+
+impl Occupancy for f32 {
+    #[inline(always)]
+    fn value(self) -> f32 {
+        self
+    }
+    #[inline(always)]
+    fn invalid(self) -> bool {
+        self.to_bits() & 0x7f80_0000 == 0x7f80_0000
+    }
+    const RULE: &'static str = "finite";
+}
+
+impl Occupancy for u8 {
+    #[inline(always)]
+    fn value(self) -> f32 {
+        f32::from(self)
+    }
+    #[inline(always)]
+    fn invalid(self) -> bool {
+        self > 1
+    }
+    const RULE: &'static str = "0 or 1";
 }
 
 /// What the official function returns for one scene, plus the per-waypoint values it averages.
@@ -165,150 +204,117 @@ impl SceneMetrics {
     }
 }
 
-/// `clip(a + b, 0, 1)`, the "all vehicles" occupancy of the flow-grounded metrics, into `out`.
-fn clipped_sum_into(a: &[f32], b: &[f32], out: &mut Vec<f32>) {
-    out.clear();
-    out.extend(a.iter().zip(b).map(|(&x, &y)| (x + y).clamp(0.0, 1.0)));
-}
-
-/// Per-thread buffers of the flow-grounded metrics, kept from one waypoint (and one scene) to
-/// the next: fresh pages for every grid cost a page fault each, about a quarter of the metrics'
-/// time when an allocator has just given its memory back to the system.
-#[derive(Default)]
-struct FlowScratch {
-    padded: Vec<f32>,
-    warped: Vec<f32>,
-    true_all: Vec<f32>,
-    grounded: Vec<f32>,
-}
-
 thread_local! {
-    static FLOW_SCRATCH: std::cell::RefCell<FlowScratch> = std::cell::RefCell::default();
+    /// Per-thread scratch of the flow warp (the padded origin), kept from one waypoint (and one
+    /// scene) to the next: fresh pages for every grid cost a page fault each, a large part of
+    /// the metrics' time when an allocator has just given its memory back to the system.
+    static WARP_SCRATCH: std::cell::RefCell<Vec<f32>> = std::cell::RefCell::default();
 }
 
-/// The grids of one scene with their names, values per cell (2 for a flow) and whether they
-/// hold probabilities, in the order their errors are reported.
-fn grids<'a>(pred: &Prediction<'a>, truth: &Truth<'a>) -> [(&'static str, &'a [f32], usize, bool); 7] {
+/// The float grids of one scene with their names, values per cell (2 for a flow) and whether
+/// they hold probabilities, in the order their errors are reported (the truth occupancies
+/// between the prediction and the true flow).
+fn float_grids<'a, T>(pred: &Prediction<'a>, truth: &Truth<'a, T>) -> [(&'static str, &'a [f32], usize, bool); 4] {
     [
         ("prediction observed_occupancy", pred.observed_occupancy, 1, true),
         ("prediction occluded_occupancy", pred.occluded_occupancy, 1, true),
         ("prediction flow", pred.flow, 2, false),
-        ("truth observed_occupancy", truth.observed_occupancy, 1, false),
-        ("truth occluded_occupancy", truth.occluded_occupancy, 1, false),
-        ("truth flow_origin_occupancy", truth.flow_origin_occupancy, 1, false),
         ("truth flow", truth.flow, 2, false),
     ]
 }
 
+fn occupancy_grids<'a, T>(truth: &Truth<'a, T>) -> [(&'static str, &'a [T]); 3] {
+    [
+        ("truth observed_occupancy", truth.observed_occupancy),
+        ("truth occluded_occupancy", truth.occluded_occupancy),
+        ("truth flow_origin_occupancy", truth.flow_origin_occupancy),
+    ]
+}
+
 /// Check the grids of one scene: lengths consistent with `waypoints` x `h` x `w` and, with
-/// `values`, values finite and probabilities in [0, 1] (Keras' AUC asserts this too).
-fn check(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize, values: bool) -> Result<()> {
+/// `values`, values finite, probabilities in [0, 1] (Keras' AUC asserts this too) and truth
+/// occupancies as their [`Occupancy`] type allows; the first bad value is named.
+fn check<T: Occupancy>(pred: &Prediction, truth: &Truth<T>, waypoints: usize, h: usize, w: usize, values: bool) -> Result<()> {
     let n = waypoints * h * w;
-    for (name, data, per_cell, _) in grids(pred, truth) {
+    let lengths = float_grids(pred, truth).map(|(name, data, per_cell, _)| (name, data.len(), per_cell));
+    let occupancy_lengths = occupancy_grids(truth).map(|(name, data)| (name, data.len(), 1));
+    for (name, got, per_cell) in lengths.into_iter().chain(occupancy_lengths) {
         let len = per_cell * n;
-        if data.len() != len {
-            return Err(Error::tensor(name, format!("{} values, expected {len} ({waypoints} waypoints of {h}x{w})", data.len())));
+        if got != len {
+            return Err(Error::tensor(name, format!("{got} values, expected {len} ({waypoints} waypoints of {h}x{w})")));
         }
     }
     if !values {
         return Ok(());
     }
-    for (name, data, _, probability) in grids(pred, truth) {
+    let [obs, occ, p_flow, t_flow] = float_grids(pred, truth);
+    for (name, data, _, probability) in [obs, occ, p_flow] {
         let bad = |v: &f32| !v.is_finite() | (probability & !(0.0..=1.0).contains(v));
-        // A branch-free scan first (it vectorises); the position only on a failure.
-        if let Some(i) = if all_valid(data, probability) { None } else { data.iter().position(bad) } {
+        if let Some(i) = data.iter().position(bad) {
             let what = if probability { "not a probability in [0, 1]" } else { "not finite" };
             return Err(Error::tensor(name, format!("value {} at flat index {i} is {what}", data[i])));
         }
     }
+    for (name, data) in occupancy_grids(truth) {
+        if let Some(i) = data.iter().position(|v| v.invalid()) {
+            return Err(Error::tensor(name, format!("value {} at flat index {i} is not {}", data[i].value(), T::RULE)));
+        }
+    }
+    let (name, data, _, _) = t_flow;
+    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
+        return Err(Error::tensor(name, format!("value {} at flat index {i} is not finite", data[i])));
+    }
     Ok(())
 }
 
-/// Whether every value is finite and, for a probability, in [0, 1]: a scan without branches or
-/// early exits over blocks, on integer masks (NaN fails both comparisons; a value is finite when
-/// its exponent bits are not all ones).
-#[multiversion::multiversion(targets("x86_64+avx512f", "x86_64+avx2+fma", "x86_64+sse4.1"))]
-fn all_valid(data: &[f32], probability: bool) -> bool {
-    // Negated comparisons (true for NaN) or-ed into a mask: this form vectorises, where
-    // `contains` or and-ed comparisons stayed scalar.
-    #[allow(clippy::neg_cmp_op_on_partial_ord)]
-    let block_ok = |c: &[f32]| -> bool {
-        let bad = if probability {
-            c.iter().fold(0u32, |acc, &v| acc | u32::from(!(v >= 0.0) | !(v <= 1.0)))
-        } else {
-            c.iter().fold(0u32, |acc, &v| acc | u32::from(v.to_bits() & 0x7f80_0000 == 0x7f80_0000))
-        };
-        bad == 0
-    };
-    data.chunks(4096).all(block_ok)
-}
-
 /// The official metrics of one scene with `waypoints` waypoints of `h` x `w` cells.
-pub fn scene_metrics(pred: &Prediction, truth: &Truth, waypoints: usize, h: usize, w: usize) -> Result<SceneMetrics> {
+pub fn scene_metrics<T: Occupancy>(
+    pred: &Prediction,
+    truth: &Truth<T>,
+    waypoints: usize,
+    h: usize,
+    w: usize,
+) -> Result<SceneMetrics> {
     check(pred, truth, waypoints, h, w, false)?;
     let n = h * w;
-    fn at(s: &[f32], k: usize, n: usize) -> &[f32] {
+    fn at<T>(s: &[T], k: usize, n: usize) -> &[T] {
         &s[k * n..(k + 1) * n]
     }
 
     // Which waypoints count: observed / occluded where the true grid has an occupied cell; flow
     // where (observed at k and k-1) or (occluded at k and k-1), waypoint -1 (now) counting as both.
-    let has_observed: Vec<bool> = (0..waypoints).map(|k| at(truth.observed_occupancy, k, n).iter().any(|&v| v > 0.0)).collect();
-    let has_occluded: Vec<bool> = (0..waypoints).map(|k| at(truth.occluded_occupancy, k, n).iter().any(|&v| v > 0.0)).collect();
+    let occupied = |grid: &[T], k: usize| at(grid, k, n).iter().any(|v| v.value() > 0.0);
+    let has_observed: Vec<bool> = (0..waypoints).map(|k| occupied(truth.observed_occupancy, k)).collect();
+    let has_occluded: Vec<bool> = (0..waypoints).map(|k| occupied(truth.occluded_occupancy, k)).collect();
     let before = |has: &[bool], k: usize| k == 0 || has[k - 1];
     let has_flow: Vec<bool> = (0..waypoints)
         .map(|k| (has_observed[k] && before(&has_observed, k)) || (has_occluded[k] && before(&has_occluded, k)))
         .collect();
     let counts = [&has_observed, &has_occluded, &has_flow].map(|h| h.iter().filter(|&&b| b).count() as u32);
 
-    // The waypoints are independent: score them in parallel. Each task first checks its
-    // waypoint's values (while they come into its core's cache); on a bad value the whole scene
-    // is checked in order for the error that names the first one.
+    // The waypoints are independent: score them in parallel, each in one pass over its cells
+    // that also checks its values. On a bad value the whole scene is checked in order for the
+    // error that names the first one.
     use rayon::prelude::*;
     let scored: Option<Vec<[Option<f32>; NUM_METRICS]>> = (0..waypoints)
         .into_par_iter()
         .map(|k| {
-            let valid = grids(pred, truth)
-                .iter()
-                .all(|&(_, data, per_cell, probability)| all_valid(&data[k * per_cell * n..(k + 1) * per_cell * n], probability));
-            if !valid {
-                return None;
-            }
-            let (t_obs, t_occ) = (at(truth.observed_occupancy, k, n), at(truth.occluded_occupancy, k, n));
-            let (p_obs, p_occ) = (at(pred.observed_occupancy, k, n), at(pred.occluded_occupancy, k, n));
-            let mut values = [None; NUM_METRICS];
-            if has_observed[k] {
-                values[Metric::ObservedAuc.index()] = Some(auc::pr_auc(t_obs, p_obs));
-                values[Metric::ObservedIou.index()] = Some(iou::soft_iou(t_obs, p_obs));
-            }
-            if has_occluded[k] {
-                values[Metric::OccludedAuc.index()] = Some(auc::pr_auc(t_occ, p_occ));
-                values[Metric::OccludedIou.index()] = Some(iou::soft_iou(t_occ, p_occ));
-            }
-            if has_flow[k] {
-                let (t_flow, p_flow) = (at(truth.flow, k, 2 * n), at(pred.flow, k, 2 * n));
-                values[Metric::FlowEpe.index()] = Some(epe::flow_epe(t_flow, p_flow));
-                // Flow-grounded occupancy: right only where both the occupancy and the flow
-                // (tracing the occupancy one second earlier forward) are right.
-                FLOW_SCRATCH.with_borrow_mut(|FlowScratch { padded, warped, true_all, grounded }| {
-                    let origin = at(truth.flow_origin_occupancy, k, n);
-                    warp::flow_warp_into(origin, p_flow, h, w, padded, warped);
-                    clipped_sum_into(t_obs, t_occ, true_all);
-                    clipped_sum_into(p_obs, p_occ, grounded);
-                    for (g, w) in grounded.iter_mut().zip(warped.iter()) {
-                        *g *= w;
-                    }
-                    values[Metric::FlowWarpedOccupancyAuc.index()] = Some(auc::pr_auc(true_all, grounded));
-                    values[Metric::FlowWarpedOccupancyIou.index()] = Some(iou::soft_iou(true_all, grounded));
-                });
-            }
-            Some(values)
+            let cells = waypoint::Cells {
+                p_obs: at(pred.observed_occupancy, k, n),
+                p_occ: at(pred.occluded_occupancy, k, n),
+                p_flow: at(pred.flow, k, 2 * n),
+                t_obs: at(truth.observed_occupancy, k, n),
+                t_occ: at(truth.occluded_occupancy, k, n),
+                t_origin: at(truth.flow_origin_occupancy, k, n),
+                t_flow: at(truth.flow, k, 2 * n),
+            };
+            let counted = waypoint::Counted { observed: has_observed[k], occluded: has_occluded[k], flow: has_flow[k] };
+            WARP_SCRATCH.with_borrow_mut(|padded| waypoint::score(&cells, h, w, counted, padded))
         })
         .collect();
     let Some(per_waypoint) = scored else {
         check(pred, truth, waypoints, h, w, true)?;
         return Err(Error::tensor("prediction", "a value failed the checks but none was found"));
-        // unreachable
     };
 
     // Waymo's `_mean`: `tf.add_n` of the f32 values, divided by their number, stored in an

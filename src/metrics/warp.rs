@@ -10,86 +10,120 @@
 //! extended by zeros: points more than one cell outside read 0. This function reproduces the
 //! same f32 operations in the same order, so the GPU kernel and any port can match it exactly.
 
+use super::Occupancy;
+
 /// Warp `origin` (`h*w`, row-major) by `flow` (`h*w*2`, interleaved dx, dy in cells):
 /// output cell (row, col) is `origin` sampled at `(x, y) = (col + dx, row + dy)`.
 ///
 /// The result equals [`sample`] at every cell, bit for bit (the same f32 operations); it reads
 /// a zero-padded copy of the origin instead of testing every corner against the border.
 pub fn flow_warp(origin: &[f32], flow: &[f32], h: usize, w: usize) -> Vec<f32> {
-    let mut out = vec![];
-    flow_warp_into(origin, flow, h, w, &mut vec![], &mut out);
+    assert_eq!(flow.len(), h * w * 2, "flow_warp: flow must hold h*w*2 values");
+    let mut padded = vec![];
+    let sampler = Sampler::new(origin, h, w, &mut padded);
+    let mut out = vec![0.0; h * w];
+    warp_rows(&sampler, flow, &mut out);
     out
 }
 
-/// [`flow_warp`] into `out`, with `padded` as scratch: both are resized and overwritten, so
-/// that a caller warping many grids reuses their memory (fresh pages cost a fault each).
-pub fn flow_warp_into(origin: &[f32], flow: &[f32], h: usize, w: usize, padded: &mut Vec<f32>, out: &mut Vec<f32>) {
-    assert_eq!(origin.len(), h * w, "flow_warp: origin must hold h*w values");
-    assert_eq!(flow.len(), h * w * 2, "flow_warp: flow must hold h*w*2 values");
-    assert!(h.max(w) < i32::MAX as usize / 2, "flow_warp: a {h}x{w} grid is too large");
-    // The twice-padded image of `sample`: padded (r, c) is original (r - 2, c - 2), else 0.
-    let pw = w + 4;
-    padded.clear();
-    padded.resize((h + 4) * pw, 0.0);
-    for r in 0..h {
-        padded[(r + 2) * pw + 2..][..w].copy_from_slice(&origin[r * w..][..w]);
+/// The origin of a warp, zero-padded twice as `sample` pads it, with the constants of its
+/// coordinates: the bilinear sampling of [`flow_warp`] one cell or one block of cells at a time.
+pub(crate) struct Sampler<'a> {
+    padded: &'a [f32],
+    h: usize,
+    w: usize,
+    x_max: f32,
+    y_max: f32,
+}
+
+impl<'a> Sampler<'a> {
+    /// Pad `origin` (`h*w` occupancies of any [`Occupancy`] type) into `padded`, which is
+    /// resized and overwritten, so that a caller warping many grids reuses its memory (fresh
+    /// pages cost a fault each).
+    pub(crate) fn new<T: Occupancy>(origin: &[T], h: usize, w: usize, padded: &'a mut Vec<f32>) -> Self {
+        assert_eq!(origin.len(), h * w, "flow_warp: origin must hold h*w values");
+        assert!((h + 4).checked_mul(w + 4).is_some_and(|n| n <= u32::MAX as usize), "flow_warp: a {h}x{w} grid is too large");
+        // The twice-padded image of `sample`: padded (r, c) is original (r - 2, c - 2), else 0.
+        let pw = w + 4;
+        padded.clear();
+        padded.resize((h + 4) * pw, 0.0);
+        for r in 0..h {
+            for (p, o) in padded[(r + 2) * pw + 2..][..w].iter_mut().zip(&origin[r * w..][..w]) {
+                *p = o.value();
+            }
+        }
+        Sampler { padded, h, w, x_max: (w + 2) as f32, y_max: (h + 2) as f32 }
     }
-    out.clear();
-    out.resize(h * w, 0.0);
-    warp_padded(padded, flow, h, w, out);
+
+    /// Rows and columns of the grid.
+    pub(crate) fn size(&self) -> (usize, usize) {
+        (self.h, self.w)
+    }
+
+    /// Where cell (row, col) with flow (dx, dy) samples: the index of its top-left corner in the
+    /// padded image and the two interpolation weights. As in `sample`: coordinates in the
+    /// padded image, floors clamped to it, weights to [0, 1].
+    #[inline(always)]
+    pub(crate) fn locate(&self, col: f32, row: f32, dx: f32, dy: f32) -> (u32, f32, f32) {
+        // The clamped floors are whole numbers in 0..=w+2 (a NaN becomes 0: `max` ignores it).
+        let axis = |q: f32, max: f32| -> (f32, f32) {
+            let floor = q.floor().max(0.0).min(max);
+            (floor, (q - floor).clamp(0.0, 1.0))
+        };
+        let (x, y) = (col + dx, row + dy);
+        let (fx, wx) = axis((x + 1.0) + 1.0, self.x_max);
+        let (fy, wy) = axis((y + 1.0) + 1.0, self.y_max);
+        // SAFETY: `axis` gives whole numbers in 0..=h+2 and 0..=w+2 (never NaN or infinite;
+        // `new` asserts the sizes fit), so the conversions are exact; unchecked (and to a signed
+        // integer, which every x86 vector unit converts to), they are one instruction each and
+        // a block of cells vectorises.
+        let (ix, iy) = unsafe { (fx.to_int_unchecked::<i32>() as u32, fy.to_int_unchecked::<i32>() as u32) };
+        // In 32 bits (`new` asserts the padded image's cells fit), so that it vectorises.
+        (iy * (self.w as u32 + 4) + ix, wx, wy)
+    }
+
+    /// The four corners (top-left, top-right, bottom-left, bottom-right) at a located index.
+    #[inline(always)]
+    pub(crate) fn corners(&self, at: u32) -> [f32; 4] {
+        let (at, pw) = (at as usize, self.w + 4);
+        let (t, b) = (&self.padded[at..][..2], &self.padded[at + pw..][..2]);
+        [t[0], t[1], b[0], b[1]]
+    }
+
+    /// The bilinear interpolation of the corners with the weights, in `sample`'s order.
+    #[inline(always)]
+    pub(crate) fn interpolate([tl, tr, bl, br]: [f32; 4], wx: f32, wy: f32) -> f32 {
+        let lerp = |a: f32, t: f32, b: f32| a * (b - t) + t;
+        lerp(wy, lerp(wx, tl, tr), lerp(wx, bl, br))
+    }
 }
 
 /// The loop of [`flow_warp`], compiled for wider instruction sets too (`floor` is one
 /// instruction with SSE4.1; no fused multiply-add is formed, so the results do not change).
-/// Cells go in blocks of 8 whose coordinates, weights and interpolations are computed side by
-/// side, lane by lane with the operations of [`sample`], so that they vectorise.
+/// Cells go in blocks of 8 whose coordinates, corners and interpolations are computed side by
+/// side, lane by lane, so that they vectorise.
 #[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
-fn warp_padded(padded: &[f32], flow: &[f32], h: usize, w: usize, out: &mut [f32]) {
+fn warp_rows(sampler: &Sampler, flow: &[f32], out: &mut [f32]) {
     const L: usize = 8;
-    let pw = w + 4;
-    let (x_max, y_max) = ((w + 2) as f32, (h + 2) as f32);
-    // As in `sample`: coordinates in the padded image, floors clamped to it, weights to [0, 1].
-    // The clamped floors are whole numbers in 0..=w+2 (a NaN becomes 0: `max` ignores it).
-    let axis = |q: f32, max: f32| -> (f32, f32) {
-        let floor = q.floor().max(0.0).min(max);
-        (floor, (q - floor).clamp(0.0, 1.0))
-    };
-    let lerp = |a: f32, t: f32, b: f32| a * (b - t) + t;
+    let (h, w) = sampler.size();
     for row in 0..h {
         let flow_row = &flow[row * w * 2..][..w * 2];
         let out_row = &mut out[row * w..][..w];
-        let (blocks, rest) = (w / L * L, w % L);
+        let blocks = w / L * L;
         for c0 in (0..blocks).step_by(L) {
             let f = &flow_row[2 * c0..][..2 * L];
-            let (mut at, mut ax, mut ay) = ([0usize; L], [0f32; L], [0f32; L]);
+            let (mut at, mut wx, mut wy) = ([0u32; L], [0f32; L], [0f32; L]);
             for l in 0..L {
-                let (x, y) = ((c0 + l) as f32 + f[2 * l], row as f32 + f[2 * l + 1]);
-                let (fx, wx) = axis((x + 1.0) + 1.0, x_max);
-                let (fy, wy) = axis((y + 1.0) + 1.0, y_max);
-                // SAFETY: `axis` gives whole numbers in 0..=h+2 and 0..=w+2 (never NaN or
-                // infinite; `flow_warp` asserts the sizes fit), so the conversions are exact.
-                let (ix, iy) = unsafe { (fx.to_int_unchecked::<u32>(), fy.to_int_unchecked::<u32>()) };
-                at[l] = iy as usize * pw + ix as usize;
-                (ax[l], ay[l]) = (wx, wy);
+                (at[l], wx[l], wy[l]) = sampler.locate((c0 + l) as f32, row as f32, f[2 * l], f[2 * l + 1]);
             }
-            let (mut tl, mut tr, mut bl, mut br) = ([0f32; L], [0f32; L], [0f32; L], [0f32; L]);
+            let corners: [[f32; 4]; L] = std::array::from_fn(|l| sampler.corners(at[l]));
             for l in 0..L {
-                let (t, b) = (&padded[at[l]..][..2], &padded[at[l] + pw..][..2]);
-                (tl[l], tr[l], bl[l], br[l]) = (t[0], t[1], b[0], b[1]);
-            }
-            let o = &mut out_row[c0..][..L];
-            for l in 0..L {
-                let (top, bottom) = (lerp(ax[l], tl[l], tr[l]), lerp(ax[l], bl[l], br[l]));
-                o[l] = lerp(ay[l], top, bottom);
+                out_row[c0 + l] = Sampler::interpolate(corners[l], wx[l], wy[l]);
             }
         }
-        for col in blocks..blocks + rest {
-            let (x, y) = (col as f32 + flow_row[2 * col], row as f32 + flow_row[2 * col + 1]);
-            let (fx, ax) = axis((x + 1.0) + 1.0, x_max);
-            let (fy, ay) = axis((y + 1.0) + 1.0, y_max);
-            let at = fy as usize * pw + fx as usize;
-            let (t, b) = (&padded[at..][..2], &padded[at + pw..][..2]);
-            out_row[col] = lerp(ay, lerp(ax, t[0], t[1]), lerp(ax, b[0], b[1]));
+        for col in blocks..w {
+            let (at, wx, wy) = sampler.locate(col as f32, row as f32, flow_row[2 * col], flow_row[2 * col + 1]);
+            out_row[col] = Sampler::interpolate(sampler.corners(at), wx, wy);
         }
     }
 }
