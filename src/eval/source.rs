@@ -14,7 +14,7 @@
 //!   shards decompresses the whole file.
 
 use crate::error::{Error, Result};
-use crate::scene::tfrecord::{self, masked_crc, Record, TfRecordError, TfRecordErrorKind};
+use crate::scene::tfrecord::{self, masked_crc, Record, TfRecordError};
 use serde::{Deserialize, Serialize};
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
@@ -157,106 +157,9 @@ fn is_gzip(path: &Path) -> Result<bool> {
     Ok(!plain_header && got >= 3 && head[..3] == [0x1f, 0x8b, 8])
 }
 
-/// Payload buffers grow as bytes arrive, at most this much up front (as in `tfrecord`).
-const MAX_PREALLOC: u64 = 16 << 20;
-
-/// A plain TFRecord file read header by header: the payloads of records another shard takes
-/// are skipped with a seek, never read.
-struct PlainRecords {
-    file: CountingReader<std::fs::File>,
-    origin: String,
-    index: usize,
-    offset: u64,
-}
-
-impl PlainRecords {
-    fn err(&self, kind: TfRecordErrorKind) -> TfRecordError {
-        TfRecordError { origin: self.origin.clone(), index: self.index, offset: self.offset, kind }
-    }
-
-    fn fill(&mut self, buf: &mut [u8]) -> std::result::Result<usize, TfRecordError> {
-        let mut got = 0;
-        while got < buf.len() {
-            match self.file.read(&mut buf[got..]) {
-                Ok(0) => break,
-                Ok(n) => got += n,
-                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-                Err(e) => return Err(self.err(TfRecordErrorKind::Io(e.to_string()))),
-            }
-        }
-        Ok(got)
-    }
-
-    /// The next record: `Some(Ok(Some(record)))` when `want(index)`, `Some(Ok(None))` when
-    /// skipped, `None` at the end of the file.
-    fn next(&mut self, want: impl Fn(usize) -> bool) -> Option<std::result::Result<Option<Record>, TfRecordError>> {
-        let mut header = [0u8; 12];
-        let got = match self.fill(&mut header) {
-            Ok(n) => n,
-            Err(e) => return Some(Err(e)),
-        };
-        if got == 0 {
-            return None;
-        }
-        if got < 12 {
-            return Some(Err(self.err(TfRecordErrorKind::Truncated { what: "header", expected: 12, got: got as u64 })));
-        }
-        let len = u64::from_le_bytes(header[..8].try_into().expect("8 bytes"));
-        let stored = u32::from_le_bytes(header[8..12].try_into().expect("4 bytes"));
-        let computed = masked_crc(&header[..8]);
-        if stored != computed {
-            let kind = if self.index == 0 {
-                TfRecordErrorKind::NotATfRecord
-            } else {
-                TfRecordErrorKind::BadLengthCrc { stored, computed }
-            };
-            return Some(Err(self.err(kind)));
-        }
-        let record = if want(self.index) {
-            let mut payload = Vec::with_capacity(len.min(MAX_PREALLOC) as usize);
-            if let Err(e) = (&mut self.file).take(len).read_to_end(&mut payload) {
-                return Some(Err(self.err(TfRecordErrorKind::Io(e.to_string()))));
-            }
-            if (payload.len() as u64) < len {
-                return Some(Err(self.err(TfRecordErrorKind::Truncated {
-                    what: "payload",
-                    expected: len,
-                    got: payload.len() as u64,
-                })));
-            }
-            let mut footer = [0u8; 4];
-            match self.fill(&mut footer) {
-                Ok(4) => {}
-                Ok(n) => {
-                    return Some(Err(self.err(TfRecordErrorKind::Truncated {
-                        what: "payload checksum",
-                        expected: 4,
-                        got: n as u64,
-                    })))
-                }
-                Err(e) => return Some(Err(e)),
-            }
-            let (stored, computed) = (u32::from_le_bytes(footer), masked_crc(&payload));
-            if stored != computed {
-                return Some(Err(self.err(TfRecordErrorKind::BadDataCrc { stored, computed })));
-            }
-            Some(Record { index: self.index, offset: self.offset, payload })
-        } else {
-            // Another shard's record: its owner reads and checks it (a file cut inside it
-            // ends this one's stream at the next header).
-            if let Err(e) = self.file.seek(SeekFrom::Current((len + 4) as i64)) {
-                return Some(Err(self.err(TfRecordErrorKind::Io(e.to_string()))));
-            }
-            None
-        };
-        self.index += 1;
-        self.offset += 16 + len;
-        Some(Ok(record))
-    }
-}
-
 enum Kind {
-    Plain(PlainRecords),
+    /// A plain file: other shards' records are seeked over.
+    Plain(tfrecord::RecordReader<CountingReader<std::fs::File>>),
     Gzip(tfrecord::RecordReader<Box<dyn Read>>),
 }
 
@@ -285,7 +188,7 @@ impl ShareReader {
             let inner = tfrecord::maybe_gunzip(BufReader::with_capacity(1 << 16, file)).map_err(|e| Error::io(&origin, e))?;
             Kind::Gzip(tfrecord::RecordReader::new(inner, origin))
         } else {
-            Kind::Plain(PlainRecords { file, origin, index: 0, offset: 0 })
+            Kind::Plain(tfrecord::RecordReader::new(file, origin))
         };
         Ok(ShareReader { kind, share, read, gzip, done: false, seen: 0 })
     }
@@ -303,7 +206,7 @@ impl ShareReader {
     /// How far into the file the reader is, in file bytes (for progress).
     pub fn position(&self) -> u64 {
         match &self.kind {
-            Kind::Plain(p) => p.offset,
+            Kind::Plain(p) => p.offset(),
             Kind::Gzip(_) => self.bytes_read(),
         }
     }
@@ -316,7 +219,8 @@ impl ShareReader {
         }
         let share = self.share;
         let item = match &mut self.kind {
-            Kind::Plain(p) => p.next(|i| take && share.takes(i)),
+            // Another shard's record: its owner reads and checks it.
+            Kind::Plain(p) => p.next_or_skip(|i| take && share.takes(i), |f, n| f.seek(SeekFrom::Current(n as i64)).map(drop)),
             Kind::Gzip(r) => r.next().map(|rec| rec.map(|rec| (take && share.takes(rec.index)).then_some(rec))),
         };
         match item {

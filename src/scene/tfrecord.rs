@@ -148,7 +148,57 @@ impl<R: Read> RecordReader<R> {
         Ok(got)
     }
 
-    fn next_record(&mut self) -> Option<Result<Record, TfRecordError>> {
+    /// Where the next record starts, in bytes of the (uncompressed) stream.
+    pub fn offset(&self) -> u64 {
+        self.offset
+    }
+
+    /// The next record if `take(index)`; otherwise its payload and checksum are stepped over by
+    /// `skip(stream, bytes)` (a seek, where the stream can) without being read or checked, and
+    /// the item is `Ok(None)` (a file cut inside a skipped payload then ends at the next header).
+    /// `None` at the end of the stream and after an error.
+    pub fn next_or_skip(
+        &mut self,
+        take: impl FnOnce(usize) -> bool,
+        skip: impl FnOnce(&mut R, u64) -> std::io::Result<()>,
+    ) -> Option<Result<Option<Record>, TfRecordError>> {
+        if self.done {
+            return None;
+        }
+        let item = self.step(take, skip);
+        if !matches!(item, Some(Ok(_))) {
+            self.done = true;
+        }
+        item
+    }
+
+    fn step(
+        &mut self,
+        take: impl FnOnce(usize) -> bool,
+        skip: impl FnOnce(&mut R, u64) -> std::io::Result<()>,
+    ) -> Option<Result<Option<Record>, TfRecordError>> {
+        let len = match self.header()? {
+            Ok(len) => len,
+            Err(e) => return Some(Err(e)),
+        };
+        let record = if take(self.index) {
+            match self.payload(len) {
+                Ok(payload) => Some(Record { index: self.index, offset: self.offset, payload }),
+                Err(e) => return Some(Err(e)),
+            }
+        } else {
+            if let Err(e) = skip(&mut self.inner, len + 4) {
+                return Some(Err(self.err(TfRecordErrorKind::Io(e.to_string()))));
+            }
+            None
+        };
+        self.index += 1;
+        self.offset += 16 + len;
+        Some(Ok(record))
+    }
+
+    /// The next header's payload length, its checksum checked; `None` at a clean end.
+    fn header(&mut self) -> Option<Result<u64, TfRecordError>> {
         let mut header = [0u8; 12];
         let got = match self.fill(&mut header) {
             Ok(n) => n,
@@ -171,48 +221,37 @@ impl<R: Read> RecordReader<R> {
             };
             return Some(Err(self.err(kind)));
         }
+        Some(Ok(len))
+    }
+
+    /// The payload of `len` bytes after a header, and its checksum checked.
+    fn payload(&mut self, len: u64) -> Result<Vec<u8>, TfRecordError> {
         let mut payload = Vec::with_capacity(len.min(MAX_PREALLOC) as usize);
         if let Err(e) = (&mut self.inner).take(len).read_to_end(&mut payload) {
-            return Some(Err(self.err(TfRecordErrorKind::Io(e.to_string()))));
+            return Err(self.err(TfRecordErrorKind::Io(e.to_string())));
         }
         if (payload.len() as u64) < len {
-            return Some(Err(self.err(TfRecordErrorKind::Truncated {
-                what: "payload",
-                expected: len,
-                got: payload.len() as u64,
-            })));
+            return Err(self.err(TfRecordErrorKind::Truncated { what: "payload", expected: len, got: payload.len() as u64 }));
         }
         let mut footer = [0u8; 4];
-        match self.fill(&mut footer) {
-            Ok(4) => {}
-            Ok(n) => {
-                return Some(Err(self.err(TfRecordErrorKind::Truncated { what: "payload checksum", expected: 4, got: n as u64 })))
-            }
-            Err(e) => return Some(Err(e)),
+        match self.fill(&mut footer)? {
+            4 => {}
+            n => return Err(self.err(TfRecordErrorKind::Truncated { what: "payload checksum", expected: 4, got: n as u64 })),
         }
         let stored = u32::from_le_bytes(footer);
         let computed = masked_crc(&payload);
         if stored != computed {
-            return Some(Err(self.err(TfRecordErrorKind::BadDataCrc { stored, computed })));
+            return Err(self.err(TfRecordErrorKind::BadDataCrc { stored, computed }));
         }
-        let rec = Record { index: self.index, offset: self.offset, payload };
-        self.index += 1;
-        self.offset += 16 + len;
-        Some(Ok(rec))
+        Ok(payload)
     }
 }
 
 impl<R: Read> Iterator for RecordReader<R> {
     type Item = Result<Record, TfRecordError>;
     fn next(&mut self) -> Option<Self::Item> {
-        if self.done {
-            return None;
-        }
-        let item = self.next_record();
-        if !matches!(item, Some(Ok(_))) {
-            self.done = true;
-        }
-        item
+        let taken = self.next_or_skip(|_| true, |_, _| Ok(()))?;
+        Some(taken.map(|record| record.expect("every record is taken")))
     }
 }
 
