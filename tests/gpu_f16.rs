@@ -26,19 +26,8 @@ fn model(preset: Preset, seed: u64, precision: Precision) -> Model {
 
 /// The golden logits and the same window of `logits` (full, or the `crop` of the metadata).
 fn expected_and_got(f: &TensorFile, logits: &Array) -> (Vec<f32>, Vec<f32>) {
-    if f.contains("output.logits") {
-        return (f.f32("output.logits").unwrap().data, logits.data.clone());
-    }
-    let want = f.f32("output.logits.crop").unwrap();
-    let crop: serde_json::Value = serde_json::from_str(f.meta("crop").expect("crop metadata")).unwrap();
-    let get = |k: &str| crop[k].as_u64().unwrap_or_else(|| crop[k].as_str().unwrap().parse().unwrap()) as usize;
-    let (y0, x0, h, w) = (get("y0"), get("x0"), get("h"), get("w"));
-    let (side, ch) = (logits.shape[2], logits.shape[3]);
-    let mut got = Vec::with_capacity(h * w * ch);
-    for r in y0..y0 + h {
-        got.extend_from_slice(&logits.data[((r * side) + x0) * ch..((r * side) + x0 + w) * ch]);
-    }
-    (want.data, got)
+    let (want, got) = strajnet::testing::golden_window(f, "output.logits", logits).unwrap();
+    (want.data, got.data)
 }
 
 /// The sigmoid of the occupancy channels (4k + 0, 4k + 1) of logits laid out `[.., 32]`.

@@ -112,6 +112,24 @@ pub fn crop(a: &Array, ay: usize, y0: usize, y1: usize, x0: usize, x1: usize) ->
     Ok(Array::new(&shape, data))
 }
 
+/// The reference tensor `name` of a golden file and the same cells of `got` (the full tensor of
+/// that name from a run): both whole when the file stores `name`, else the file's `name.crop`
+/// and that window of `got` (the golden cases store a 128 x 128 window of the challenge logits).
+///
+/// Returns [`Error::Tensor`] when the file has neither, and the errors of [`crop`].
+pub fn golden_window(file: &TensorFile, name: &str, got: &Array) -> Result<(Array, Array)> {
+    if file.contains(name) {
+        return Ok((file.f32(name)?, got.clone()));
+    }
+    let cropped = format!("{name}.crop");
+    if !file.contains(&cropped) {
+        return Err(Error::tensor(name, format!("{} holds neither `{name}` nor `{cropped}`", file.origin)));
+    }
+    let Some((_, (y0, y1, x0, x1))) = window_of(file, &cropped)? else { unreachable!("a `.crop` name always has a window") };
+    let want = file.f32_of(&cropped, &[safetensors::Dtype::F32, safetensors::Dtype::F16])?;
+    Ok((want, crop(got, spatial_axis(got.shape.len()), y0, y1, x0, x1)?))
+}
+
 /// The first spatial axis of a tensor: 1 for `[B,H,W,C]`, 2 for `[B,8,H,W,C]`.
 fn spatial_axis(rank: usize) -> usize {
     if rank >= 5 {

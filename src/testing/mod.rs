@@ -8,7 +8,7 @@ pub mod ops;
 
 /// The CPU path's matrix-product kernel per shape class on this machine (`strajnet bench`).
 pub use crate::cpu::kernel::choices as cpu_kernel_choices;
-pub use compare::{compare_files, crop, error_stats, errors, Comparison};
+pub use compare::{compare_files, crop, error_stats, errors, golden_window, Comparison};
 
 use crate::config::{dims, Preset};
 use crate::cpu::{CpuModel, PreparedWeights};
