@@ -142,6 +142,19 @@ for preset in $presets; do
         done
     done
 done
+# The subgroup kernels (layer norm, attention) against their fallbacks, paper batch 1.
+if [ $quick = 0 ]; then
+    for precision in f32 f16; do
+        f=$out/run-paper-b1-$precision-auto-no-subgroups.json
+        say "-- paper batch 1 $precision gemm auto, no subgroups"
+        if "$BIN" bench --backend gpu --preset paper --batch 1 --precision "$precision" --no-subgroups \
+             --warmup $warmup --repeat "$repeat" --json "$f" 2>&1 | tee -a "$log"; then
+            runs+=("$f")
+        else
+            say "   (failed)"
+        fi
+    done
+fi
 
 python3 - "$out" "$golden" "${runs[@]}" <<'PY'
 import json, sys, os
@@ -154,13 +167,14 @@ for f in files:
         print(f"skipping {f}: {e}")
 adapters = json.load(open(os.path.join(out, "adapters.json"))) if os.path.exists(os.path.join(out, "adapters.json")) else []
 json.dump({"adapters": adapters, "golden_tests": golden, "runs": runs}, open(os.path.join(out, "device-bench.json"), "w"), indent=2)
-lines = ["| preset | batch | precision | gemm | median ms | min ms | dispatches | decoder stages of roofline bound | notes |",
-         "|---|---|---|---|---|---|---|---|---|"]
+lines = ["| preset | batch | precision | gemm | subgroups | median ms | min ms | dispatches | decoder stages of roofline bound | notes |",
+         "|---|---|---|---|---|---|---|---|---|---|"]
 for r in runs:
     dec = [s for s in r["stages"] if s["stage"].startswith("decoder") and s.get("fraction_of_bound")]
     frac = ", ".join(f'{s["stage"].split(".")[-1]} {100*s["fraction_of_bound"]:.0f}%' for s in dec) or "-"
     lat = r["latency_s"]
-    lines.append(f'| {r["preset"]} | {r["batch"]} | {r["precision"]} | {r["gemm"]} | {1e3*lat["median"]:.2f} | {1e3*lat["min"]:.2f} | '
+    sg = {True: "on", False: "off"}.get(r.get("subgroups"), "?")
+    lines.append(f'| {r["preset"]} | {r["batch"]} | {r["precision"]} | {r["gemm"]} | {sg} | {1e3*lat["median"]:.2f} | {1e3*lat["min"]:.2f} | '
                  f'{r["dispatches"]} | {frac} | {"; ".join(r["notes"])} |')
 adapter = runs[0]["adapter"] if runs else (adapters[0]["adapter"] if adapters else "?")
 text = f"device: {adapter}\ngolden tests: {golden}\n\n" + "\n".join(lines) + "\n"

@@ -2,8 +2,9 @@
 // k, v [G,M,h*d] with 0/1 masks qmask [G,N] (optional) and kmask [G,M]. q is scaled by 1/sqrt(d);
 // the mask is applied by literally adding -1e10 * (1 - qmask*kmask) in f32, so a row with no
 // valid key becomes a uniform average over all M keys, exactly like the reference.
-// One invocation per (member, group, head, query); z = idx / per_z is the member of a batched
-// dispatch (operands `*_zstride` apart), 0 otherwise.
+// `attention`: one invocation per (member, group, head, query); z = idx / per_z is the member of
+// a batched dispatch (operands `*_zstride` apart), 0 otherwise. attention_subgroup.wgsl adds
+// `attention_sg`, one subgroup per query, for adapters with subgroups.
 
 @group(0) @binding(0) var<uniform> P: AttentionParams;
 @group(0) @binding(1) var<storage, read_write> Y: array<st>;
@@ -15,34 +16,49 @@
 
 const MAXM: u32 = 64u;
 
-@compute @workgroup_size(256)
-fn attention(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
-    let idx0 = linear_id(gid, nwg);
-    if (idx0 >= P.total) { return; }
+// One query row: where its q, its keys' and values' rows (key 0, `row` elements apart), its key
+// mask and its output start, and its query-mask value.
+struct Query { q: u32, k: u32, v: u32, km: u32, y: u32, row: u32, qm: f32 }
+
+fn attention_query(idx0: u32) -> Query {
     let z = idx0 / P.per_z;
     let idx = idx0 % P.per_z;
     let N = P.n;
     let M = P.m;
-    let heads = P.heads;
     let d = P.d;
     let n = idx % N;
-    let head = (idx / N) % heads;
-    let g = idx / (N * heads);
-    let w = heads * d;
-    let qb = P.q_base + z * P.q_zstride + (g * N + n) * w + head * d;
-    let kb0 = P.k_base + z * P.k_zstride;
-    let vb0 = P.v_base + z * P.v_zstride;
-    let km0 = P.km_base + z * P.km_zstride;
-    var qm = 1.0;
-    if (P.has_qmask != 0u) { qm = f32(QMask[P.qm_base + z * P.qm_zstride + g * N + n]); }
+    let head = (idx / N) % P.heads;
+    let g = idx / (N * P.heads);
+    var a: Query;
+    a.row = P.heads * d;
+    a.q = P.q_base + z * P.q_zstride + (g * N + n) * a.row + head * d;
+    a.k = P.k_base + z * P.k_zstride + g * M * a.row + head * d;
+    a.v = P.v_base + z * P.v_zstride + g * M * a.row + head * d;
+    a.km = P.km_base + z * P.km_zstride + g * M;
+    a.y = P.y_base + z * P.y_zstride + (g * N + n) * a.row + head * d;
+    a.qm = 1.0;
+    if (P.has_qmask != 0u) { a.qm = f32(QMask[P.qm_base + z * P.qm_zstride + g * N + n]); }
+    return a;
+}
 
+// The masked, scaled logit of key m.
+fn attention_logit(a: Query, m: u32) -> f32 {
+    let kb = a.k + m * a.row;
+    var s = 0.0;
+    for (var j = 0u; j < P.d; j++) { s = fma(f32(Q[a.q + j]) * P.scale, f32(Kt[kb + j]), s); }
+    return s + -1.0e10 * (1.0 - a.qm * f32(KMask[a.km + m]));
+}
+
+@compute @workgroup_size(256)
+fn attention(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgroups) nwg: vec3<u32>) {
+    let idx0 = linear_id(gid, nwg);
+    if (idx0 >= P.total) { return; }
+    let a = attention_query(idx0);
+    let M = P.m;
     var logit: array<f32, MAXM>;
     var mx = -3.0e38;
     for (var m = 0u; m < M; m++) {
-        let kb = kb0 + (g * M + m) * w + head * d;
-        var s = 0.0;
-        for (var j = 0u; j < d; j++) { s = fma(f32(Q[qb + j]) * P.scale, f32(Kt[kb + j]), s); }
-        s = s + -1.0e10 * (1.0 - qm * f32(KMask[km0 + g * M + m]));
+        let s = attention_logit(a, m);
         logit[m] = s;
         mx = max(mx, s);
     }
@@ -53,10 +69,9 @@ fn attention(@builtin(global_invocation_id) gid: vec3<u32>, @builtin(num_workgro
         sum += e;
     }
     let inv = 1.0 / sum;
-    let yb = P.y_base + z * P.y_zstride + (g * N + n) * w + head * d;
-    for (var j = 0u; j < d; j++) {
+    for (var j = 0u; j < P.d; j++) {
         var o = 0.0;
-        for (var m = 0u; m < M; m++) { o = fma(logit[m], f32(V[vb0 + (g * M + m) * w + head * d + j]), o); }
-        Y[yb + j] = st(o * inv);
+        for (var m = 0u; m < M; m++) { o = fma(logit[m], f32(V[a.v + m * a.row + j]), o); }
+        Y[a.y + j] = st(o * inv);
     }
 }

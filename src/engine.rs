@@ -84,6 +84,7 @@ impl Model {
                     adapter: options.adapter.clone(),
                     gemm: options.gemm,
                     buffer_reuse: options.buffer_reuse,
+                    subgroups: options.subgroups,
                     hardware_only,
                     dtype: match options.precision {
                         Precision::F32 => crate::gpu::kernels::Dtype::F32,

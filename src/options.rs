@@ -110,6 +110,9 @@ pub struct ModelOptions {
     pub threads: Option<usize>,
     /// GPU numeric precision.
     pub precision: Precision,
+    /// GPU: subgroup kernels (layer norm, attention) where the adapter has subgroups of at most
+    /// 64 lanes (off: the workgroup-memory and one-invocation-per-query kernels everywhere).
+    pub subgroups: bool,
 }
 
 impl Default for ModelOptions {
@@ -121,6 +124,7 @@ impl Default for ModelOptions {
             buffer_reuse: true,
             threads: None,
             precision: Precision::F32,
+            subgroups: true,
         }
     }
 }

@@ -271,6 +271,7 @@ mod gpu_report {
                 "preset": a.preset.name(), "batch": a.batch,
                 "precision": if precision == Precision::F16 { "f16" } else { "f32" },
                 "gemm": format!("{:?}", model.options().gemm).to_lowercase(),
+                "subgroups": model.options().subgroups,
                 "notes": model.load_notes(),
                 "latency_s": { "median": med, "min": min, "max": max },
                 "dispatches": plan.dispatches,

@@ -29,6 +29,10 @@ pub struct EngineArgs {
     /// GPU: give every intermediate tensor its own buffer (debugging; much more memory)
     #[arg(long)]
     pub no_buffer_reuse: bool,
+    /// GPU: no subgroup kernels (layer norm and attention reduce through workgroup memory or
+    /// one invocation per query, as on adapters without subgroups)
+    #[arg(long)]
+    pub no_subgroups: bool,
     /// CPU threads [default: one per core]
     #[arg(long)]
     pub threads: Option<usize>,
@@ -69,6 +73,7 @@ impl EngineArgs {
             },
             gemm,
             buffer_reuse: !self.no_buffer_reuse,
+            subgroups: !self.no_subgroups,
             threads: self.threads,
             precision: if backend == Backend::Cpu { Precision::F32 } else { self.precision },
         })

@@ -175,7 +175,8 @@ impl GpuModel {
             max_binding: al.max_storage_buffer_binding_size,
             offset_align: al.min_storage_buffer_offset_alignment as u64,
             direct_gemm: super::device::prefer_direct_gemm(&choice.info, opts.gemm),
-            subgroups: opts.subgroups && features.contains(wgpu::Features::SUBGROUP),
+            // The subgroup kernels run workgroups of 64 invocations made of whole subgroups.
+            subgroups: opts.subgroups && features.contains(wgpu::Features::SUBGROUP) && choice.info.subgroup_max_size <= 64,
             coop,
         };
         let popts = PlanOptions { limits, reuse: opts.buffer_reuse, dtype: opts.dtype, fuse: opts.fuse };

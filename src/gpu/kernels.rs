@@ -163,13 +163,18 @@ pub enum Family {
     WindowAttention,
     Attention,
     DeformAttention,
+    /// An attention family with its subgroup entry point (`softmax_subgroup.wgsl` and the
+    /// family's `*_subgroup.wgsl` appended).
+    WindowAttentionSubgroup,
+    AttentionSubgroup,
+    DeformAttentionSubgroup,
     Conv,
     Sample,
 }
 
 impl Family {
     #[cfg(test)]
-    pub const ALL: [Family; 11] = [
+    pub const ALL: [Family; 14] = [
         Family::Matmul,
         Family::MatmulVec4,
         Family::MatmulCoop,
@@ -179,6 +184,9 @@ impl Family {
         Family::WindowAttention,
         Family::Attention,
         Family::DeformAttention,
+        Family::WindowAttentionSubgroup,
+        Family::AttentionSubgroup,
+        Family::DeformAttentionSubgroup,
         Family::Conv,
         Family::Sample,
     ];
@@ -193,6 +201,9 @@ impl Family {
             Family::WindowAttention => "window_attention.wgsl",
             Family::Attention => "attention.wgsl",
             Family::DeformAttention => "deform_attention.wgsl",
+            Family::WindowAttentionSubgroup => "window_attention_subgroup.wgsl",
+            Family::AttentionSubgroup => "attention_subgroup.wgsl",
+            Family::DeformAttentionSubgroup => "deform_attention_subgroup.wgsl",
             Family::Conv => "conv.wgsl",
             Family::Sample => "sample.wgsl",
         }
@@ -214,6 +225,27 @@ impl Family {
             Family::WindowAttention => include_str!("../../shaders/window_attention.wgsl"),
             Family::Attention => include_str!("../../shaders/attention.wgsl"),
             Family::DeformAttention => include_str!("../../shaders/deform_attention.wgsl"),
+            Family::WindowAttentionSubgroup => concat!(
+                include_str!("../../shaders/window_attention.wgsl"),
+                "\n",
+                include_str!("../../shaders/softmax_subgroup.wgsl"),
+                "\n",
+                include_str!("../../shaders/window_attention_subgroup.wgsl")
+            ),
+            Family::AttentionSubgroup => concat!(
+                include_str!("../../shaders/attention.wgsl"),
+                "\n",
+                include_str!("../../shaders/softmax_subgroup.wgsl"),
+                "\n",
+                include_str!("../../shaders/attention_subgroup.wgsl")
+            ),
+            Family::DeformAttentionSubgroup => concat!(
+                include_str!("../../shaders/deform_attention.wgsl"),
+                "\n",
+                include_str!("../../shaders/softmax_subgroup.wgsl"),
+                "\n",
+                include_str!("../../shaders/deform_attention_subgroup.wgsl")
+            ),
             Family::Conv => include_str!("../../shaders/conv.wgsl"),
             Family::Sample => include_str!("../../shaders/sample.wgsl"),
         }
@@ -225,9 +257,9 @@ impl Family {
             Family::Matmul | Family::MatmulVec4 | Family::MatmulCoop => vec![gemm::GemmParams::WGSL],
             Family::LayerNorm | Family::LayerNormSubgroup => vec![norm::LayerNormParams::WGSL],
             Family::Elementwise => elementwise::PARAMS.to_vec(),
-            Family::WindowAttention => vec![window_attention::WindowAttentionParams::WGSL],
-            Family::Attention => vec![attention::AttentionParams::WGSL],
-            Family::DeformAttention => vec![deform::DeformAttentionParams::WGSL],
+            Family::WindowAttention | Family::WindowAttentionSubgroup => vec![window_attention::WindowAttentionParams::WGSL],
+            Family::Attention | Family::AttentionSubgroup => vec![attention::AttentionParams::WGSL],
+            Family::DeformAttention | Family::DeformAttentionSubgroup => vec![deform::DeformAttentionParams::WGSL],
             Family::Conv => vec![conv::Conv3x3Params::WGSL],
             Family::Sample => vec![elementwise::FlowWarpParams::WGSL],
         }
@@ -305,13 +337,17 @@ pub enum Kernel {
     WindowAttention,
     Attention,
     DeformAttention,
+    /// The attention kernels with one subgroup per query (adapters with subgroups).
+    WindowAttentionSubgroup,
+    AttentionSubgroup,
+    DeformAttentionSubgroup,
     Conv3x3,
     FlowWarp,
 }
 
 impl Kernel {
     #[cfg(test)]
-    pub const ALL: [Kernel; 25] = [
+    pub const ALL: [Kernel; 28] = [
         Kernel::Gemm,
         Kernel::GemmVec4,
         Kernel::GemmDirect,
@@ -335,6 +371,9 @@ impl Kernel {
         Kernel::WindowAttention,
         Kernel::Attention,
         Kernel::DeformAttention,
+        Kernel::WindowAttentionSubgroup,
+        Kernel::AttentionSubgroup,
+        Kernel::DeformAttentionSubgroup,
         Kernel::Conv3x3,
         Kernel::FlowWarp,
     ];
@@ -350,6 +389,9 @@ impl Kernel {
             WindowAttention => Family::WindowAttention,
             Attention => Family::Attention,
             DeformAttention => Family::DeformAttention,
+            WindowAttentionSubgroup => Family::WindowAttentionSubgroup,
+            AttentionSubgroup => Family::AttentionSubgroup,
+            DeformAttentionSubgroup => Family::DeformAttentionSubgroup,
             Conv3x3 => Family::Conv,
             FlowWarp => Family::Sample,
             _ => Family::Elementwise,
@@ -382,6 +424,9 @@ impl Kernel {
             WindowAttention => "window_attention",
             Attention => "attention",
             DeformAttention => "deform_attention",
+            WindowAttentionSubgroup => "window_attention_sg",
+            AttentionSubgroup => "attention_sg",
+            DeformAttentionSubgroup => "deform_attention_sg",
             Conv3x3 => "conv3x3",
             FlowWarp => "flow_warp",
         }
@@ -394,9 +439,9 @@ impl Kernel {
             Gemm | GemmDirect | GemmVec4 | GemmCoop => 4,
             LayerNorm | LayerNormSubgroup => 4,
             Conv3x3 => 3,
-            WindowAttention => 2,
-            Attention => 5,
-            DeformAttention => 5,
+            WindowAttention | WindowAttentionSubgroup => 2,
+            Attention | AttentionSubgroup => 5,
+            DeformAttention | DeformAttentionSubgroup => 5,
             Add | MaskRows | Logits | GroupProject | FlowWarp => 2,
             Window | Slice | ConcatPart | Repeat | StepMask | AnyValid | MaxPool | Patchify | MergeGather | AddRefGrid => 1,
         }

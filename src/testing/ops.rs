@@ -480,6 +480,13 @@ pub fn cases() -> Vec<OpCase> {
         vec![normal(&[2, 9, 126], 1.0), normal(&[2, 64, 126], 1.0), normal(&[2, 64, 126], 1.0), mask(&[2, 64], 0.3)],
         &[2, 9, 126],
     ));
+    // A head too large for the subgroup kernel (the serial one runs in every variant).
+    v.push(OpCase::op(
+        "attention 70-channel head",
+        Op::Attention { heads: 1, head_dim: 70, query_mask: false },
+        vec![normal(&[1, 5, 70], 1.0), normal(&[1, 7, 70], 1.0), normal(&[1, 7, 70], 1.0), mask(&[1, 7], 0.3)],
+        &[1, 5, 70],
+    ));
     // FG-MSA: grouped conv, offsets reaching far outside the table (|off| up to 20), the paper's
     // shape (16x16 tokens, 8 heads of 48).
     v.push(OpCase::op(
@@ -505,6 +512,19 @@ pub fn cases() -> Vec<OpCase> {
             normal(&[961, 2], 1.0),
         ],
         &[2, 5, 6, 14],
+    ));
+    // 25 queries: the last workgroup of the subgroup kernel is partly empty.
+    v.push(OpCase::op(
+        "deform attention 5x5, one head",
+        Op::DeformAttention { heads: 1 },
+        vec![
+            normal(&[1, 5, 5, 6], 1.0),
+            normal(&[1, 5, 5, 6], 1.0),
+            normal(&[1, 5, 5, 6], 1.0),
+            with(&[1, 1, 5, 5, 2], positions(3.0)),
+            normal(&[961, 1], 1.0),
+        ],
+        &[1, 5, 5, 6],
     ));
     v.push(OpCase::op(
         "deform attention 16x16x384",

@@ -1,7 +1,7 @@
 //! The attention family (`shaders/attention.wgsl`): the masked MHA core, batched over the
 //! members of a unit (cross-attention's eight waypoints run as one dispatch).
 
-use super::{grid_1d, numel, u, Cx, Dispatch, DUMMY};
+use super::{grid_1d, grid_rows, numel, u, Cx, Dispatch, DUMMY};
 use crate::error::{Error, Result};
 use crate::gpu::fuse::Unit;
 use crate::gpu::kernels::{kernel_params, Kernel};
@@ -37,6 +37,13 @@ kernel_params! {
 
 /// The most keys the kernel holds per query (`MAXM` in the shader).
 pub const MAX_KEYS: usize = 64;
+
+/// Queries per workgroup of the subgroup kernels (`SG_QUERIES` in softmax_subgroup.wgsl).
+pub const SUBGROUP_QUERIES: usize = 8;
+
+/// The largest head the subgroup kernels take (`ONLINE_MAXV` in softmax_subgroup.wgsl); larger
+/// heads run on the serial kernel.
+pub const SUBGROUP_MAX_HEAD_DIM: usize = 64;
 
 pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let g = cx.g;
@@ -89,11 +96,16 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
         km_base: km.base,
         km_zstride: km.zstride,
     };
+    let (kernel, grid) = if cx.limits.subgroups && head_dim <= SUBGROUP_MAX_HEAD_DIM {
+        (Kernel::AttentionSubgroup, grid_rows((per_z * z).div_ceil(SUBGROUP_QUERIES)))
+    } else {
+        (Kernel::Attention, grid_1d(per_z * z))
+    };
     Ok(vec![Dispatch::new(
-        Kernel::Attention,
+        kernel,
         &p,
         y.binding,
         vec![q.binding, k.binding, v.binding, qm.map_or(DUMMY, |x| x.binding), km.binding],
-        grid_1d(per_z * z),
+        grid,
     )])
 }

@@ -1,7 +1,8 @@
 //! FG-MSA deformable attention (`shaders/deform_attention.wgsl`), with the reference grid of
 //! AddRefGrid added in the kernel when the planner fused it.
 
-use super::{grid_1d, u, Cx, Dispatch};
+use super::attention::{SUBGROUP_MAX_HEAD_DIM, SUBGROUP_QUERIES};
+use super::{grid_1d, grid_rows, u, Cx, Dispatch};
 use crate::error::{Error, Result};
 use crate::gpu::fuse::Unit;
 use crate::gpu::kernels::{kernel_params, Kernel};
@@ -61,5 +62,10 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
         cx.whole(pos),
         cx.whole(node.inputs[4]),
     ];
-    Ok(vec![Dispatch::new(Kernel::DeformAttention, &p, cx.whole(node.output), ins, grid_1d(total))])
+    let (kernel, grid) = if cx.limits.subgroups && c / heads <= SUBGROUP_MAX_HEAD_DIM {
+        (Kernel::DeformAttentionSubgroup, grid_rows(total.div_ceil(SUBGROUP_QUERIES)))
+    } else {
+        (Kernel::DeformAttention, grid_1d(total))
+    };
+    Ok(vec![Dispatch::new(kernel, &p, cx.whole(node.output), ins, grid)])
 }

@@ -42,8 +42,9 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     }
     let nw = side / WINDOW;
     let p = WindowAttentionParams { side: u(side), c: u(c), heads: u(heads), shift: u(shift), scale: (d as f32).powf(-0.5) };
+    let kernel = if cx.limits.subgroups { Kernel::WindowAttentionSubgroup } else { Kernel::WindowAttention };
     Ok(vec![Dispatch::new(
-        Kernel::WindowAttention,
+        kernel,
         &p,
         cx.whole(node.output),
         vec![cx.whole(node.inputs[0]), cx.whole(node.inputs[1])],
