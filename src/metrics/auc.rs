@@ -172,11 +172,7 @@ mod tests {
 
     #[test]
     fn add_all_counts_as_add() {
-        let mut state = 7u32;
-        let mut next = || {
-            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
-            (state >> 8) as f32 / (1u32 << 24) as f32
-        };
+        let mut next = crate::metrics::test_uniform(7);
         for n in [0, 1, 3, 4, 5, 1001] {
             let truth: Vec<f32> = (0..n).map(|_| (next() < 0.3) as u8 as f32).collect();
             let pred: Vec<f32> = (0..n)

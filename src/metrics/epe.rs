@@ -84,11 +84,7 @@ mod tests {
 
     #[test]
     fn lanes_equal_the_sequential_sum() {
-        let mut state = 7u32;
-        let mut next = || {
-            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
-            (state >> 8) as f32 / (1u32 << 24) as f32
-        };
+        let mut next = crate::metrics::test_uniform(7);
         for cells in [0, 1, 3, 8, 9, 1000, 65536] {
             // Mostly still cells, some moving ones with only dx or only dy, errors of all sizes.
             let truth: Vec<f32> = (0..2 * cells).map(|_| if next() < 0.7 { 0.0 } else { (next() - 0.5) * 20.0 }).collect();

@@ -99,11 +99,7 @@ mod tests {
 
     #[test]
     fn one_pass_equals_three_sums() {
-        let mut state = 99u32;
-        let mut next = || {
-            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
-            (state >> 8) as f32 / (1u32 << 24) as f32
-        };
+        let mut next = crate::metrics::test_uniform(99);
         for n in [1, 2, 7, 4096, 65536] {
             let truth: Vec<f32> = (0..n).map(|_| (next() < 0.05) as u8 as f32).collect();
             let pred: Vec<f32> = (0..n).map(|_| next().powi(3)).collect();

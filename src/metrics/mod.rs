@@ -27,6 +27,16 @@ pub use files::{PredictionBatch, TruthBatch};
 
 use crate::error::{Error, Result};
 
+/// The metrics' tests' fixed-seed random numbers in [0, 1) (a linear congruential generator).
+#[cfg(test)]
+fn test_uniform(seed: u32) -> impl FnMut() -> f32 {
+    let mut state = seed;
+    move || {
+        state = state.wrapping_mul(1664525).wrapping_add(1013904223);
+        (state >> 8) as f32 / (1u32 << 24) as f32
+    }
+}
+
 /// The seven metrics, in the order of Waymo's `OccupancyFlowMetrics` proto.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
 pub enum Metric {

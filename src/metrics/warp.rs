@@ -180,11 +180,7 @@ mod tests {
     fn equals_sample_at_every_cell() {
         // Irregular flows (fractions, borders, far outside, exact integers, infinities, NaN), on
         // grids with and without a partial block of 8 columns.
-        let mut state = 12345u32;
-        let mut next = || {
-            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
-            (state >> 8) as f32 / (1u32 << 24) as f32
-        };
+        let mut next = crate::metrics::test_uniform(12345);
         for (h, w) in [(9, 13), (5, 16), (3, 7), (1, 1)] {
             let origin: Vec<f32> = (0..h * w).map(|i| ((i * 37) % 11) as f32 / 10.0).collect();
             for scale in [0.3f32, 2.0, 9.0, 40.0, 1e6, f32::INFINITY] {

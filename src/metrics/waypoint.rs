@@ -240,6 +240,7 @@ mod tests {
         v
     }
 
+    #[derive(Clone)]
     struct Grids {
         p_obs: Vec<f32>,
         p_occ: Vec<f32>,
@@ -253,11 +254,7 @@ mod tests {
     /// Random grids with the awkward values: probabilities 0, 1 and -0.0, sparse truth, still
     /// and moving true flow, predicted flow pointing outside the grid.
     fn grids(n: usize, seed: u32) -> Grids {
-        let mut state = seed;
-        let mut next = move || {
-            state = state.wrapping_mul(1664525).wrapping_add(1013904223);
-            (state >> 8) as f32 / (1u32 << 24) as f32
-        };
+        let mut next = crate::metrics::test_uniform(seed);
         let mut prob = |i: usize| match i % 17 {
             0 => 0.0,
             5 => 1.0,
@@ -266,19 +263,27 @@ mod tests {
         };
         let p_obs: Vec<f32> = (0..n).map(&mut prob).collect();
         let p_occ: Vec<f32> = (0..n).map(&mut prob).collect();
-        let mut next2 = {
-            let mut s = seed ^ 0x5555;
-            move || {
-                s = s.wrapping_mul(1664525).wrapping_add(1013904223);
-                (s >> 8) as f32 / (1u32 << 24) as f32
-            }
-        };
-        let p_flow: Vec<f32> = (0..2 * n).map(|_| (next2() - 0.5) * 12.0).collect();
-        let t_obs: Vec<u8> = (0..n).map(|_| u8::from(next2() < 0.2)).collect();
-        let t_occ: Vec<u8> = (0..n).map(|_| u8::from(next2() < 0.1)).collect();
-        let t_origin: Vec<u8> = (0..n).map(|_| u8::from(next2() < 0.3)).collect();
-        let t_flow: Vec<f32> = (0..2 * n).map(|_| if next2() < 0.6 { 0.0 } else { (next2() - 0.5) * 8.0 }).collect();
+        let p_flow: Vec<f32> = (0..2 * n).map(|_| (next() - 0.5) * 12.0).collect();
+        let t_obs: Vec<u8> = (0..n).map(|_| u8::from(next() < 0.2)).collect();
+        let t_occ: Vec<u8> = (0..n).map(|_| u8::from(next() < 0.1)).collect();
+        let t_origin: Vec<u8> = (0..n).map(|_| u8::from(next() < 0.3)).collect();
+        let t_flow: Vec<f32> = (0..2 * n).map(|_| if next() < 0.6 { 0.0 } else { (next() - 0.5) * 8.0 }).collect();
         Grids { p_obs, p_occ, p_flow, t_obs, t_occ, t_origin, t_flow }
+    }
+
+    impl Grids {
+        /// The grids as one waypoint's cells, truth as u8.
+        fn cells(&self) -> Cells<'_, u8> {
+            Cells {
+                p_obs: &self.p_obs,
+                p_occ: &self.p_occ,
+                p_flow: &self.p_flow,
+                t_obs: &self.t_obs,
+                t_occ: &self.t_occ,
+                t_origin: &self.t_origin,
+                t_flow: &self.t_flow,
+            }
+        }
     }
 
     fn as_f32(v: &[u8]) -> Vec<f32> {
@@ -302,19 +307,10 @@ mod tests {
                 t_origin: &t_origin,
                 t_flow: &g.t_flow,
             };
-            let u8_cells = Cells {
-                p_obs: &g.p_obs,
-                p_occ: &g.p_occ,
-                p_flow: &g.p_flow,
-                t_obs: &g.t_obs[..],
-                t_occ: &g.t_occ[..],
-                t_origin: &g.t_origin[..],
-                t_flow: &g.t_flow,
-            };
             let want = reference(&f32_cells, h, w);
             let mut padded = vec![];
             let got_f32 = score(&f32_cells, h, w, ALL, &mut padded).unwrap();
-            let got_u8 = score(&u8_cells, h, w, ALL, &mut padded).unwrap();
+            let got_u8 = score(&g.cells(), h, w, ALL, &mut padded).unwrap();
             for m in Metric::ALL {
                 let i = m.index();
                 assert_eq!(got_f32[i].map(f32::to_bits), Some(want[i].to_bits()), "{h}x{w} f32 truth, {}", m.name());
@@ -326,17 +322,8 @@ mod tests {
     #[test]
     fn only_counted_metrics_have_values() {
         let g = grids(6 * 10, 3);
-        let cells = Cells {
-            p_obs: &g.p_obs,
-            p_occ: &g.p_occ,
-            p_flow: &g.p_flow,
-            t_obs: &g.t_obs[..],
-            t_occ: &g.t_occ[..],
-            t_origin: &g.t_origin[..],
-            t_flow: &g.t_flow,
-        };
         let counted = Counted { observed: false, occluded: true, flow: false };
-        let got = score(&cells, 6, 10, counted, &mut vec![]).unwrap();
+        let got = score(&g.cells(), 6, 10, counted, &mut vec![]).unwrap();
         for m in Metric::ALL {
             assert_eq!(got[m.index()].is_some(), m.rule() == super::super::Inclusion::Occluded, "{}", m.name());
         }
@@ -349,29 +336,18 @@ mod tests {
         let g = grids(n, 11);
         for i in 0..n {
             for case in 0..8 {
-                let (mut p_obs, mut p_occ, mut p_flow, mut t_flow) =
-                    (g.p_obs.clone(), g.p_occ.clone(), g.p_flow.clone(), g.t_flow.clone());
-                let (mut t_obs, mut t_occ, mut t_origin) = (g.t_obs.clone(), g.t_occ.clone(), g.t_origin.clone());
+                let mut b = g.clone();
                 match case {
-                    0 => p_obs[i] = 1.5,
-                    1 => p_occ[i] = f32::NAN,
-                    2 => p_flow[2 * i + 1] = f32::INFINITY,
-                    3 => t_flow[2 * i] = f32::NAN,
-                    4 => t_obs[i] = 2,
-                    5 => t_occ[i] = 255,
-                    6 => t_origin[i] = 7,
-                    _ => p_obs[i] = -1e-30,
+                    0 => b.p_obs[i] = 1.5,
+                    1 => b.p_occ[i] = f32::NAN,
+                    2 => b.p_flow[2 * i + 1] = f32::INFINITY,
+                    3 => b.t_flow[2 * i] = f32::NAN,
+                    4 => b.t_obs[i] = 2,
+                    5 => b.t_occ[i] = 255,
+                    6 => b.t_origin[i] = 7,
+                    _ => b.p_obs[i] = -1e-30,
                 }
-                let cells = Cells {
-                    p_obs: &p_obs,
-                    p_occ: &p_occ,
-                    p_flow: &p_flow,
-                    t_obs: &t_obs[..],
-                    t_occ: &t_occ[..],
-                    t_origin: &t_origin[..],
-                    t_flow: &t_flow,
-                };
-                assert!(score(&cells, h, w, ALL, &mut vec![]).is_none(), "cell {i}, case {case}");
+                assert!(score(&b.cells(), h, w, ALL, &mut vec![]).is_none(), "cell {i}, case {case}");
             }
         }
     }
