@@ -39,11 +39,23 @@ kernel_params! {
 pub const MAX_KEYS: usize = 64;
 
 /// Queries per workgroup of the subgroup kernels (`SG_QUERIES` in softmax_subgroup.wgsl).
-pub const SUBGROUP_QUERIES: usize = 8;
+const SUBGROUP_QUERIES: usize = 8;
 
 /// The largest head the subgroup kernels take (`ONLINE_MAXV` in softmax_subgroup.wgsl); larger
 /// heads run on the serial kernel.
-pub const SUBGROUP_MAX_HEAD_DIM: usize = 64;
+const SUBGROUP_MAX_HEAD_DIM: usize = 64;
+
+/// The kernel and workgroup grid of an attention over `queries` queries with heads of
+/// `head_dim` channels: `subgroup` (8 queries per workgroup) where the adapter has subgroups
+/// and the head fits it, else `serial` (one invocation per query). Shared by the masked MHA and
+/// FG-MSA lowerings; the Swin window kernels keep one workgroup per window either way.
+pub(crate) fn per_query_kernel(cx: &Cx, serial: Kernel, subgroup: Kernel, queries: usize, head_dim: usize) -> (Kernel, [u32; 3]) {
+    if cx.limits.subgroups && head_dim <= SUBGROUP_MAX_HEAD_DIM {
+        (subgroup, grid_rows(queries.div_ceil(SUBGROUP_QUERIES)))
+    } else {
+        (serial, grid_1d(queries))
+    }
+}
 
 pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let g = cx.g;
@@ -96,11 +108,7 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
         km_base: km.base,
         km_zstride: km.zstride,
     };
-    let (kernel, grid) = if cx.limits.subgroups && head_dim <= SUBGROUP_MAX_HEAD_DIM {
-        (Kernel::AttentionSubgroup, grid_rows((per_z * z).div_ceil(SUBGROUP_QUERIES)))
-    } else {
-        (Kernel::Attention, grid_1d(per_z * z))
-    };
+    let (kernel, grid) = per_query_kernel(cx, Kernel::Attention, Kernel::AttentionSubgroup, per_z * z, head_dim);
     Ok(vec![Dispatch::new(
         kernel,
         &p,

@@ -1,8 +1,8 @@
 //! FG-MSA deformable attention (`shaders/deform_attention.wgsl`), with the reference grid of
 //! AddRefGrid added in the kernel when the planner fused it.
 
-use super::attention::{SUBGROUP_MAX_HEAD_DIM, SUBGROUP_QUERIES};
-use super::{grid_1d, grid_rows, u, Cx, Dispatch};
+use super::attention::per_query_kernel;
+use super::{u, Cx, Dispatch};
 use crate::error::{Error, Result};
 use crate::gpu::fuse::Unit;
 use crate::gpu::kernels::{kernel_params, Kernel};
@@ -62,10 +62,6 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
         cx.whole(pos),
         cx.whole(node.inputs[4]),
     ];
-    let (kernel, grid) = if cx.limits.subgroups && c / heads <= SUBGROUP_MAX_HEAD_DIM {
-        (Kernel::DeformAttentionSubgroup, grid_rows(total.div_ceil(SUBGROUP_QUERIES)))
-    } else {
-        (Kernel::DeformAttention, grid_1d(total))
-    };
+    let (kernel, grid) = per_query_kernel(cx, Kernel::DeformAttention, Kernel::DeformAttentionSubgroup, total, c / heads);
     Ok(vec![Dispatch::new(kernel, &p, cx.whole(node.output), ins, grid)])
 }
