@@ -222,8 +222,7 @@ thread_local! {
 }
 
 /// The float grids of one scene with their names, values per cell (2 for a flow) and whether
-/// they hold probabilities, in the order their errors are reported (the truth occupancies
-/// between the prediction and the true flow).
+/// they hold probabilities.
 fn float_grids<'a, T>(pred: &Prediction<'a>, truth: &Truth<'a, T>) -> [(&'static str, &'a [f32], usize, bool); 4] {
     [
         ("prediction observed_occupancy", pred.observed_occupancy, 1, true),
@@ -241,10 +240,8 @@ fn occupancy_grids<'a, T>(truth: &Truth<'a, T>) -> [(&'static str, &'a [T]); 3] 
     ]
 }
 
-/// Check the grids of one scene: lengths consistent with `waypoints` x `h` x `w` and, with
-/// `values`, values finite, probabilities in [0, 1] (Keras' AUC asserts this too) and truth
-/// occupancies as their [`Occupancy`] type allows; the first bad value is named.
-fn check<T: Occupancy>(pred: &Prediction, truth: &Truth<T>, waypoints: usize, h: usize, w: usize, values: bool) -> Result<()> {
+/// Check that the grids of one scene hold `waypoints` x `h` x `w` cells.
+fn check_lengths<T>(pred: &Prediction, truth: &Truth<T>, waypoints: usize, h: usize, w: usize) -> Result<()> {
     let n = waypoints * h * w;
     let lengths = float_grids(pred, truth).map(|(name, data, per_cell, _)| (name, data.len(), per_cell));
     let occupancy_lengths = occupancy_grids(truth).map(|(name, data)| (name, data.len(), 1));
@@ -254,27 +251,29 @@ fn check<T: Occupancy>(pred: &Prediction, truth: &Truth<T>, waypoints: usize, h:
             return Err(Error::tensor(name, format!("{got} values, expected {len} ({waypoints} waypoints of {h}x{w})")));
         }
     }
-    if !values {
-        return Ok(());
-    }
-    let [obs, occ, p_flow, t_flow] = float_grids(pred, truth);
-    for (name, data, _, probability) in [obs, occ, p_flow] {
-        let bad = |v: &f32| !v.is_finite() | (probability & !(0.0..=1.0).contains(v));
-        if let Some(i) = data.iter().position(bad) {
-            let what = if probability { "not a probability in [0, 1]" } else { "not finite" };
-            return Err(Error::tensor(name, format!("value {} at flat index {i} is {what}", data[i])));
-        }
-    }
-    for (name, data) in occupancy_grids(truth) {
-        if let Some(i) = data.iter().position(|v| v.invalid()) {
-            return Err(Error::tensor(name, format!("value {} at flat index {i} is not {}", data[i].value(), T::RULE)));
-        }
-    }
-    let (name, data, _, _) = t_flow;
-    if let Some(i) = data.iter().position(|v| !v.is_finite()) {
-        return Err(Error::tensor(name, format!("value {} at flat index {i} is not finite", data[i])));
-    }
     Ok(())
+}
+
+/// The error naming the first value the metrics reject (a non-finite value, a probability
+/// outside [0, 1] (Keras' AUC asserts this too), a truth occupancy its [`Occupancy`] type
+/// rejects), in the order prediction, truth occupancies, true flow; `None` if there is none.
+fn first_bad_value<T: Occupancy>(pred: &Prediction, truth: &Truth<T>) -> Option<Error> {
+    let [obs, occ, p_flow, t_flow] = float_grids(pred, truth);
+    let bad_float = |(name, data, _, probability): (&str, &[f32], usize, bool)| {
+        let bad = |v: &f32| !v.is_finite() | (probability & !(0.0..=1.0).contains(v));
+        let i = data.iter().position(bad)?;
+        let what = if probability { "not a probability in [0, 1]" } else { "not finite" };
+        Some(Error::tensor(name, format!("value {} at flat index {i} is {what}", data[i])))
+    };
+    let bad_occupancy = |(name, data): (&str, &[T])| {
+        let i = data.iter().position(|v| v.invalid())?;
+        Some(Error::tensor(name, format!("value {} at flat index {i} is not {}", data[i].value(), T::RULE)))
+    };
+    [obs, occ, p_flow]
+        .into_iter()
+        .find_map(bad_float)
+        .or_else(|| occupancy_grids(truth).into_iter().find_map(bad_occupancy))
+        .or_else(|| bad_float(t_flow))
 }
 
 /// The official metrics of one scene with `waypoints` waypoints of `h` x `w` cells.
@@ -285,7 +284,7 @@ pub fn scene_metrics<T: Occupancy>(
     h: usize,
     w: usize,
 ) -> Result<SceneMetrics> {
-    check(pred, truth, waypoints, h, w, false)?;
+    check_lengths(pred, truth, waypoints, h, w)?;
     let n = h * w;
     fn at<T>(s: &[T], k: usize, n: usize) -> &[T] {
         &s[k * n..(k + 1) * n]
@@ -323,8 +322,8 @@ pub fn scene_metrics<T: Occupancy>(
         })
         .collect();
     let Some(per_waypoint) = scored else {
-        check(pred, truth, waypoints, h, w, true)?;
-        return Err(Error::tensor("prediction", "a value failed the checks but none was found"));
+        return Err(first_bad_value(pred, truth)
+            .unwrap_or_else(|| Error::tensor("prediction", "a value failed the checks but none was found")));
     };
 
     // Waymo's `_mean`: `tf.add_n` of the f32 values, divided by their number, stored in an
