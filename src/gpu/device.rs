@@ -337,17 +337,31 @@ impl GpuContext {
         Ok(bytemuck::pod_collect_to_vec::<u8, f32>(&self.read_bytes(buf, bytes)?))
     }
 
+    /// How long a read-back waits for its map callback after the queue is idle (it comes at once
+    /// unless the device is lost).
+    const MAP_TIMEOUT: std::time::Duration = std::time::Duration::from_secs(60);
+
     /// Map `buf` (MAP_READ) and copy out its first `bytes` bytes.
     pub fn read_bytes(&self, buf: &wgpu::Buffer, bytes: u64) -> Result<Vec<u8>> {
         let slice = buf.slice(..bytes);
-        let done = Arc::new(Mutex::new(None));
-        let d2 = done.clone();
-        slice.map_async(wgpu::MapMode::Read, move |r| *d2.lock().unwrap() = Some(r));
-        self.wait()?;
-        match done.lock().unwrap().take() {
-            Some(Ok(())) => {}
-            Some(Err(e)) => return Err(Error::DeviceLost(format!("reading back results: {e}"))),
-            None => return Err(Error::DeviceLost("reading back results: the map request never completed".into())),
+        let (tx, rx) = std::sync::mpsc::channel();
+        slice.map_async(wgpu::MapMode::Read, move |r| {
+            let _ = tx.send(r);
+        });
+        // Sessions on several threads share the device, and the callback runs on whichever
+        // thread's poll picks it up: possibly another's, a moment after our own poll returned.
+        // So wait for the callback itself (polling again meanwhile), up to a bound.
+        let deadline = std::time::Instant::now() + Self::MAP_TIMEOUT;
+        let mapped = loop {
+            self.wait()?;
+            match rx.recv_timeout(std::time::Duration::from_millis(10)) {
+                Ok(r) => break r,
+                Err(std::sync::mpsc::RecvTimeoutError::Timeout) if std::time::Instant::now() < deadline => continue,
+                Err(_) => return Err(Error::DeviceLost("reading back results: the map request never completed".into())),
+            }
+        };
+        if let Err(e) = mapped {
+            return Err(Error::DeviceLost(format!("reading back results: {e}")));
         }
         let out = {
             let view = slice.get_mapped_range().map_err(|e| Error::DeviceLost(format!("reading back results: {e}")))?;
