@@ -142,17 +142,20 @@ for preset in $presets; do
         done
     done
 done
-# The subgroup kernels (layer norm, attention) against their fallbacks, paper batch 1.
+# Paper batch 1 against the default: the subgroup kernels (layer norm, attention) replaced by
+# their fallbacks, and the kernels compiled with wgpu's shader runtime checks.
 if [ $quick = 0 ]; then
-    for precision in f32 f16; do
-        f=$out/run-paper-b1-$precision-auto-no-subgroups.json
-        say "-- paper batch 1 $precision gemm auto, no subgroups"
-        if "$BIN" bench --backend gpu --preset paper --batch 1 --precision "$precision" --no-subgroups \
-             --warmup $warmup --repeat "$repeat" --json "$f" 2>&1 | tee -a "$log"; then
-            runs+=("$f")
-        else
-            say "   (failed)"
-        fi
+    for variant in no-subgroups shader-checks; do
+        for precision in f32 f16; do
+            f=$out/run-paper-b1-$precision-auto-$variant.json
+            say "-- paper batch 1 $precision gemm auto, --$variant"
+            if "$BIN" bench --backend gpu --preset paper --batch 1 --precision "$precision" "--$variant" \
+                 --warmup $warmup --repeat "$repeat" --json "$f" 2>&1 | tee -a "$log"; then
+                runs+=("$f")
+            else
+                say "   (failed)"
+            fi
+        done
     done
 fi
 
@@ -167,14 +170,14 @@ for f in files:
         print(f"skipping {f}: {e}")
 adapters = json.load(open(os.path.join(out, "adapters.json"))) if os.path.exists(os.path.join(out, "adapters.json")) else []
 json.dump({"adapters": adapters, "golden_tests": golden, "runs": runs}, open(os.path.join(out, "device-bench.json"), "w"), indent=2)
-lines = ["| preset | batch | precision | gemm | subgroups | median ms | min ms | dispatches | decoder stages of roofline bound | notes |",
-         "|---|---|---|---|---|---|---|---|---|---|"]
+lines = ["| preset | batch | precision | gemm | subgroups | shader checks | median ms | min ms | dispatches | decoder stages of roofline bound | notes |",
+         "|---|---|---|---|---|---|---|---|---|---|---|"]
 for r in runs:
     dec = [s for s in r["stages"] if s["stage"].startswith("decoder") and s.get("fraction_of_bound")]
     frac = ", ".join(f'{s["stage"].split(".")[-1]} {100*s["fraction_of_bound"]:.0f}%' for s in dec) or "-"
     lat = r["latency_s"]
-    sg = {True: "on", False: "off"}.get(r.get("subgroups"), "?")
-    lines.append(f'| {r["preset"]} | {r["batch"]} | {r["precision"]} | {r["gemm"]} | {sg} | {1e3*lat["median"]:.2f} | {1e3*lat["min"]:.2f} | '
+    sg, checks = ({True: "on", False: "off"}.get(r.get(k), "?") for k in ("subgroups", "shader_checks"))
+    lines.append(f'| {r["preset"]} | {r["batch"]} | {r["precision"]} | {r["gemm"]} | {sg} | {checks} | {1e3*lat["median"]:.2f} | {1e3*lat["min"]:.2f} | '
                  f'{r["dispatches"]} | {frac} | {"; ".join(r["notes"])} |')
 adapter = runs[0]["adapter"] if runs else (adapters[0]["adapter"] if adapters else "?")
 text = f"device: {adapter}\ngolden tests: {golden}\n\n" + "\n".join(lines) + "\n"

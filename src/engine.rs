@@ -85,6 +85,7 @@ impl Model {
                     gemm: options.gemm,
                     buffer_reuse: options.buffer_reuse,
                     subgroups: options.subgroups,
+                    shader_checks: options.shader_checks,
                     hardware_only,
                     dtype: match options.precision {
                         Precision::F32 => crate::gpu::kernels::Dtype::F32,

@@ -113,6 +113,12 @@ pub struct ModelOptions {
     /// GPU: subgroup kernels (layer norm, attention) where the adapter has subgroups of at most
     /// 64 lanes (off: the workgroup-memory and one-invocation-per-query kernels everywhere).
     pub subgroups: bool,
+    /// GPU: compile the kernels with wgpu's runtime checks (index clamping of private and
+    /// workgroup arrays, loop bounding). Off by default: these kernels are the crate's own and
+    /// tested both ways, and on Vulkan the driver's robust buffer access still keeps every
+    /// storage access inside its binding; on for debugging a kernel. Results are the same either
+    /// way unless a kernel indexes out of range.
+    pub shader_checks: bool,
 }
 
 impl Default for ModelOptions {
@@ -125,6 +131,7 @@ impl Default for ModelOptions {
             threads: None,
             precision: Precision::F32,
             subgroups: true,
+            shader_checks: false,
         }
     }
 }

@@ -1,6 +1,7 @@
 //! Every case of the op-case table (`strajnet::testing::ops`) on every GPU adapter wgpu sees
 //! and every kernel variant it can run (register-only and tiled GEMM, workgroup and subgroup
-//! reductions, f32 and f16 storage), against the CPU path: one test per op family, in the
+//! reductions, f32 and f16 storage, with and without wgpu's shader runtime checks), against the
+//! CPU path: one test per op family, in the
 //! spirit of candle's `test_device!` and ggml's test-backend-ops. Inputs use a fixed seed;
 //! `STRAJNET_TEST_SEED=N` draws fresh ones. Also: the table covers every op family of the
 //! model graph, and the flow-warp kernel matches a CPU loop and the metrics' own warp.
@@ -38,12 +39,16 @@ fn run_family(family: &str) {
     for dev in devices() {
         println!("device: {}", dev.describe());
         let variants = dev.variants();
+        let unchecked: Vec<_> = variants.iter().copied().filter(|v| !v.shader_checks).collect();
+        let (first, last) = (unchecked[0], *unchecked.last().unwrap());
         for &v in &variants {
-            // Parts of the model are large: they run in three variants only (the register-only
-            // GEMM with workgroup reductions, the tiled GEMM with the adapter's reductions, f16).
-            let model_variant = v == variants[0]
-                || v == *variants.last().unwrap()
-                || (v.precision == Precision::F32 && !v.direct_gemm && v.subgroups == variants.last().unwrap().subgroups);
+            // Parts of the model are large: they run in three variants only, all without shader
+            // checks (the register-only GEMM with workgroup reductions, the tiled GEMM with the
+            // adapter's reductions, f16).
+            let model_variant = !v.shader_checks
+                && (v == first
+                    || v == last
+                    || (v.precision == Precision::F32 && !v.direct_gemm && v.subgroups == last.subgroups));
             for case in &cases {
                 if case.is_model_part() && !model_variant {
                     continue;

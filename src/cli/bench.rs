@@ -272,6 +272,7 @@ mod gpu_report {
                 "precision": if precision == Precision::F16 { "f16" } else { "f32" },
                 "gemm": format!("{:?}", model.options().gemm).to_lowercase(),
                 "subgroups": model.options().subgroups,
+                "shader_checks": model.options().shader_checks,
                 "notes": model.load_notes(),
                 "latency_s": { "median": med, "min": min, "max": max },
                 "dispatches": plan.dispatches,

@@ -33,6 +33,10 @@ pub struct EngineArgs {
     /// one invocation per query, as on adapters without subgroups)
     #[arg(long)]
     pub no_subgroups: bool,
+    /// GPU: compile the kernels with wgpu's runtime checks (array-index clamping, loop bounding),
+    /// for debugging a kernel; slower, and the same results unless a kernel indexes out of range
+    #[arg(long)]
+    pub shader_checks: bool,
     /// CPU threads [default: one per core]
     #[arg(long)]
     pub threads: Option<usize>,
@@ -74,6 +78,7 @@ impl EngineArgs {
             gemm,
             buffer_reuse: !self.no_buffer_reuse,
             subgroups: !self.no_subgroups,
+            shader_checks: self.shader_checks,
             threads: self.threads,
             precision: if backend == Backend::Cpu { Precision::F32 } else { self.precision },
         })

@@ -44,6 +44,8 @@ pub(crate) struct GpuOptions {
     pub subgroups: bool,
     /// Fuse neighbouring ops in the planner.
     pub fuse: bool,
+    /// Compile the kernels with wgpu's runtime checks (`kernels::shader_runtime_checks`).
+    pub shader_checks: bool,
 }
 
 impl Default for GpuOptions {
@@ -56,6 +58,7 @@ impl Default for GpuOptions {
             dtype: Dtype::F32,
             subgroups: true,
             fuse: true,
+            shader_checks: false,
         }
     }
 }
@@ -218,7 +221,7 @@ impl GpuModel {
         });
 
         let t2 = Instant::now();
-        let mut pipelines = PipelineCache::new();
+        let mut pipelines = PipelineCache::new(opts.shader_checks);
         pipelines.coop = limits.coop;
         let mut notes = vec![];
         // The cooperative-matrix GEMM compiles in its own error scope: a driver that rejects it
@@ -231,7 +234,7 @@ impl GpuModel {
             if let Err(e) = compiled {
                 notes.push(format!("cooperative matrices not used: the kernel did not compile ({e}); using the tiled GEMM"));
                 popts.limits.coop = None;
-                pipelines = PipelineCache::new();
+                pipelines = PipelineCache::new(opts.shader_checks);
                 plan = plan_graph.as_ref().map(|g| Plan::from_graph(g.clone(), popts, &[], None)).transpose()?;
             }
         }

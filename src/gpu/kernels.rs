@@ -468,23 +468,47 @@ pub struct PipelineCache {
     pipelines: HashMap<PipelineKey, wgpu::ComputePipeline>,
     /// The device's cooperative-matrix configuration (for `gemm_coop`).
     pub coop: Option<CoopConfig>,
+    /// Compile with wgpu's injected runtime checks (see [`shader_runtime_checks`]).
+    pub shader_checks: bool,
+}
+
+/// The runtime checks wgpu adds to our shaders: all of them with `checked`, none without.
+///
+/// Checked, naga clamps every dynamic index into a private or workgroup array (the GEMM's
+/// accumulator blocks and tiles, indexed in every step of the inner loops) and gives every loop a
+/// hidden 64-bit iteration counter; on lavapipe that costs a paper pass about half its time,
+/// and on GPUs it sits in the same inner loops. Unchecked is sound for these kernels because
+/// they are this crate's own: every loop runs to a bound taken from its parameter block, the
+/// private and workgroup arrays are indexed by loop counters below their constant sizes, and
+/// each storage binding is its tensor's own byte range (validated by wgpu against its buffer).
+/// On Vulkan the driver's robust buffer access, which wgpu enables, still keeps every storage
+/// access inside its binding. `tests/gpu_kernels.rs` runs the op cases both ways.
+pub fn shader_runtime_checks(checked: bool) -> wgpu::ShaderRuntimeChecks {
+    if checked {
+        wgpu::ShaderRuntimeChecks::checked()
+    } else {
+        wgpu::ShaderRuntimeChecks::unchecked()
+    }
 }
 
 impl PipelineCache {
-    pub fn new() -> Self {
-        PipelineCache { modules: HashMap::new(), pipelines: HashMap::new(), coop: None }
+    pub fn new(shader_checks: bool) -> Self {
+        PipelineCache { modules: HashMap::new(), pipelines: HashMap::new(), coop: None, shader_checks }
     }
 
     pub fn get_or_create(&mut self, device: &wgpu::Device, key: PipelineKey) -> &wgpu::ComputePipeline {
         let (k, dtype) = key;
         if !self.pipelines.contains_key(&key) {
             let family = k.family();
-            let coop = self.coop;
+            let (coop, checks) = (self.coop, shader_runtime_checks(self.shader_checks));
             let module = self.modules.entry((family, dtype)).or_insert_with(|| {
-                device.create_shader_module(wgpu::ShaderModuleDescriptor {
+                let desc = wgpu::ShaderModuleDescriptor {
                     label: Some(family.file()),
                     source: wgpu::ShaderSource::Wgsl(family.source_with(dtype, coop).into()),
-                })
+                };
+                // SAFETY: wgpu still validates the module; what `checks` may leave out is sound
+                // for this crate's kernels (see `shader_runtime_checks`).
+                unsafe { device.create_shader_module_trusted(desc, checks) }
             });
             let constants = family.constants(coop);
             let p = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
@@ -498,12 +522,6 @@ impl PipelineCache {
             self.pipelines.insert(key, p);
         }
         &self.pipelines[&key]
-    }
-}
-
-impl Default for PipelineCache {
-    fn default() -> Self {
-        Self::new()
     }
 }
 

@@ -27,9 +27,11 @@ pub struct Comparison {
 
 impl Comparison {
     /// Whether both errors are strictly below their tolerances: `rel_l2 < rel` and
-    /// `max_abs < abs` (false for any NaN, whose errors are infinite).
+    /// `max_abs < abs`, or zero (so that a tolerance of 0 asks for identical values); false for
+    /// any NaN, whose errors are infinite.
     pub fn within(&self, rel: f64, abs: f64) -> bool {
-        self.rel_l2 < rel && self.max_abs < abs
+        let below = |err: f64, tol: f64| err < tol || err == 0.0;
+        below(self.rel_l2, rel) && below(self.max_abs, abs)
     }
 }
 
@@ -71,7 +73,8 @@ pub fn error_stats(a: &[f32], reference: &[f32]) -> (f64, f64, usize) {
 /// let b = Array::new(&[2, 2], vec![1., 2., 3., 5.]);
 /// let c = errors("x", &a, &b).unwrap();
 /// assert_eq!((c.max_abs, c.worst.clone(), c.numel), (1.0, vec![1, 1], 4));
-/// assert!(c.within(0.2, 1.5) && !c.within(0.1, 1.5));
+/// assert!(c.within(0.2, 1.5) && !c.within(0.1, 1.5) && !c.within(0.0, 0.0));
+/// assert!(errors("x", &b, &b).unwrap().within(0.0, 0.0)); // tolerance 0: identical values
 /// ```
 pub fn errors(name: &str, a: &Array, reference: &Array) -> Result<Comparison> {
     if a.shape != reference.shape {

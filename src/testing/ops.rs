@@ -635,28 +635,32 @@ pub fn cases() -> Vec<OpCase> {
     v
 }
 
-/// One way of running the GPU kernels: GEMM variant, subgroup reductions, storage precision.
+/// One way of running the GPU kernels: GEMM variant, subgroup reductions, storage precision,
+/// wgpu's shader runtime checks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Variant {
     /// The register-only GEMM (else the workgroup-tiled one).
     pub direct_gemm: bool,
-    /// Subgroup reductions in the layer norm.
+    /// Subgroup reductions in the layer norm and attention.
     pub subgroups: bool,
     /// Storage precision of weights and activations (f16 needs `shader-f16`).
     pub precision: Precision,
+    /// Kernels compiled with wgpu's runtime checks ([`crate::ModelOptions::shader_checks`]).
+    pub shader_checks: bool,
 }
 
 impl std::fmt::Display for Variant {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
             f,
-            "{} gemm, {}, {}",
+            "{} gemm, {}, {}{}",
             if self.direct_gemm { "direct" } else { "tiled" },
             if self.subgroups { "subgroups" } else { "workgroup reductions" },
             match self.precision {
                 Precision::F32 => "f32",
                 Precision::F16 => "f16",
-            }
+            },
+            if self.shader_checks { ", shader checks" } else { "" }
         )
     }
 }
@@ -667,7 +671,8 @@ pub struct OpDevice {
     describe: String,
     f16: bool,
     subgroups: bool,
-    ops: std::sync::Mutex<Vec<(Precision, crate::gpu::ops::GpuOps)>>,
+    /// One op executor per (precision, shader checks): each compiles its own pipelines.
+    ops: std::sync::Mutex<Vec<((Precision, bool), crate::gpu::ops::GpuOps)>>,
 }
 
 /// The result of one case on one device and variant.
@@ -703,13 +708,14 @@ impl std::fmt::Display for CaseResult {
     }
 }
 
-fn gpu_opts(name: &str, precision: Precision) -> crate::gpu::execute::GpuOptions {
+fn gpu_opts(name: &str, variant: Variant) -> crate::gpu::execute::GpuOptions {
     crate::gpu::execute::GpuOptions {
         adapter: crate::options::AdapterOptions { backends: None, name: Some(name.to_string()) },
-        dtype: match precision {
+        dtype: match variant.precision {
             Precision::F32 => crate::gpu::kernels::Dtype::F32,
             Precision::F16 => crate::gpu::kernels::Dtype::F16,
         },
+        shader_checks: variant.shader_checks,
         ..Default::default()
     }
 }
@@ -748,30 +754,34 @@ impl OpDevice {
     }
 
     /// The variants this adapter can run: both GEMM kernels, subgroup reductions where it has
-    /// subgroups, f16 where it has f16 shaders.
+    /// subgroups, f16 where it has f16 shaders, all without shader runtime checks (the default);
+    /// then the f32 ones again with the checks.
     pub fn variants(&self) -> Vec<Variant> {
         let mut v = vec![];
-        for direct_gemm in [true, false] {
-            for subgroups in [false, true] {
-                if subgroups && !self.subgroups {
-                    continue;
+        for shader_checks in [false, true] {
+            for direct_gemm in [true, false] {
+                for subgroups in [false, true] {
+                    if subgroups && !self.subgroups {
+                        continue;
+                    }
+                    v.push(Variant { direct_gemm, subgroups, precision: Precision::F32, shader_checks });
                 }
-                v.push(Variant { direct_gemm, subgroups, precision: Precision::F32 });
             }
-        }
-        if self.f16 {
-            v.push(Variant { direct_gemm: true, subgroups: false, precision: Precision::F16 });
-            v.push(Variant { direct_gemm: false, subgroups: self.subgroups, precision: Precision::F16 });
+            if self.f16 && !shader_checks {
+                v.push(Variant { direct_gemm: true, subgroups: false, precision: Precision::F16, shader_checks });
+                v.push(Variant { direct_gemm: false, subgroups: self.subgroups, precision: Precision::F16, shader_checks });
+            }
         }
         v
     }
 
-    fn with_ops<T>(&self, precision: Precision, f: impl FnOnce(&mut crate::gpu::ops::GpuOps) -> Result<T>) -> Result<T> {
+    fn with_ops<T>(&self, variant: Variant, f: impl FnOnce(&mut crate::gpu::ops::GpuOps) -> Result<T>) -> Result<T> {
+        let key = (variant.precision, variant.shader_checks);
         let mut all = self.ops.lock().unwrap_or_else(|e| e.into_inner());
-        if !all.iter().any(|(p, _)| *p == precision) {
-            all.push((precision, crate::gpu::ops::GpuOps::with_options(&gpu_opts(&self.name, precision))?));
+        if !all.iter().any(|(k, _)| *k == key) {
+            all.push((key, crate::gpu::ops::GpuOps::with_options(&gpu_opts(&self.name, variant))?));
         }
-        let ops = &mut all.iter_mut().find(|(p, _)| *p == precision).unwrap().1;
+        let ops = &mut all.iter_mut().find(|(k, _)| *k == key).unwrap().1;
         f(ops)
     }
 
@@ -779,7 +789,7 @@ impl OpDevice {
     pub fn run(&self, case: &OpCase, variant: Variant, inputs: &CaseInputs) -> Result<(Array, usize)> {
         let feeds: Vec<&Array> = inputs.0.iter().collect();
         match &case.body {
-            Body::Op { .. } => self.with_ops(variant.precision, |ops| {
+            Body::Op { .. } => self.with_ops(variant, |ops| {
                 let mut plan = ops.default_plan();
                 plan.limits.direct_gemm = variant.direct_gemm;
                 plan.limits.subgroups = variant.subgroups;
@@ -794,7 +804,7 @@ impl OpDevice {
             }),
             Body::Model { preset, batch, first, last } => {
                 let part = model_part(*preset, *batch, first, last);
-                let mut opts = gpu_opts(&self.name, variant.precision);
+                let mut opts = gpu_opts(&self.name, variant);
                 opts.gemm = if variant.direct_gemm { crate::GemmVariant::Direct } else { crate::GemmVariant::Tiled };
                 opts.subgroups = variant.subgroups;
                 let model = crate::gpu::execute::GpuModel::new(&part.weights, Some(part.graph.clone()), &opts)?;
@@ -841,7 +851,8 @@ impl OpDevice {
     /// The bilinear flow warp kernel (the occupancy-flow metrics' sampler): origin `[L,H,W,C]`,
     /// flow `[L,H,W,2]`.
     pub fn flow_warp(&self, origin: &Array, flow: &Array) -> Result<Array> {
-        self.with_ops(Precision::F32, |ops| ops.flow_warp(origin, flow))
+        let v = Variant { direct_gemm: true, subgroups: false, precision: Precision::F32, shader_checks: false };
+        self.with_ops(v, |ops| ops.flow_warp(origin, flow))
     }
 }
 
