@@ -1,10 +1,10 @@
 //! Every case of the op-case table (`strajnet::testing::ops`) on every GPU adapter wgpu sees
 //! and every kernel variant it can run (register-only and tiled GEMM, workgroup and subgroup
 //! reductions, f32 and f16 storage, with and without wgpu's shader runtime checks), against the
-//! CPU path: one test per op family, in the
-//! spirit of candle's `test_device!` and ggml's test-backend-ops. Inputs use a fixed seed;
-//! `STRAJNET_TEST_SEED=N` draws fresh ones. Also: the table covers every op family of the
-//! model graph, and the flow-warp kernel matches a CPU loop and the metrics' own warp.
+//! CPU path: one test per op family, in the spirit of candle's `test_device!` and ggml's
+//! test-backend-ops. Inputs use a fixed seed; `STRAJNET_TEST_SEED=N` draws fresh ones. Also:
+//! the table covers every op family of the model graph, and the flow-warp kernel matches a CPU
+//! loop and the metrics' own warp.
 //! (naga validation of every shader in both precisions is a unit test of `gpu::kernels`.)
 
 use strajnet::tensors::Array;
