@@ -138,12 +138,15 @@ pub enum LineCap {
 
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum LineJoin {
+    /// matplotlib's `"miter"`, which is Agg's `miter_join_revert`.
     Miter,
     Round,
 }
 
-/// Agg's `math_stroke` with Agg's defaults for what matplotlib 3.10 does not set: miter limit 4,
-/// inner join `inner_miter` (limit 1.01), approximation scale 1.
+/// Agg's `math_stroke` as matplotlib 3.10's Agg renderer sets it up: the miter limit is the line
+/// width in pixels (`stroke.miter_limit(points_to_pixels(gc.linewidth))`, for lines, patch
+/// edges and markers alike), and Agg's defaults for the rest: inner join `inner_miter` (limit
+/// 1.01), approximation scale 1.
 pub struct Stroker {
     width: f64,
     width_abs: f64,
@@ -165,7 +168,7 @@ impl Stroker {
             width_abs: w.abs(),
             width_eps: w / 1024.0,
             width_sign: if w < 0.0 { -1.0 } else { 1.0 },
-            miter_limit: 4.0,
+            miter_limit: width,
             inner_miter_limit: 1.01,
             approx_scale: 1.0,
             cap,
@@ -205,60 +208,53 @@ impl Stroker {
         out.push((x + dx2, y + dy2));
     }
 
-    /// `calc_miter` for the two join styles that reach it here: the outer miter join
-    /// (`revert == false`) and the inner miter join (`miter_join_revert`).
-    #[allow(clippy::too_many_arguments)]
+    /// `calc_miter` with `miter_join_revert`, the only miter join that reaches it: matplotlib
+    /// maps its `"miter"` join style to Agg's `miter_join_revert` (a plain bevel where the miter
+    /// limit is exceeded, not Agg's clipped miter), and inner joins use it too.
     fn calc_miter(
         &self,
         out: &mut Vec<(f64, f64)>,
         v0: &VertexDist,
         v1: &VertexDist,
         v2: &VertexDist,
-        (dx1, dy1, dx2, dy2): (f64, f64, f64, f64),
-        revert: bool,
+        d: (f64, f64, f64, f64),
         mlimit: f64,
-        dbevel: f64,
     ) {
-        let (mut xi, mut yi) = (v1.x, v1.y);
-        let mut di = 1.0;
+        let (dx1, dy1, dx2, dy2) = d;
         let lim = self.width_abs * mlimit;
-        let mut miter_limit_exceeded = true;
-        let mut intersection_failed = true;
-        if let Some((x, y)) =
-            calc_intersection(v0.x + dx1, v0.y - dy1, v1.x + dx1, v1.y - dy1, v1.x + dx2, v1.y - dy2, v2.x + dx2, v2.y - dy2)
-        {
-            (xi, yi) = (x, y);
-            di = calc_distance(v1.x, v1.y, xi, yi);
-            if di <= lim {
-                out.push((xi, yi));
-                miter_limit_exceeded = false;
+        let within_limit = match calc_intersection(
+            v0.x + dx1,
+            v0.y - dy1,
+            v1.x + dx1,
+            v1.y - dy1,
+            v1.x + dx2,
+            v1.y - dy2,
+            v2.x + dx2,
+            v2.y - dy2,
+        ) {
+            Some((xi, yi)) => {
+                let inside = calc_distance(v1.x, v1.y, xi, yi) <= lim;
+                if inside {
+                    out.push((xi, yi));
+                }
+                inside
             }
-            intersection_failed = false;
-        } else {
-            let x2 = v1.x + dx1;
-            let y2 = v1.y - dy1;
-            if (cross_product(v0.x, v0.y, v1.x, v1.y, x2, y2) < 0.0) == (cross_product(v1.x, v1.y, v2.x, v2.y, x2, y2) < 0.0) {
-                out.push((v1.x + dx1, v1.y - dy1));
-                miter_limit_exceeded = false;
+            None => {
+                // The three points are collinear: a straight continuation takes one offset
+                // point, a turn back exceeds any limit.
+                let x2 = v1.x + dx1;
+                let y2 = v1.y - dy1;
+                let straight = (cross_product(v0.x, v0.y, v1.x, v1.y, x2, y2) < 0.0)
+                    == (cross_product(v1.x, v1.y, v2.x, v2.y, x2, y2) < 0.0);
+                if straight {
+                    out.push((v1.x + dx1, v1.y - dy1));
+                }
+                straight
             }
-        }
-        if miter_limit_exceeded {
-            if revert {
-                out.push((v1.x + dx1, v1.y - dy1));
-                out.push((v1.x + dx2, v1.y - dy2));
-            } else if intersection_failed {
-                let ml = mlimit * self.width_sign;
-                out.push((v1.x + dx1 + dy1 * ml, v1.y - dy1 + dx1 * ml));
-                out.push((v1.x + dx2 - dy2 * ml, v1.y - dy2 - dx2 * ml));
-            } else {
-                let x1 = v1.x + dx1;
-                let y1 = v1.y - dy1;
-                let x2 = v1.x + dx2;
-                let y2 = v1.y - dy2;
-                let d = (lim - dbevel) / (di - dbevel);
-                out.push((x1 + (xi - x1) * d, y1 + (yi - y1) * d));
-                out.push((x2 + (xi - x2) * d, y2 + (yi - y2) * d));
-            }
+        };
+        if !within_limit {
+            out.push((v1.x + dx1, v1.y - dy1));
+            out.push((v1.x + dx2, v1.y - dy2));
         }
     }
 
@@ -290,7 +286,7 @@ impl Stroker {
             if limit < self.inner_miter_limit {
                 limit = self.inner_miter_limit;
             }
-            self.calc_miter(out, v0, v1, v2, (dx1, dy1, dx2, dy2), true, limit, 0.0);
+            self.calc_miter(out, v0, v1, v2, (dx1, dy1, dx2, dy2), limit);
         } else {
             // Outer join.
             let dx = (dx1 + dx2) / 2.0;
@@ -313,7 +309,7 @@ impl Stroker {
                 return;
             }
             match self.join {
-                LineJoin::Miter => self.calc_miter(out, v0, v1, v2, (dx1, dy1, dx2, dy2), false, self.miter_limit, dbevel),
+                LineJoin::Miter => self.calc_miter(out, v0, v1, v2, (dx1, dy1, dx2, dy2), self.miter_limit),
                 LineJoin::Round => self.calc_arc(out, v1.x, v1.y, dx1, -dy1, dx2, -dy2),
             }
         }

@@ -125,29 +125,17 @@ fn round_to_int(v: f64) -> i64 {
 }
 
 /// `PathSnapper` in snap mode "auto": a path of at most 1024 vertices (`total_vertices`, the
-/// path's own count) made only of horizontal and vertical segments has its vertices moved to
-/// pixel centres (odd rounded stroke widths) or pixel corners (even ones).
+/// path's own count) whose line-tos are all horizontal or vertical has its vertices moved to
+/// pixel centres (odd rounded stroke widths) or pixel corners (even ones). As in matplotlib
+/// only line-to segments are tested: a polygon's closing segment may be diagonal.
 pub fn snap(path: &mut [(Cmd, f64, f64)], total_vertices: usize, stroke_width: f64) {
     if total_vertices > 1024 || path.is_empty() {
         return;
     }
     let (mut x0, mut y0) = (path[0].1, path[0].2);
-    let (mut xs, mut ys) = (x0, y0);
     for &(cmd, x1, y1) in &path[1..] {
-        match cmd {
-            Cmd::LineTo => {
-                if (x0 - x1).abs() >= 1e-4 && (y0 - y1).abs() >= 1e-4 {
-                    return;
-                }
-            }
-            Cmd::Close => {
-                if (x0 - xs).abs() >= 1e-4 && (y0 - ys).abs() >= 1e-4 {
-                    return;
-                }
-            }
-            Cmd::MoveTo => {
-                (xs, ys) = (x1, y1);
-            }
+        if cmd == Cmd::LineTo && (x0 - x1).abs() >= 1e-4 && (y0 - y1).abs() >= 1e-4 {
+            return;
         }
         (x0, y0) = (x1, y1);
     }
