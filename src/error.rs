@@ -59,6 +59,16 @@ pub enum Error {
         /// What is wrong with it.
         problem: String,
     },
+    /// A frame (`scene::Frame`, the scene as a driving stack gives it) is
+    /// malformed: a ragged array, a non-finite value, a code out of range, an ego that is not
+    /// valid at the current step.
+    #[error("frame `{field}`: {problem}")]
+    Frame {
+        /// The offending field (`agents/x`, `ego`, `map/type`, ...).
+        field: String,
+        /// What is wrong with it.
+        problem: String,
+    },
     /// One weight tensor is wrong.
     #[error("weight `{tensor}`: {problem}")]
     Weight {
@@ -135,6 +145,10 @@ impl Error {
     /// A model input is wrong.
     pub fn input(tensor: impl fmt::Display, problem: impl fmt::Display) -> Self {
         Error::Input { tensor: tensor.to_string(), problem: problem.to_string() }
+    }
+    /// A frame's field is wrong.
+    pub fn frame(field: impl fmt::Display, problem: impl fmt::Display) -> Self {
+        Error::Frame { field: field.to_string(), problem: problem.to_string() }
     }
     /// A weight is wrong.
     pub fn weight(tensor: impl fmt::Display, problem: impl fmt::Display) -> Self {

@@ -8,7 +8,7 @@ use prost::Message;
 use std::path::PathBuf;
 use strajnet::config::Preset;
 use strajnet::scene::example::{Example, Feature, FloatList, Int64List, Kind};
-use strajnet::scene::{self, tfrecord, womd::Womd};
+use strajnet::scene::{self, tfrecord, womd};
 
 /// xorshift64*: small, seedable, good enough to pick mutations.
 struct Rng(u64);
@@ -48,7 +48,7 @@ fn read_all(bytes: &[u8]) -> (usize, usize) {
         match rec {
             Ok(r) => {
                 ok += 1;
-                if Womd::decode(&r.payload, r.index).is_err() {
+                if womd::decode(&r.payload, r.index).is_err() {
                     err += 1;
                 }
             }
@@ -135,13 +135,13 @@ fn mutated_payloads_with_valid_crcs_never_panic() {
         // Framed with correct CRCs, so the reader passes it on to the decoder.
         let bytes = framed(&p);
         let rec = tfrecord::RecordReader::new(&bytes[..], "fuzz").next().unwrap().unwrap();
-        match Womd::decode(&rec.payload, n) {
+        match womd::decode(&rec.payload, n) {
             Ok(w) => {
                 decoded += 1;
                 // The whole pipeline on a sample of them (it takes tens of ms per scene).
                 if decoded % 40 == 1 && full < 12 {
                     full += 1;
-                    let _ = scene::sample_from_womd(&w, n, Preset::Paper);
+                    let _ = scene::sample(&w, Preset::Paper);
                 }
             }
             Err(e) => {

@@ -19,7 +19,7 @@ use std::sync::mpsc::{sync_channel, Receiver, SyncSender};
 use std::sync::Mutex;
 use strajnet::config::{dims, Preset};
 use strajnet::scene::grids::{AgentBoxes, AgentType, GridConfig, WaypointGrids};
-use strajnet::scene::{self, tfrecord, womd::Womd, SceneSample};
+use strajnet::scene::{self, tfrecord, SceneSample};
 
 /// What each record becomes.
 #[derive(Clone, Copy)]
@@ -41,9 +41,9 @@ fn build(payload: &[u8], index: usize, how: Build) -> strajnet::Result<Item> {
     match how {
         Build::Scenes(preset) => Ok(Item::Scene(Box::new(scene::sample_from_record(payload, index, preset)?))),
         Build::Grids(ty) => {
-            let w = Womd::decode(payload, index)?;
-            let boxes = AgentBoxes::new(&w, index)?;
-            Ok(Item::Grids { scenario_id: w.scenario_id.clone(), grids: boxes.waypoints(&GridConfig::DEFAULT, ty) })
+            let scene = scene::decode_record(payload, index)?;
+            let boxes = AgentBoxes::recorded(&scene);
+            Ok(Item::Grids { scenario_id: scene.frame.scenario_id.clone(), grids: boxes.waypoints(&GridConfig::DEFAULT, ty) })
         }
     }
 }

@@ -1,11 +1,11 @@
-//! `strajnet scene`: Waymo Open Motion tf.Example TFRecords to a scene file (model inputs and
-//! ground truth).
+//! `strajnet scene`: Waymo Open Motion TFRecords (`tf.Example` or `Scenario` records) to a scene
+//! file (model inputs and ground truth).
 
 use anyhow::Context;
 use std::path::PathBuf;
 use std::time::Instant;
 use strajnet::config::Preset;
-use strajnet::scene::{self, scenefile::SceneFileWriter, tfrecord, womd::Womd, SceneBatch};
+use strajnet::scene::{self, scenefile::SceneFileWriter, tfrecord, SceneBatch};
 
 const AFTER_HELP: &str = "\
 The output is a valid `strajnet run` input:
@@ -22,7 +22,8 @@ a `.gz` output every scene is held in memory until the file is written.";
 #[derive(clap::Args)]
 #[command(after_help = AFTER_HELP)]
 pub struct Args {
-    /// TFRecord file of WOMD tf.Examples (`.gz` or plain; gzip is detected by its magic bytes)
+    /// TFRecord file of WOMD records, `tf.Example`s (`tf_example/` files) or `Scenario` protos
+    /// (`scenario/` files), detected per record (`.gz` or plain; gzip is detected by its magic bytes)
     pub records: PathBuf,
     /// The record to convert (0-based)
     #[arg(long, default_value_t = 0, conflicts_with = "all")]
@@ -86,7 +87,7 @@ fn all_streamed(args: &Args) -> anyhow::Result<(usize, Vec<String>)> {
     let mut ids = Vec::new();
     for rec in tfrecord::open(&args.records)? {
         let rec = rec.map_err(strajnet::Error::from)?;
-        ids.push(Womd::scenario_id(&rec.payload, rec.index).with_context(|| args.records.display().to_string())?);
+        ids.push(scene::record_scenario_id(&rec.payload, rec.index).with_context(|| args.records.display().to_string())?);
         check.inc(1);
     }
     check.finish_and_clear();

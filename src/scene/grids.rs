@@ -1,7 +1,8 @@
 //! Waymo's occupancy-flow grids (occupancy_flow_renderer / occupancy_flow_grids), for any task
 //! config.
 //!
-//! Every agent box is moved into the SDC frame (SDC at the origin, heading up the image), sampled
+//! Every agent box is moved into the SDC frame (SDC at the origin, heading up the image; the
+//! headings' sines and cosines as TensorFlow computes them, [`super::trig`]), sampled
 //! on a lattice of `points_length x points_width` points that includes its edges, and each point
 //! is rounded (half to even, as `tf.round`) to a cell. Occupancy is "some valid point of the
 //! agent type lands in the cell". Flow is backward and in cells: a point drawn at its step-`t`
@@ -9,8 +10,8 @@
 //! land in the cell. The arithmetic is float32 in the same order as the reference, so the cells
 //! agree exactly.
 
-use super::womd::{Womd, AGENTS, CURRENT, STEPS};
-use crate::error::Result;
+use super::frame::{Frame, MapPoints, ObjectType, Scene, Tracks, CURRENT};
+use super::trig::{tf_cos, tf_sin};
 
 /// An `OccupancyFlowTaskConfig` (only the fields the grids use).
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -135,13 +136,13 @@ pub enum Who {
 /// The SDC's current pose and the rotation into its frame.
 #[derive(Clone, Copy, Debug)]
 pub struct SdcFrame {
-    /// The SDC's agent slot (`0..AGENTS`).
+    /// The SDC's agent index.
     pub index: usize,
     /// The SDC's current world x, metres.
-    pub x: f32,
+    pub x: f64,
     /// The SDC's current world y, metres.
-    pub y: f32,
-    /// The SDC's current heading (`state/current/bbox_yaw`), radians.
+    pub y: f64,
+    /// The SDC's current heading, radians.
     pub yaw: f32,
     /// The rotation into the SDC frame, `pi/2 - yaw` (f32), radians.
     pub angle: f32,
@@ -152,18 +153,19 @@ pub struct SdcFrame {
 }
 
 impl SdcFrame {
-    /// The SDC frame of scenario `w`; `index` is the record's index, for error messages. Fails
-    /// unless exactly one agent is the SDC.
-    pub fn new(w: &Womd, index: usize) -> Result<SdcFrame> {
-        let sdc = w.sdc_index(index)?;
-        let i = w.at(sdc, CURRENT);
-        let yaw = w.bbox_yaw[i];
+    /// The frame of the ego of `frame` (which must be valid at the current step: see
+    /// [`Frame::validate`]).
+    pub fn new(frame: &Frame) -> SdcFrame {
+        let h = &frame.agents.history;
+        let i = h.at(frame.ego, CURRENT);
+        let yaw = h.heading[i];
         let angle = std::f32::consts::FRAC_PI_2 - yaw;
-        Ok(SdcFrame { index: sdc, x: w.x[i], y: w.y[i], yaw, angle, cos: angle.cos(), sin: angle.sin() })
+        SdcFrame { index: frame.ego, x: h.x[i], y: h.y[i], yaw, angle, cos: angle.cos(), sin: angle.sin() }
     }
-    /// World x, y to the SDC frame (translate, then rotate by `angle`).
-    pub fn to_frame(&self, x: f32, y: f32) -> (f32, f32) {
-        let (dx, dy) = (x - self.x, y - self.y);
+    /// World x, y to the SDC frame: translate (in f64, rounded to f32: for f32 positions the
+    /// reference's f32 subtraction), then rotate by `angle` in f32.
+    pub fn to_frame(&self, x: f64, y: f64) -> (f32, f32) {
+        let (dx, dy) = ((x - self.x) as f32, (y - self.y) as f32);
         (self.cos * dx - self.sin * dy, self.sin * dx + self.cos * dy)
     }
     /// A world-frame vector (velocity) rotated into the SDC frame.
@@ -183,11 +185,14 @@ struct BoxState {
     width: f32,
 }
 
-/// All agent boxes of one scenario in the SDC frame, with their types and validity.
+/// All agent boxes of a frame (and, for truth, its future) in the SDC frame, with their types
+/// and validity. Steps are absolute: 0..=10 the history, 11.. the future.
 pub struct AgentBoxes {
+    agents: usize,
+    steps: usize,
     boxes: Vec<BoxState>,
     valid: Vec<bool>,
-    agent_type: Vec<f32>,
+    kind: Vec<ObjectType>,
     /// Valid at some history step.
     observed: Vec<bool>,
     /// The SDC frame the boxes are in.
@@ -195,22 +200,39 @@ pub struct AgentBoxes {
 }
 
 impl AgentBoxes {
-    /// Every agent box of scenario `w` (record `index`, for errors) moved into the SDC frame.
-    pub fn new(w: &Womd, index: usize) -> Result<AgentBoxes> {
-        let sdc = SdcFrame::new(w, index)?;
-        let mut boxes = vec![BoxState::default(); AGENTS * STEPS];
-        for (i, b) in boxes.iter_mut().enumerate() {
-            let (x, y) = sdc.to_frame(w.x[i], w.y[i]);
-            let yaw = w.bbox_yaw[i] + sdc.angle;
-            *b = BoxState { x, y, cos: yaw.cos(), sin: yaw.sin(), length: w.length[i], width: w.width[i] };
+    /// The history boxes of `frame` (steps 0..=10), for the model inputs.
+    pub fn history(frame: &Frame) -> AgentBoxes {
+        Self::of(frame, &[&frame.agents.history])
+    }
+    /// The history and future boxes of a recorded scene (steps 0..=90), for the truth grids.
+    pub fn recorded(scene: &Scene) -> AgentBoxes {
+        Self::of(&scene.frame, &[&scene.frame.agents.history, &scene.future])
+    }
+
+    /// The boxes of `parts` (consecutive runs of steps of the frame's agents) moved into the
+    /// ego's frame.
+    fn of(frame: &Frame, parts: &[&Tracks]) -> AgentBoxes {
+        let sdc = SdcFrame::new(frame);
+        let agents = frame.agents.len();
+        let steps: usize = parts.iter().map(|t| t.steps).sum();
+        let mut boxes = Vec::with_capacity(agents * steps);
+        let mut valid = Vec::with_capacity(agents * steps);
+        for a in 0..agents {
+            for t in parts {
+                for i in t.at(a, 0)..t.at(a, t.steps) {
+                    let (x, y) = sdc.to_frame(t.x[i], t.y[i]);
+                    let yaw = t.heading[i] + sdc.angle;
+                    boxes.push(BoxState { x, y, cos: tf_cos(yaw), sin: tf_sin(yaw), length: t.length[i], width: t.width[i] });
+                    valid.push(t.valid[i]);
+                }
+            }
         }
-        let valid: Vec<bool> = w.valid.iter().map(|&v| v != 0).collect();
-        let observed = (0..AGENTS).map(|a| valid[a * STEPS..a * STEPS + CURRENT + 1].iter().any(|&v| v)).collect();
-        Ok(AgentBoxes { boxes, valid, agent_type: w.agent_type.clone(), observed, sdc })
+        let observed = (0..agents).map(|a| valid[a * steps..a * steps + CURRENT + 1].iter().any(|&v| v)).collect();
+        AgentBoxes { agents, steps, boxes, valid, kind: frame.agents.kind.clone(), observed, sdc }
     }
 
     fn shows(&self, a: usize, ty: AgentType, who: Who) -> bool {
-        self.agent_type[a] == ty as i32 as f32
+        self.kind[a].class() == Some(ty)
             && match who {
                 Who::All => true,
                 Who::Observed => self.observed[a],
@@ -221,7 +243,7 @@ impl AgentBoxes {
     /// Call `f` with the (unbounded) cell of every sample point of agent `a` at `step`, in a
     /// fixed point order.
     fn for_each_cell(&self, cfg: &GridConfig, a: usize, step: usize, mut f: impl FnMut(usize, (i32, i32))) {
-        let b = &self.boxes[a * STEPS + step];
+        let b = &self.boxes[a * self.steps + step];
         let (cl, sw) = (b.cos * b.length, b.sin * b.width);
         let (sl, cw) = (b.sin * b.length, b.cos * b.width);
         let (nl, nw) = (cfg.points_length, cfg.points_width);
@@ -240,9 +262,9 @@ impl AgentBoxes {
     pub fn occupancy(&self, cfg: &GridConfig, ty: AgentType, steps: &[usize], who: Who) -> Vec<u8> {
         let n = steps.len();
         let mut grid = vec![0u8; cfg.height * cfg.width * n];
-        for a in (0..AGENTS).filter(|&a| self.shows(a, ty, who)) {
+        for a in (0..self.agents).filter(|&a| self.shows(a, ty, who)) {
             for (k, &s) in steps.iter().enumerate() {
-                if !self.valid[a * STEPS + s] {
+                if !self.valid[a * self.steps + s] {
                     continue;
                 }
                 self.for_each_cell(cfg, a, s, |_, cell| {
@@ -263,9 +285,9 @@ impl AgentBoxes {
         let mut sum = vec![[0i64; 3]; cells * n];
         let wp = cfg.waypoint_size();
         let mut origin = vec![(0i32, 0i32); cfg.points_length * cfg.points_width];
-        for a in (0..AGENTS).filter(|&a| self.shows(a, ty, Who::All)) {
+        for a in (0..self.agents).filter(|&a| self.shows(a, ty, Who::All)) {
             for (k, &s) in steps.iter().enumerate() {
-                if s < wp || !self.valid[a * STEPS + s] || !self.valid[a * STEPS + s - wp] {
+                if s < wp || !self.valid[a * self.steps + s] || !self.valid[a * self.steps + s - wp] {
                     continue;
                 }
                 self.for_each_cell(cfg, a, s - wp, |p, cell| origin[p] = cell);
@@ -338,14 +360,13 @@ pub struct WaypointGrids {
     pub width: usize,
 }
 
-/// `vis/roadgraph` (`render_roadgraph_from_inputs`): 1 where a valid road-graph sample lands,
-/// `[H, W]`.
-pub fn roadgraph(w: &Womd, sdc: &SdcFrame, cfg: &GridConfig) -> Vec<u8> {
+/// `vis/roadgraph` (`render_roadgraph_from_inputs`): 1 where a road-graph point lands, `[H, W]`.
+pub fn roadgraph(map: &MapPoints, sdc: &SdcFrame, cfg: &GridConfig) -> Vec<u8> {
     let mut grid = vec![0u8; cfg.height * cfg.width];
-    for i in 0..w.rg_valid.len().min(w.rg_xyz.len() / 3) {
-        let (x, y) = sdc.to_frame(w.rg_xyz[3 * i], w.rg_xyz[3 * i + 1]);
+    for i in 0..map.len() {
+        let (x, y) = sdc.to_frame(map.x[i], map.y[i]);
         let cell = cfg.cell(x, y);
-        if w.rg_valid[i] != 0 && cfg.in_fov(cell) {
+        if cfg.in_fov(cell) {
             grid[cell.1 as usize * cfg.width + cell.0 as usize] = 1;
         }
     }

@@ -13,8 +13,9 @@
 //! the SDC frame (metres), velocities rotated into it, the yaw raw (world frame, as the authors
 //! left it), zero at steps whose `valid` is not 1; the one-hot is on at every step.
 
+use super::frame::{Frame, ObjectType, Tracks, CURRENT};
 use super::grids::{AgentBoxes, AgentType, GridConfig, SdcFrame, Who};
-use super::womd::{Womd, AGENTS, CURRENT};
+use super::trig::{tf_cos, tf_sin};
 use crate::config::dims;
 
 /// Occupancy input `[G, G, 11, 2]` (0/1 bytes).
@@ -41,17 +42,17 @@ pub fn vec_flow(boxes: &AgentBoxes, cfg: &GridConfig) -> Vec<f32> {
 const H: usize = CURRENT + 1; // history steps
 const F: usize = dims::FEATURES;
 
-/// `[x, y, vx, vy, yaw]` of every agent's history steps, zero where `valid != 1`.
-fn actor_trajectories(w: &Womd, sdc: &SdcFrame) -> Vec<[[f32; 5]; H]> {
-    (0..AGENTS)
+/// `[x, y, vx, vy, yaw]` of every agent's history steps, zero where the state is invalid.
+fn actor_trajectories(h: &Tracks, sdc: &SdcFrame) -> Vec<[[f32; 5]; H]> {
+    (0..h.agents())
         .map(|a| {
             let mut t = [[0f32; 5]; H];
             for (s, row) in t.iter_mut().enumerate() {
-                let i = w.at(a, s);
-                if w.valid[i] == 1 {
-                    let (x, y) = sdc.to_frame(w.x[i], w.y[i]);
-                    let (vx, vy) = sdc.rotate(w.velocity_x[i], w.velocity_y[i]);
-                    *row = [x, y, vx, vy, w.bbox_yaw[i]];
+                let i = h.at(a, s);
+                if h.valid[i] {
+                    let (x, y) = sdc.to_frame(h.x[i], h.y[i]);
+                    let (vx, vy) = sdc.rotate(h.vx[i], h.vy[i]);
+                    *row = [x, y, vx, vy, h.heading[i]];
                 }
             }
             t
@@ -59,15 +60,17 @@ fn actor_trajectories(w: &Womd, sdc: &SdcFrame) -> Vec<[[f32; 5]; H]> {
         .collect()
 }
 
-/// Whether some corner of agent `a`'s box lies in the grid at some history step (validity
-/// ignored, as in `rotate_all_from_inputs`).
-fn corner_in_grid(w: &Womd, sdc: &SdcFrame, cfg: &GridConfig, a: usize) -> bool {
+/// Whether some corner of agent `a`'s box lies in the grid at some history step. The authors'
+/// `rotate_all_from_inputs` ignores validity here, so an invalid state takes part with the
+/// values WOMD pads it with (-1 in every field), whatever the frame holds for it.
+fn corner_in_grid(h: &Tracks, sdc: &SdcFrame, cfg: &GridConfig, a: usize) -> bool {
     (0..H).any(|s| {
-        let i = w.at(a, s);
-        let (x, y) = sdc.to_frame(w.x[i], w.y[i]);
-        let yaw = w.bbox_yaw[i] + sdc.angle;
-        let (c, sn) = (yaw.cos(), yaw.sin());
-        let (l, wd) = (w.length[i], w.width[i]);
+        let i = h.at(a, s);
+        let (x, y, heading, l, wd) =
+            if h.valid[i] { (h.x[i], h.y[i], h.heading[i], h.length[i], h.width[i]) } else { (-1.0, -1.0, -1.0, -1.0, -1.0) };
+        let (x, y) = sdc.to_frame(x, y);
+        let yaw = heading + sdc.angle;
+        let (c, sn) = (tf_cos(yaw), tf_sin(yaw));
         [(0.5f32, -0.5f32), (0.5, 0.5), (-0.5, -0.5), (-0.5, 0.5)].iter().any(|&(u, v)| {
             let px = c * l * u - sn * wd * v + x;
             let py = sn * l * u + c * wd * v + y;
@@ -76,21 +79,22 @@ fn corner_in_grid(w: &Womd, sdc: &SdcFrame, cfg: &GridConfig, a: usize) -> bool 
     })
 }
 
-/// Whether agent `a`'s current centre lies in the grid widened by 64 cells on every side.
-fn centre_in_wide_window(w: &Womd, sdc: &SdcFrame, cfg: &GridConfig, a: usize) -> bool {
-    let i = w.at(a, CURRENT);
-    let (x, y) = sdc.to_frame(w.x[i], w.y[i]);
+/// Whether agent `a`'s current centre lies in the grid widened by 64 cells on every side (an
+/// invalid current state counts at WOMD's padding, -1, -1).
+fn centre_in_wide_window(h: &Tracks, sdc: &SdcFrame, cfg: &GridConfig, a: usize) -> bool {
+    let i = h.at(a, CURRENT);
+    let (x, y) = if h.valid[i] { sdc.to_frame(h.x[i], h.y[i]) } else { sdc.to_frame(-1.0, -1.0) };
     let (c, r) = cfg.cell(x, y);
     let m = 64;
     c >= -m && r >= -m && c < cfg.width as i32 + m && r < cfg.height as i32 + m
 }
 
-fn one_hot(agent_type: f32) -> [f32; 3] {
-    match agent_type as i64 {
-        1 => [1., 0., 0.],
-        2 => [0., 1., 0.],
-        3 => [0., 0., 1.],
-        _ => [0., 0., 0.],
+fn one_hot(kind: ObjectType) -> [f32; 3] {
+    match kind.class() {
+        Some(AgentType::Vehicle) => [1., 0., 0.],
+        Some(AgentType::Pedestrian) => [0., 1., 0.],
+        Some(AgentType::Cyclist) => [0., 0., 1.],
+        None => [0., 0., 0.],
     }
 }
 
@@ -105,8 +109,8 @@ fn argsort(d: &[f32]) -> Vec<usize> {
     idx
 }
 
-fn write_row(out: &mut [f32], row: usize, traj: &[[f32; 5]; H], agent_type: f32) {
-    let hot = one_hot(agent_type);
+fn write_row(out: &mut [f32], row: usize, traj: &[[f32; 5]; H], kind: ObjectType) {
+    let hot = one_hot(kind);
     for (s, st) in traj.iter().enumerate() {
         let o = &mut out[(row * H + s) * F..][..F];
         o[..5].copy_from_slice(st);
@@ -115,15 +119,17 @@ fn write_row(out: &mut [f32], row: usize, traj: &[[f32; 5]; H], agent_type: f32)
 }
 
 /// `(actors [48,11,8], occl_actors [16,11,8])`.
-pub fn actors(w: &Womd, sdc: &SdcFrame) -> (Vec<f32>, Vec<f32>) {
+pub fn actors(frame: &Frame, sdc: &SdcFrame) -> (Vec<f32>, Vec<f32>) {
     // Actor selection always uses the 256 config (the authors pass `self.config` here).
     let cfg = GridConfig::DEFAULT;
-    let traj = actor_trajectories(w, sdc);
-    let has_valid = |a: usize| (0..H).any(|s| w.valid[w.at(a, s)] != 0);
-    let last_valid = |a: usize| (0..H).rev().find(|&s| w.valid[w.at(a, s)] != 0);
-    let first_valid = |a: usize| (0..H).find(|&s| w.valid[w.at(a, s)] != 0);
+    let h = &frame.agents.history;
+    let kind = &frame.agents.kind;
+    let traj = actor_trajectories(h, sdc);
+    let has_valid = |a: usize| (0..H).any(|s| h.valid[h.at(a, s)]);
+    let last_valid = |a: usize| (0..H).rev().find(|&s| h.valid[h.at(a, s)]);
+    let first_valid = |a: usize| (0..H).find(|&s| h.valid[h.at(a, s)]);
 
-    let selected: Vec<usize> = (0..AGENTS).filter(|&a| corner_in_grid(w, sdc, &cfg, a)).collect();
+    let selected: Vec<usize> = (0..h.agents()).filter(|&a| corner_in_grid(h, sdc, &cfg, a)).collect();
     // Distances of the selected agents that have a valid history step. As in the reference,
     // the sorted positions index `selected` itself, so an agent without any valid step would
     // shift the others (it cannot happen with WOMD's padding).
@@ -132,10 +138,10 @@ pub fn actors(w: &Womd, sdc: &SdcFrame) -> (Vec<f32>, Vec<f32>) {
     let mut out = vec![0f32; dims::ACTORS * H * F];
     for (row, &d) in argsort(&dist).iter().take(dims::ACTORS).enumerate() {
         let a = selected[d];
-        write_row(&mut out, row, &traj[a], w.agent_type[a]);
+        write_row(&mut out, row, &traj[a], kind[a]);
     }
 
-    let candidates = (0..AGENTS).filter(|&a| centre_in_wide_window(w, sdc, &cfg, a) && !selected.contains(&a));
+    let candidates = (0..h.agents()).filter(|&a| centre_in_wide_window(h, sdc, &cfg, a) && !selected.contains(&a));
     let mut occl: Vec<(usize, f32)> = Vec::new();
     for a in candidates {
         let (Some(b), Some(e)) = (first_valid(a), last_valid(a)) else { continue };
@@ -149,7 +155,7 @@ pub fn actors(w: &Womd, sdc: &SdcFrame) -> (Vec<f32>, Vec<f32>) {
     let mut out_occl = vec![0f32; dims::OCCL_ACTORS * H * F];
     for (row, &k) in argsort(&d).iter().take(dims::OCCL_ACTORS).enumerate() {
         let a = occl[k].0;
-        write_row(&mut out_occl, row, &traj[a], w.agent_type[a]);
+        write_row(&mut out_occl, row, &traj[a], kind[a]);
     }
     (out, out_occl)
 }

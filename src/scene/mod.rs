@@ -1,22 +1,36 @@
-//! From Waymo Open Motion `tf.Example` TFRecords to STrajNet model inputs and ground truth.
+//! Scenes for STrajNet: from a driving stack's own frames or Waymo Open Motion records to model
+//! inputs and ground truth, and predictions back to world coordinates.
 //!
+//! - [`frame`]: [`Frame`], the scene as a stack has it (agents' 11-step histories, the ego, map
+//!   polylines, traffic lights; world frame), and [`Scene`], a frame plus the recorded future.
+//! - [`georef`]: world coordinates to input- and output-grid cells and back; occupancy and flow
+//!   of the predictions at world points.
 //! - [`tfrecord`]: streaming record reader (plain or gzip), both CRCs checked.
-//! - [`example`], [`womd`]: the `tf.Example` messages and the motion-dataset schema.
+//! - [`example`], [`womd`]: `tf.Example` records into scenes; [`scenario`]: WOMD `Scenario`
+//!   protos into the same scenes, by the rules of Waymo's converter.
 //! - [`grids`]: Waymo's occupancy / flow grids for any task config.
 //! - [`inputs`]: the authors' input tensors (`ogm`, `vec_flow`, `actors`, `occl_actors`).
 //! - [`raster`]: our own rasteriser of the road graph (`map_image`).
 //! - [`scenefile`]: a scene file written scene by scene, straight to disk.
 //!
-//! [`sample_from_record`] ties them together; [`write_scene_file`] writes what
-//! `strajnet scene` writes (a valid `strajnet run` input plus `truth.*`).
+//! Every source decodes into a [`Scene`] ([`decode_record`] detects the record kind); the model
+//! inputs come from its frame ([`FrameInputs`], [`Frame::inputs`]), the truth from the frame
+//! and its future ([`sample`]). [`write_scene_file`] writes what `strajnet scene` writes (a
+//! valid `strajnet run` input plus `truth.*`).
 
 pub mod example;
+pub mod frame;
+pub mod georef;
 pub mod grids;
 pub mod inputs;
 pub mod raster;
+pub mod scenario;
 pub mod scenefile;
 pub mod tfrecord;
+pub mod trig;
 pub mod womd;
+
+pub use frame::{Frame, Scene};
 
 use crate::config::{dims, Preset};
 use crate::error::{Error, Result};
@@ -70,41 +84,89 @@ fn u8_to_f32(v: &[u8]) -> Vec<f32> {
     v.iter().map(|&b| b as f32).collect()
 }
 
-/// Build one sample from one record's payload (a serialized tf.Example). `index` is used in
-/// error messages.
-pub fn sample_from_record(payload: &[u8], index: usize, preset: Preset) -> Result<SceneSample> {
-    let w = womd::Womd::decode(payload, index)?;
-    sample_from_womd(&w, index, preset)
+/// The model inputs of a frame, with the byte forms scene files and pictures keep.
+#[derive(Clone, Debug)]
+pub struct FrameInputs {
+    /// The model inputs, batch of one.
+    pub inputs: Inputs,
+    /// The full occupancy input `[1,G,G,11,2]` as 0/1 bytes (channel 1, pedestrians and
+    /// cyclists, is not kept by [`Inputs`]).
+    pub ogm_u8: Vec<u8>,
+    /// The road map raster as RGB bytes `[1,256,256,3]` (before the int8 reading quirk).
+    pub map_rgb: Vec<u8>,
 }
 
-/// Build one sample from a decoded scenario.
-pub fn sample_from_womd(w: &womd::Womd, index: usize, preset: Preset) -> Result<SceneSample> {
-    let g = preset.grid();
-    let boxes = AgentBoxes::new(w, index)?;
-    let input_cfg = GridConfig::for_grid(g);
-    let ogm_u8 = inputs::ogm(&boxes, &input_cfg);
-    let vec_flow = inputs::vec_flow(&boxes, &input_cfg);
-    let (actors, occl) = inputs::actors(w, &boxes.sdc);
-    let map_rgb = raster::map_image(w, &boxes.sdc);
+impl FrameInputs {
+    /// Validate `frame` and build its inputs for `preset`.
+    pub fn new(frame: &Frame, preset: Preset) -> Result<FrameInputs> {
+        frame.validate()?;
+        Ok(Self::of_valid(frame, preset))
+    }
 
-    let vehicle_ogm: Vec<f32> = ogm_u8.iter().step_by(2).map(|&b| b as f32).collect();
-    let inputs = Inputs {
-        ogm: Array::new(&[1, g, g, dims::STEPS], vehicle_ogm),
-        map_image: Array::new(&[1, dims::MAP, dims::MAP, 3], raster::int8_reading(&map_rgb)),
-        vec_flow: Array::new(&[1, g, g, 2], vec_flow),
-        actors: Array::new(&[1, dims::ACTORS, dims::STEPS, dims::FEATURES], actors),
-        occl_actors: Array::new(&[1, dims::OCCL_ACTORS, dims::STEPS, dims::FEATURES], occl),
-    };
+    /// The inputs of a frame that has been validated.
+    fn of_valid(frame: &Frame, preset: Preset) -> FrameInputs {
+        let g = preset.grid();
+        let boxes = AgentBoxes::history(frame);
+        let input_cfg = GridConfig::for_grid(g);
+        let ogm_u8 = inputs::ogm(&boxes, &input_cfg);
+        let vec_flow = inputs::vec_flow(&boxes, &input_cfg);
+        let (actors, occl) = inputs::actors(frame, &boxes.sdc);
+        let map_rgb = raster::map_image(frame, &boxes.sdc);
+        let vehicle_ogm: Vec<f32> = ogm_u8.iter().step_by(2).map(|&b| b as f32).collect();
+        let inputs = Inputs {
+            ogm: Array::new(&[1, g, g, dims::STEPS], vehicle_ogm),
+            map_image: Array::new(&[1, dims::MAP, dims::MAP, 3], raster::int8_reading(&map_rgb)),
+            vec_flow: Array::new(&[1, g, g, 2], vec_flow),
+            actors: Array::new(&[1, dims::ACTORS, dims::STEPS, dims::FEATURES], actors),
+            occl_actors: Array::new(&[1, dims::OCCL_ACTORS, dims::STEPS, dims::FEATURES], occl),
+        };
+        FrameInputs { inputs, ogm_u8, map_rgb }
+    }
+}
 
+/// The vehicle truth of a recorded scene: the waypoint grids of the 256 config.
+pub fn truth(scene: &Scene) -> Truth {
+    let boxes = AgentBoxes::recorded(scene);
     let wp = boxes.waypoints(&GridConfig::DEFAULT, AgentType::Vehicle);
     let occ = [1, dims::WAYPOINTS, dims::OUT, dims::OUT];
-    let truth = Truth {
+    Truth {
         observed_occupancy: Array::new(&occ, u8_to_f32(&wp.observed_occupancy)),
         occluded_occupancy: Array::new(&occ, u8_to_f32(&wp.occluded_occupancy)),
         flow_origin_occupancy: Array::new(&occ, u8_to_f32(&wp.flow_origin_occupancy)),
         flow: Array::new(&[1, dims::WAYPOINTS, dims::OUT, dims::OUT, 2], wp.flow),
-    };
-    Ok(SceneSample { scenario_id: w.scenario_id.clone(), inputs, truth, ogm_u8, map_rgb })
+    }
+}
+
+/// Build one sample (inputs and truth) from a recorded scene.
+pub fn sample(scene: &Scene, preset: Preset) -> Result<SceneSample> {
+    scene.validate()?;
+    let FrameInputs { inputs, ogm_u8, map_rgb } = FrameInputs::of_valid(&scene.frame, preset);
+    Ok(SceneSample { scenario_id: scene.frame.scenario_id.clone(), inputs, truth: truth(scene), ogm_u8, map_rgb })
+}
+
+/// Decode one record's payload, a serialized `tf.Example` or WOMD `Scenario` (told apart by
+/// [`womd::scenario_record_id`]), into a scene. `index` is used in error messages.
+pub fn decode_record(payload: &[u8], index: usize) -> Result<Scene> {
+    if womd::scenario_record_id(payload).is_some() {
+        scenario::decode(payload, index)
+    } else {
+        womd::decode(payload, index)
+    }
+}
+
+/// The scenario id of one record's payload (`tf.Example` or `Scenario`), without decoding
+/// the rest.
+pub fn record_scenario_id(payload: &[u8], index: usize) -> Result<String> {
+    match womd::scenario_record_id(payload) {
+        Some(id) => Ok(id),
+        None => womd::scenario_id(payload, index),
+    }
+}
+
+/// Build one sample from one record's payload (a serialized `tf.Example` or `Scenario`).
+/// `index` is used in error messages.
+pub fn sample_from_record(payload: &[u8], index: usize, preset: Preset) -> Result<SceneSample> {
+    sample(&decode_record(payload, index)?, preset)
 }
 
 /// Stream samples from a TFRecord file (plain or gzip), one record at a time.

@@ -32,8 +32,8 @@
 mod agg;
 mod mpl;
 
+use super::frame::Frame;
 use super::grids::{GridConfig, SdcFrame};
-use super::womd::{Womd, ROADGRAPH};
 use agg::{Cells, Cmd, LineCap, LineJoin, Path, Rasterizer, Stroker};
 
 /// Side of the map raster in pixels (`map_image` is `[256,256,3]`).
@@ -280,16 +280,18 @@ fn extract_lines(pts: &[(f32, f32)], ids: &[i64], close: bool) -> Vec<Vec<(f32, 
     lines
 }
 
-/// The road-graph raster as RGB bytes `[256, 256, 3]` (row = grid row, as the authors store it).
-pub fn map_image(w: &Womd, sdc: &SdcFrame) -> Vec<u8> {
+/// The road-graph raster of `frame` as RGB bytes `[256, 256, 3]` (row = grid row, as the
+/// authors store it), in the frame of its ego `sdc`.
+pub fn map_image(frame: &Frame, sdc: &SdcFrame) -> Vec<u8> {
     let cfg = GridConfig::DEFAULT;
-    // Valid samples inside the 256 grid, as rounded cell coordinates.
+    let map = &frame.map;
+    // The points inside the 256 grid, as rounded cell coordinates.
     let mut kept: Vec<(i64, (f32, f32), i64)> = Vec::new();
-    for i in 0..ROADGRAPH {
-        let (x, y) = sdc.to_frame(w.rg_xyz[3 * i], w.rg_xyz[3 * i + 1]);
+    for i in 0..map.len() {
+        let (x, y) = sdc.to_frame(map.x[i], map.y[i]);
         let cell = cfg.cell(x, y);
-        if w.rg_valid[i] != 0 && cfg.in_fov(cell) {
-            kept.push((w.rg_type[i], (cell.0 as f32, cell.1 as f32), w.rg_id[i]));
+        if cfg.in_fov(cell) {
+            kept.push((map.kind[i] as i64, (cell.0 as f32, cell.1 as f32), map.id[i]));
         }
     }
     let mut types: Vec<i64> = kept.iter().map(|k| k.0).collect();
@@ -337,12 +339,13 @@ pub fn map_image(w: &Womd, sdc: &SdcFrame) -> Vec<u8> {
         }
     }
     // Traffic lights: circles of radius 1.5 x 80 (data units) at the raw world x, y of the
-    // current valid lights, added last (face, then the 1 pt edge with miter joins). With WOMD's
+    // current lights, added last (face, then the 1 pt edge with miter joins). With WOMD's
     // world coordinates they fall outside the axes, but a scene near the world origin would
     // show them, as the authors' raster does.
-    for k in 0..w.tl_valid.len().min(w.tl_x.len()).min(w.tl_y.len()).min(w.tl_state.len()) {
-        let Some(color) = light_color(w.tl_state[k]).filter(|_| w.tl_valid[k] != 0) else { continue };
-        let (lx, ly) = (w.tl_x[k] as f64, w.tl_y[k] as f64);
+    let lights = &frame.lights;
+    for k in 0..lights.len() {
+        let Some(color) = light_color(lights.state[k] as i64) else { continue };
+        let (lx, ly) = (lights.x[k], lights.y[k]);
         let radius = 1.5 * BIG;
         let c = device(lx, ly);
         let r = radius * SCALE;

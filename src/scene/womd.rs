@@ -1,12 +1,14 @@
-//! The Waymo Open Motion Dataset `tf.Example` features, decoded and checked against the fixed
-//! shapes `occupancy_flow_data.parse_tf_example` declares.
+//! The Waymo Open Motion Dataset `tf.Example` features, checked against the fixed shapes
+//! `occupancy_flow_data.parse_tf_example` declares and decoded into a [`Scene`].
 //!
 //! Every feature of that schema must be present with the right list type and length (as
-//! TensorFlow's `FixedLenFeature` parser requires); other features are ignored. The fields the
-//! scene pipeline uses are kept, agent states concatenated over past (10), current (1) and future
-//! (80) steps.
+//! TensorFlow's `FixedLenFeature` parser requires); other features are ignored. The 128 agent
+//! rows become the frame's agents (in row order, WOMD's padding rows left out), past (10) and
+//! current (1) states their history, the 80 future states the scene's future; the valid
+//! road-graph samples become the map, the current step's valid lights the lights.
 
 use super::example::{Example, Kind};
+use super::frame::{Agents, Frame, Lights, MapPoints, ObjectType, Scene, Tracks, FUTURE, MAX_LIGHT_STATE, MAX_ROAD_TYPE};
 use crate::error::{Error, Result};
 use prost::Message;
 
@@ -14,12 +16,6 @@ use prost::Message;
 pub const AGENTS: usize = 128;
 /// History steps before the current one (10 Hz, so 1 s).
 pub const PAST: usize = 10;
-/// Future steps after the current one (10 Hz, so 8 s).
-pub const FUTURE: usize = 80;
-/// Past + current + future steps; step 10 is the current one.
-pub const STEPS: usize = PAST + 1 + FUTURE;
-/// Index of the current step in the concatenated steps.
-pub const CURRENT: usize = PAST;
 /// Road-graph samples per scenario (`roadgraph_samples/*`).
 pub const ROADGRAPH: usize = 20_000;
 /// Traffic-light slots per step (`traffic_light_state/*`).
@@ -86,55 +82,6 @@ fn schema() -> Vec<(String, Ty, usize)> {
     s
 }
 
-/// One decoded scenario (only what the scene pipeline reads).
-#[derive(Clone, Debug)]
-pub struct Womd {
-    /// `scenario/id`.
-    pub scenario_id: String,
-    /// `state/type` (1 vehicle, 2 pedestrian, 3 cyclist, 4 other, -1 padding).
-    pub agent_type: Vec<f32>,
-    /// `state/is_sdc` per agent (1 for the self-driving car).
-    pub is_sdc: Vec<i64>,
-    /// World x, metres. Like every per-agent-and-step field: `[AGENTS * STEPS]`, index
-    /// `agent * STEPS + step`.
-    pub x: Vec<f32>,
-    /// World y, metres.
-    pub y: Vec<f32>,
-    /// World z, metres.
-    pub z: Vec<f32>,
-    /// Box heading, radians (world frame).
-    pub bbox_yaw: Vec<f32>,
-    /// Box length, metres.
-    pub length: Vec<f32>,
-    /// Box width, metres.
-    pub width: Vec<f32>,
-    /// Velocity x, m/s (world frame).
-    pub velocity_x: Vec<f32>,
-    /// Velocity y, m/s (world frame).
-    pub velocity_y: Vec<f32>,
-    /// Validity of the state (1 valid, 0 padding).
-    pub valid: Vec<i64>,
-    /// `roadgraph_samples/xyz`, metres, `[20000,3]`.
-    pub rg_xyz: Vec<f32>,
-    /// `roadgraph_samples/dir`, unit direction to the next sample, `[20000,3]`.
-    pub rg_dir: Vec<f32>,
-    /// `roadgraph_samples/type` (lane, road line, edge, ... codes), `[20000]`.
-    pub rg_type: Vec<i64>,
-    /// `roadgraph_samples/id`, the polyline a sample belongs to, `[20000]`.
-    pub rg_id: Vec<i64>,
-    /// `roadgraph_samples/valid` (1 valid), `[20000]`.
-    pub rg_valid: Vec<i64>,
-    /// `traffic_light_state/current/x`, metres. The `tl_*` fields are the current step's `[16]`
-    /// light slots.
-    pub tl_x: Vec<f32>,
-    /// `traffic_light_state/current/y`, metres.
-    pub tl_y: Vec<f32>,
-    /// `traffic_light_state/current/state` (signal state code).
-    pub tl_state: Vec<i64>,
-    /// `traffic_light_state/current/valid` (1 valid).
-    pub tl_valid: Vec<i64>,
-}
-
 /// The features of one example, checked against the schema.
 struct Checked<'a> {
     index: usize,
@@ -186,19 +133,118 @@ impl Checked<'_> {
         }
         Ok(v)
     }
-    /// A state field over past, current and future, laid out `[agent][step]`.
-    fn state<T: Copy + Default>(&self, field: &str, get: impl Fn(&Self, &str) -> Result<Vec<T>>) -> Result<Vec<T>> {
+    /// A per-agent-and-step field of every agent row over the history (past, current) or the
+    /// future, laid out `[row][step]`.
+    fn steps<T: Copy>(&self, field: &str, future: bool, get: impl Fn(&Self, &str) -> Result<Vec<T>>) -> Result<Vec<T>> {
+        if future {
+            return get(self, &format!("state/future/{field}"));
+        }
         let past = get(self, &format!("state/past/{field}"))?;
         let current = get(self, &format!("state/current/{field}"))?;
-        let future = get(self, &format!("state/future/{field}"))?;
-        let mut out = vec![T::default(); AGENTS * STEPS];
+        let mut out = Vec::with_capacity(AGENTS * (PAST + 1));
         for a in 0..AGENTS {
-            let row = &mut out[a * STEPS..(a + 1) * STEPS];
-            row[..PAST].copy_from_slice(&past[a * PAST..(a + 1) * PAST]);
-            row[PAST] = current[a];
-            row[PAST + 1..].copy_from_slice(&future[a * FUTURE..(a + 1) * FUTURE]);
+            out.extend_from_slice(&past[a * PAST..(a + 1) * PAST]);
+            out.push(current[a]);
         }
         Ok(out)
+    }
+
+    /// The tracks of the agent rows `rows` over the history or the future.
+    fn tracks(&self, rows: &[usize], future: bool) -> Result<Tracks> {
+        let steps = if future { FUTURE } else { PAST + 1 };
+        let f = |c: &Checked, n: &str| c.finite(n).map(|v| v.to_vec());
+        let keep =
+            |v: Vec<f32>| -> Vec<f32> { rows.iter().flat_map(|&r| v[r * steps..(r + 1) * steps].iter().copied()).collect() };
+        let wide = |v: Vec<f32>| -> Vec<f64> { keep(v).into_iter().map(f64::from).collect() };
+        let valid = self.steps("valid", future, |c, n| Ok(c.ints(n).to_vec()))?;
+        Ok(Tracks {
+            steps,
+            x: wide(self.steps("x", future, f)?),
+            y: wide(self.steps("y", future, f)?),
+            z: wide(self.steps("z", future, f)?),
+            heading: keep(self.steps("bbox_yaw", future, f)?),
+            length: keep(self.steps("length", future, f)?),
+            width: keep(self.steps("width", future, f)?),
+            height: keep(self.steps("height", future, f)?),
+            vx: keep(self.steps("velocity_x", future, f)?),
+            vy: keep(self.steps("velocity_y", future, f)?),
+            valid: rows.iter().flat_map(|&r| valid[r * steps..(r + 1) * steps].iter().map(|&v| v != 0)).collect(),
+        })
+    }
+
+    /// The agent rows that are agents (not WOMD's padding: type -1, never valid) with their
+    /// types, and the SDC's position among them.
+    fn agent_rows(&self) -> Result<(Vec<usize>, Vec<ObjectType>, usize)> {
+        let types = self.finite("state/type")?;
+        let valid_any = |r: usize| {
+            ["state/past/valid", "state/current/valid", "state/future/valid"].iter().any(|n| {
+                let v = self.ints(n);
+                let steps = v.len() / AGENTS;
+                v[r * steps..(r + 1) * steps].iter().any(|&x| x != 0)
+            })
+        };
+        let (mut rows, mut kinds) = (Vec::new(), Vec::new());
+        for (r, &t) in types.iter().enumerate() {
+            if t == -1.0 {
+                if valid_any(r) {
+                    return Err(self.err("state/type", format!("row {r} is -1 (padding) but has valid states")));
+                }
+                continue;
+            }
+            match ObjectType::from_code(t as i64).filter(|k| k.code() as f32 == t) {
+                Some(k) => {
+                    rows.push(r);
+                    kinds.push(k);
+                }
+                None => return Err(self.err("state/type", format!("row {r} is {t}, not a WOMD object type (0..=4)"))),
+            }
+        }
+        let is_sdc = self.ints("state/is_sdc");
+        let sdcs: Vec<usize> = (0..AGENTS).filter(|&a| is_sdc[a] == 1).collect();
+        let sdc = match sdcs[..] {
+            [a] => a,
+            [] => return Err(self.err("state/is_sdc", "no agent is the SDC")),
+            _ => return Err(self.err("state/is_sdc", format!("{} agents are marked as the SDC (rows {sdcs:?})", sdcs.len()))),
+        };
+        let ego = rows.iter().position(|&r| r == sdc).ok_or_else(|| self.err("state/is_sdc", format!("row {sdc} is padding")))?;
+        Ok((rows, kinds, ego))
+    }
+
+    /// The valid road-graph samples.
+    fn map(&self) -> Result<MapPoints> {
+        let xyz = self.finite("roadgraph_samples/xyz")?;
+        let (kind, id, valid) =
+            (self.ints("roadgraph_samples/type"), self.ints("roadgraph_samples/id"), self.ints("roadgraph_samples/valid"));
+        let mut map = MapPoints::default();
+        for i in (0..ROADGRAPH).filter(|&i| valid[i] != 0) {
+            let t = i32::try_from(kind[i])
+                .ok()
+                .filter(|t| (0..=MAX_ROAD_TYPE).contains(t))
+                .ok_or_else(|| self.err("roadgraph_samples/type", format!("sample {i} is {}, not a road-graph type", kind[i])))?;
+            map.push_polyline(id[i], t, &[[xyz[3 * i] as f64, xyz[3 * i + 1] as f64, xyz[3 * i + 2] as f64]]);
+        }
+        Ok(map)
+    }
+
+    /// The valid traffic lights of the current step.
+    fn lights(&self) -> Result<Lights> {
+        let (x, y) = (self.floats("traffic_light_state/current/x"), self.floats("traffic_light_state/current/y"));
+        let (state, valid) = (self.ints("traffic_light_state/current/state"), self.ints("traffic_light_state/current/valid"));
+        let mut lights = Lights::default();
+        for k in (0..LIGHTS).filter(|&k| valid[k] != 0) {
+            let s = i32::try_from(state[k]).ok().filter(|s| (0..=MAX_LIGHT_STATE).contains(s)).ok_or_else(|| {
+                self.err("traffic_light_state/current/state", format!("light {k} is {}, not a signal state", state[k]))
+            })?;
+            for (name, v) in [("x", x[k]), ("y", y[k])] {
+                if !v.is_finite() {
+                    return Err(self.err(&format!("traffic_light_state/current/{name}"), format!("light {k} is {v}")));
+                }
+            }
+            lights.x.push(x[k] as f64);
+            lights.y.push(y[k] as f64);
+            lights.state.push(s);
+        }
+        Ok(lights)
     }
 }
 
@@ -278,73 +324,44 @@ fn decode_example(payload: &[u8], index: usize) -> Result<Example> {
     Example::decode(payload).map_err(|e| Error::record("", index as u64, format!("not a valid tf.Example: {e}")))
 }
 
-impl Womd {
-    /// Decode a serialized `tf.Example`; `index` (the record's position) names it in errors. A WOMD
-    /// `Scenario` record is a named error ([`scenario_record_id`]).
-    pub fn decode(payload: &[u8], index: usize) -> Result<Womd> {
-        let ex = decode_example(payload, index)?;
-        let c = Checked { index, ex: &ex };
-        for (name, ty, n) in schema() {
-            c.check(&name, ty, n)?;
-        }
-        let scenario_id = match c.kind("scenario/id")? {
-            Kind::BytesList(b) => String::from_utf8_lossy(&b.value[0]).into_owned(),
-            _ => unreachable!("checked above"),
-        };
-        let f = |c: &Checked, n: &str| c.finite(n).map(|v| v.to_vec());
-        let i = |c: &Checked, n: &str| Ok(c.ints(n).to_vec());
-        Ok(Womd {
-            scenario_id,
-            agent_type: c.finite("state/type")?.to_vec(),
-            is_sdc: c.ints("state/is_sdc").to_vec(),
-            x: c.state("x", f)?,
-            y: c.state("y", f)?,
-            z: c.state("z", f)?,
-            bbox_yaw: c.state("bbox_yaw", f)?,
-            length: c.state("length", f)?,
-            width: c.state("width", f)?,
-            velocity_x: c.state("velocity_x", f)?,
-            velocity_y: c.state("velocity_y", f)?,
-            valid: c.state("valid", i)?,
-            rg_xyz: c.finite("roadgraph_samples/xyz")?.to_vec(),
-            rg_dir: c.floats("roadgraph_samples/dir").to_vec(),
-            rg_type: c.ints("roadgraph_samples/type").to_vec(),
-            rg_id: c.ints("roadgraph_samples/id").to_vec(),
-            rg_valid: c.ints("roadgraph_samples/valid").to_vec(),
-            tl_x: c.floats("traffic_light_state/current/x").to_vec(),
-            tl_y: c.floats("traffic_light_state/current/y").to_vec(),
-            tl_state: c.ints("traffic_light_state/current/state").to_vec(),
-            tl_valid: c.ints("traffic_light_state/current/valid").to_vec(),
-        })
+/// Decode a serialized `tf.Example` into a [`Scene`]; `index` (the record's position) names it
+/// in errors. Agent rows keep their order, without WOMD's padding rows; the map keeps the valid
+/// road-graph samples in order; the lights are the current step's valid ones. A WOMD `Scenario`
+/// record is a named error ([`scenario_record_id`]).
+pub fn decode(payload: &[u8], index: usize) -> Result<Scene> {
+    let ex = decode_example(payload, index)?;
+    let c = Checked { index, ex: &ex };
+    for (name, ty, n) in schema() {
+        c.check(&name, ty, n)?;
     }
+    let scenario_id = match c.kind("scenario/id")? {
+        Kind::BytesList(b) => String::from_utf8_lossy(&b.value[0]).into_owned(),
+        _ => unreachable!("checked above"),
+    };
+    let (rows, kind, ego) = c.agent_rows()?;
+    let ids = c.finite("state/id")?;
+    let agents = Agents { id: rows.iter().map(|&r| ids[r] as i64).collect(), kind, history: c.tracks(&rows, false)? };
+    let frame = Frame { scenario_id, agents, ego, map: c.map()?, lights: c.lights()? };
+    let scene = Scene { frame, future: c.tracks(&rows, true)? };
+    scene.validate().map_err(|e| frame_error(e, index))?;
+    Ok(scene)
+}
 
-    /// Only the `scenario/id` of a serialized example (checked as in [`Womd::decode`]).
-    pub fn scenario_id(payload: &[u8], index: usize) -> Result<String> {
-        let ex = decode_example(payload, index)?;
-        let c = Checked { index, ex: &ex };
-        c.check("scenario/id", Ty::Bytes, 1)?;
-        match c.kind("scenario/id")? {
-            Kind::BytesList(b) => Ok(String::from_utf8_lossy(&b.value[0]).into_owned()),
-            _ => unreachable!("checked above"),
-        }
+/// A frame problem of record `index` as a record error.
+pub(crate) fn frame_error(e: Error, index: usize) -> Error {
+    match e {
+        Error::Frame { field, problem } => Error::bad_record("", index as u64, format!("{field}: {problem}")),
+        e => e,
     }
+}
 
-    /// The slot of the self-driving car (`state/is_sdc == 1`); exactly one is required.
-    pub fn sdc_index(&self, index: usize) -> Result<usize> {
-        let sdcs: Vec<usize> = (0..AGENTS).filter(|&a| self.is_sdc[a] == 1).collect();
-        match sdcs[..] {
-            [a] => Ok(a),
-            [] => Err(Error::bad_record("", index as u64, "feature `state/is_sdc`: no agent is the SDC")),
-            _ => Err(Error::bad_record(
-                "",
-                index as u64,
-                format!("feature `state/is_sdc`: {} agents are marked as the SDC (slots {sdcs:?})", sdcs.len()),
-            )),
-        }
-    }
-
-    /// Index of `(agent, step)` in the per-agent-and-step fields (`agent * STEPS + step`).
-    pub fn at(&self, agent: usize, step: usize) -> usize {
-        agent * STEPS + step
+/// Only the `scenario/id` of a serialized example (checked as in [`decode`]).
+pub fn scenario_id(payload: &[u8], index: usize) -> Result<String> {
+    let ex = decode_example(payload, index)?;
+    let c = Checked { index, ex: &ex };
+    c.check("scenario/id", Ty::Bytes, 1)?;
+    match c.kind("scenario/id")? {
+        Kind::BytesList(b) => Ok(String::from_utf8_lossy(&b.value[0]).into_owned()),
+        _ => unreachable!("checked above"),
     }
 }
