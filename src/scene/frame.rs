@@ -377,6 +377,51 @@ pub struct Scene {
 }
 
 impl Scene {
+    /// Steps of the recording at which a frame with a full history exists: the recorded
+    /// current step (10) and every later one, `10..=90` for a 91-step record.
+    pub fn replay_steps(&self) -> std::ops::RangeInclusive<usize> {
+        CURRENT..=CURRENT + self.future.steps
+    }
+
+    /// The frame a stack would have had at recording step `step` (see [`Scene::replay_steps`]):
+    /// the agents' states `step - 10 ..= step` only, nothing later. The map and the traffic
+    /// lights are the recorded current step's (a `tf.Example` keeps no later lights). The ego
+    /// may be invalid at `step`: the frame then fails [`Frame::validate`]. `None` for a step
+    /// outside the recording.
+    pub fn frame_at(&self, step: usize) -> Option<Frame> {
+        if !self.replay_steps().contains(&step) {
+            return None;
+        }
+        let (h, fut) = (&self.frame.agents.history, &self.future);
+        let n = self.frame.agents.len();
+        let mut t = Tracks { steps: HISTORY, ..Tracks::default() };
+        let state = |a: usize, s: usize| if s < HISTORY { (h, h.at(a, s)) } else { (fut, fut.at(a, s - HISTORY)) };
+        let with_z = !h.z.is_empty() && !fut.z.is_empty();
+        let with_height = !h.height.is_empty() && !fut.height.is_empty();
+        for a in 0..n {
+            for s in step - CURRENT..=step {
+                let (src, i) = state(a, s);
+                t.x.push(src.x[i]);
+                t.y.push(src.y[i]);
+                t.heading.push(src.heading[i]);
+                t.length.push(src.length[i]);
+                t.width.push(src.width[i]);
+                t.vx.push(src.vx[i]);
+                t.vy.push(src.vy[i]);
+                t.valid.push(src.valid[i]);
+                if with_z {
+                    t.z.push(src.z[i]);
+                }
+                if with_height {
+                    t.height.push(src.height[i]);
+                }
+            }
+        }
+        let agents = Agents { kind: self.frame.agents.kind.clone(), id: self.frame.agents.id.clone(), history: t };
+        let f = &self.frame;
+        Some(Frame { scenario_id: f.scenario_id.clone(), agents, ego: f.ego, map: f.map.clone(), lights: f.lights.clone() })
+    }
+
     /// Check the frame and the future (same agents, [`FUTURE`] steps, finite valid states).
     pub fn validate(&self) -> Result<()> {
         self.frame.validate()?;

@@ -240,38 +240,100 @@ impl AgentBoxes {
             }
     }
 
-    /// Call `f` with the (unbounded) cell of every sample point of agent `a` at `step`, in a
-    /// fixed point order.
-    fn for_each_cell(&self, cfg: &GridConfig, a: usize, step: usize, mut f: impl FnMut(usize, (i32, i32))) {
+    /// Whether some lattice point of agent `a`'s box at `step` can land in the grid: false only
+    /// when the whole box, widened by a cell on every side, lies outside it, so skipping such
+    /// boxes changes nothing (a lattice point is within half the box's extent of its centre).
+    fn reaches_grid(&self, cfg: &GridConfig, a: usize, step: usize) -> bool {
         let b = &self.boxes[a * self.steps + step];
-        let (cl, sw) = (b.cos * b.length, b.sin * b.width);
-        let (sl, cw) = (b.sin * b.length, b.cos * b.width);
-        let (nl, nw) = (cfg.points_length, cfg.points_width);
-        let vs: Vec<f32> = (0..nw).map(|j| lattice(j, nw)).collect();
-        for i in 0..nl {
-            let u = lattice(i, nl);
-            for (j, &v) in vs.iter().enumerate() {
-                let px = cl * u - sw * v + b.x;
-                let py = sl * u + cw * v + b.y;
-                f(i * nw + j, cfg.cell(px, py));
+        let half_x = 0.5 * ((b.cos * b.length).abs() + (b.sin * b.width).abs());
+        let half_y = 0.5 * ((b.sin * b.length).abs() + (b.cos * b.width).abs());
+        let ppm = cfg.pixels_per_meter;
+        let (c, r) = (b.x * ppm + cfg.sdc_x as f32, -b.y * ppm + cfg.sdc_y as f32);
+        let (ex, ey) = (half_x * ppm + 1.0, half_y * ppm + 1.0);
+        c + ex >= -0.5 && c - ex <= cfg.width as f32 - 0.5 && r + ey >= -0.5 && r - ey <= cfg.height as f32 - 0.5
+    }
+
+    /// Call `f` with the (unbounded) cell of every sample point of agent `a` at `step`, in a
+    /// fixed point order (length-major): the hot loop of the scene pipeline, 768 points per box
+    /// and step. The products of the box's axes with the unit lattice are computed once per box
+    /// (the same f32 products the reference forms per point), and a lattice row's cells at once
+    /// by [`row_cells`] wherever its rounding is exact: every point within 2^22 cells of the
+    /// SDC, which holds unless a box is kilometres long or hundreds of kilometres away.
+    fn for_each_cell(&self, lat: &mut Lattice, cfg: &GridConfig, a: usize, step: usize, mut f: impl FnMut(usize, (i32, i32))) {
+        let b = &self.boxes[a * self.steps + step];
+        lat.scale(b.cos * b.length, b.sin * b.length, b.sin * b.width, b.cos * b.width);
+        let nw = lat.v.len();
+        let ppm = cfg.pixels_per_meter;
+        let reach = (b.x.abs().max(b.y.abs()) + b.length.abs() + b.width.abs()) * ppm;
+        if reach < 4.0e6 {
+            for i in 0..lat.u.len() {
+                let row = RowOrigin { cu: lat.cu[i], su: lat.su[i], x: b.x, y: b.y, ppm, sdc: (cfg.sdc_x, cfg.sdc_y) };
+                row_cells(&row, (&lat.sv, &lat.cv), (&mut lat.cols[..nw], &mut lat.rows[..nw]));
+                for j in 0..nw {
+                    f(i * nw + j, (lat.cols[j], lat.rows[j]));
+                }
+            }
+        } else {
+            for i in 0..lat.u.len() {
+                for j in 0..nw {
+                    // px = cl * u - sw * v + x, py = sl * u + cw * v + y, in the reference's order.
+                    let px = lat.cu[i] - lat.sv[j] + b.x;
+                    let py = lat.su[i] + lat.cv[j] + b.y;
+                    f(i * nw + j, cfg.cell(px, py));
+                }
             }
         }
+    }
+
+    /// Mark every cell agent `a`'s box at `step` covers: `grid[cell * stride + offset] = 1`.
+    fn mark(
+        &self,
+        lat: &mut Lattice,
+        cfg: &GridConfig,
+        (a, step): (usize, usize),
+        grid: &mut [u8],
+        (stride, offset): (usize, usize),
+    ) {
+        if !self.valid[a * self.steps + step] || !self.reaches_grid(cfg, a, step) {
+            return;
+        }
+        let (w, h) = (cfg.width as u32, cfg.height as u32);
+        self.for_each_cell(lat, cfg, a, step, |_, (c, r)| {
+            let (c, r) = (c as u32, r as u32);
+            if c < w && r < h {
+                grid[(r * w + c) as usize * stride + offset] = 1;
+            }
+        });
     }
 
     /// Occupancy of one agent type at absolute `steps`, as `[H, W, steps.len()]` 0/1 bytes.
     pub fn occupancy(&self, cfg: &GridConfig, ty: AgentType, steps: &[usize], who: Who) -> Vec<u8> {
         let n = steps.len();
         let mut grid = vec![0u8; cfg.height * cfg.width * n];
+        let mut lat = Lattice::new(cfg);
         for a in (0..self.agents).filter(|&a| self.shows(a, ty, who)) {
             for (k, &s) in steps.iter().enumerate() {
-                if !self.valid[a * self.steps + s] {
-                    continue;
-                }
-                self.for_each_cell(cfg, a, s, |_, cell| {
-                    if cfg.in_fov(cell) {
-                        grid[(cell.1 as usize * cfg.width + cell.0 as usize) * n + k] = 1;
-                    }
-                });
+                self.mark(&mut lat, cfg, (a, s), &mut grid, (n, k));
+            }
+        }
+        grid
+    }
+
+    /// STrajNet's occupancy input in one pass: the history steps `0..=CURRENT` of vehicles in
+    /// channel 0 and of pedestrians and cyclists in channel 1 (their clipped sum is their
+    /// union), `[H, W, 11, 2]` 0/1 bytes.
+    pub fn history_occupancy(&self, cfg: &GridConfig) -> Vec<u8> {
+        let n = CURRENT + 1;
+        let mut grid = vec![0u8; cfg.height * cfg.width * n * 2];
+        let mut lat = Lattice::new(cfg);
+        for a in 0..self.agents {
+            let channel = match self.kind[a].class() {
+                Some(AgentType::Vehicle) => 0,
+                Some(AgentType::Pedestrian | AgentType::Cyclist) => 1,
+                None => continue,
+            };
+            for s in 0..n {
+                self.mark(&mut lat, cfg, (a, s), &mut grid, (2 * n, 2 * s + channel));
             }
         }
         grid
@@ -284,14 +346,19 @@ impl AgentBoxes {
         let cells = cfg.height * cfg.width;
         let mut sum = vec![[0i64; 3]; cells * n];
         let wp = cfg.waypoint_size();
+        let mut lat = Lattice::new(cfg);
         let mut origin = vec![(0i32, 0i32); cfg.points_length * cfg.points_width];
         for a in (0..self.agents).filter(|&a| self.shows(a, ty, Who::All)) {
             for (k, &s) in steps.iter().enumerate() {
                 if s < wp || !self.valid[a * self.steps + s] || !self.valid[a * self.steps + s - wp] {
                     continue;
                 }
-                self.for_each_cell(cfg, a, s - wp, |p, cell| origin[p] = cell);
-                self.for_each_cell(cfg, a, s, |p, cell| {
+                // Only the later cell is tested against the grid; the origin may lie outside it.
+                if !self.reaches_grid(cfg, a, s) {
+                    continue;
+                }
+                self.for_each_cell(&mut lat, cfg, a, s - wp, |p, cell| origin[p] = cell);
+                self.for_each_cell(&mut lat, cfg, a, s, |p, cell| {
                     if cfg.in_fov(cell) {
                         let acc = &mut sum[(cell.1 as usize * cfg.width + cell.0 as usize) * n + k];
                         acc[0] += origin[p].0 as i64 - cell.0 as i64;
@@ -338,6 +405,78 @@ fn lattice(i: usize, n: usize) -> f32 {
         0.0
     } else {
         (i as f64 * (1.0 / (n - 1) as f64) - 0.5) as f32
+    }
+}
+
+/// What one row of a box's lattice shares: the length-axis products of its `u`, the box
+/// centre, the grid's scale and the SDC's cell.
+struct RowOrigin {
+    cu: f32,
+    su: f32,
+    x: f32,
+    y: f32,
+    ppm: f32,
+    sdc: (i32, i32),
+}
+
+/// The cells of one lattice row (`px = cu - sv + x`, `py = su + cv + y`, in the reference's
+/// order), for the vectoriser: the ties-to-even rounding of [`round_even`] by adding
+/// `1.5 * 2^23`, and the rounded integer read straight from the sum's mantissa bits, exact for
+/// |value| < 2^22 cells, which [`AgentBoxes::for_each_cell`] checks before it calls this.
+#[multiversion::multiversion(targets("x86_64+avx2+fma", "x86_64+sse4.1"))]
+fn row_cells(o: &RowOrigin, (sv, cv): (&[f32], &[f32]), (cols, rows): (&mut [i32], &mut [i32])) {
+    const MAGIC: f32 = 12_582_912.0;
+    const MAGIC_BITS: i32 = 0x4b40_0000;
+    for (((c, r), &s), &k) in cols.iter_mut().zip(rows.iter_mut()).zip(sv).zip(cv) {
+        let px = o.cu - s + o.x;
+        let py = o.su + k + o.y;
+        *c = (px * o.ppm + MAGIC).to_bits() as i32 - MAGIC_BITS + o.sdc.0;
+        *r = (-py * o.ppm + MAGIC).to_bits() as i32 - MAGIC_BITS + o.sdc.1;
+    }
+}
+
+/// The unit lattice of a config and its products with one box's axes (reused box after box).
+struct Lattice {
+    /// Along the length, `points_length` values.
+    u: Vec<f32>,
+    /// Across the width, `points_width` values.
+    v: Vec<f32>,
+    /// `cos(yaw) * length * u`.
+    cu: Vec<f32>,
+    /// `sin(yaw) * length * u`.
+    su: Vec<f32>,
+    /// `sin(yaw) * width * v`.
+    sv: Vec<f32>,
+    /// `cos(yaw) * width * v`.
+    cv: Vec<f32>,
+    /// Scratch: the cells of one lattice row.
+    cols: Vec<i32>,
+    /// Scratch: the cells of one lattice row.
+    rows: Vec<i32>,
+}
+
+impl Lattice {
+    fn new(cfg: &GridConfig) -> Lattice {
+        let (nl, nw) = (cfg.points_length, cfg.points_width);
+        Lattice {
+            u: (0..nl).map(|i| lattice(i, nl)).collect(),
+            v: (0..nw).map(|j| lattice(j, nw)).collect(),
+            cu: vec![0.0; nl],
+            su: vec![0.0; nl],
+            sv: vec![0.0; nw],
+            cv: vec![0.0; nw],
+            cols: vec![0; nw],
+            rows: vec![0; nw],
+        }
+    }
+    /// The products for a box whose axes are `(cl, sl)` along its length and `(sw, cw)` across.
+    fn scale(&mut self, cl: f32, sl: f32, sw: f32, cw: f32) {
+        for (i, &u) in self.u.iter().enumerate() {
+            (self.cu[i], self.su[i]) = (cl * u, sl * u);
+        }
+        for (j, &v) in self.v.iter().enumerate() {
+            (self.sv[j], self.cv[j]) = (sw * v, cw * v);
+        }
     }
 }
 
@@ -390,5 +529,48 @@ impl AgentBoxes {
             *v = (*v * GAMMA * GAMMA + new(n - 1)).clamp(0.0, 1.0);
         }
         trails
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// `row_cells` rounds as `GridConfig::cell` does, ties included, wherever it is used.
+    #[test]
+    fn row_cells_equal_the_scalar_cells() {
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut uniform = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        };
+        for cfg in [GridConfig::DEFAULT, GridConfig::LARGE] {
+            let mut lat = Lattice::new(&cfg);
+            for case in 0..2000 {
+                // Box centres near and far (up to 1e6 m), some on exact half-cell boundaries.
+                let scale = [10.0, 100.0, 1e4, 1e6][case % 4];
+                let (mut x, mut y) = ((uniform() - 0.5) * scale, (uniform() - 0.5) * scale);
+                if case % 3 == 0 {
+                    x = ((x * 3.2).round() + 0.5) / 3.2;
+                    y = ((y * 3.2).round() - 0.5) / 3.2;
+                }
+                let yaw = (uniform() - 0.5) * 14.0;
+                let (cos, sin) = (super::super::trig::tf_cos(yaw), super::super::trig::tf_sin(yaw));
+                let (length, width) = (uniform() * 12.0, uniform() * 3.0);
+                lat.scale(cos * length, sin * length, sin * width, cos * width);
+                let nw = lat.v.len();
+                for i in 0..lat.u.len() {
+                    let row =
+                        RowOrigin { cu: lat.cu[i], su: lat.su[i], x, y, ppm: cfg.pixels_per_meter, sdc: (cfg.sdc_x, cfg.sdc_y) };
+                    row_cells(&row, (&lat.sv, &lat.cv), (&mut lat.cols[..nw], &mut lat.rows[..nw]));
+                    for j in 0..nw {
+                        let want = cfg.cell(lat.cu[i] - lat.sv[j] + x, lat.su[i] + lat.cv[j] + y);
+                        assert_eq!((lat.cols[j], lat.rows[j]), want, "case {case} point ({i}, {j})");
+                    }
+                }
+            }
+        }
     }
 }

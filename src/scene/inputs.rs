@@ -14,24 +14,13 @@
 //! left it), zero at steps whose `valid` is not 1; the one-hot is on at every step.
 
 use super::frame::{Frame, ObjectType, Tracks, CURRENT};
-use super::grids::{AgentBoxes, AgentType, GridConfig, SdcFrame, Who};
+use super::grids::{AgentBoxes, AgentType, GridConfig, SdcFrame};
 use super::trig::{tf_cos, tf_sin};
 use crate::config::dims;
 
 /// Occupancy input `[G, G, 11, 2]` (0/1 bytes).
 pub fn ogm(boxes: &AgentBoxes, cfg: &GridConfig) -> Vec<u8> {
-    let steps: Vec<usize> = (0..=CURRENT).collect();
-    let n = steps.len();
-    let veh = boxes.occupancy(cfg, AgentType::Vehicle, &steps, Who::All);
-    let ped = boxes.occupancy(cfg, AgentType::Pedestrian, &steps, Who::All);
-    let cyc = boxes.occupancy(cfg, AgentType::Cyclist, &steps, Who::All);
-    let mut out = vec![0u8; veh.len() * 2];
-    for i in 0..veh.len() {
-        out[2 * i] = veh[i];
-        out[2 * i + 1] = ped[i] | cyc[i];
-    }
-    debug_assert_eq!(out.len(), cfg.height * cfg.width * n * 2);
-    out
+    boxes.history_occupancy(cfg)
 }
 
 /// Vehicle flow at the current step, `[G, G, 2]`.

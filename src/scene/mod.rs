@@ -112,7 +112,7 @@ impl FrameInputs {
         let vec_flow = inputs::vec_flow(&boxes, &input_cfg);
         let (actors, occl) = inputs::actors(frame, &boxes.sdc);
         let map_rgb = raster::map_image(frame, &boxes.sdc);
-        let vehicle_ogm: Vec<f32> = ogm_u8.iter().step_by(2).map(|&b| b as f32).collect();
+        let vehicle_ogm: Vec<f32> = ogm_u8.chunks_exact(2).map(|c| c[0] as f32).collect();
         let inputs = Inputs {
             ogm: Array::new(&[1, g, g, dims::STEPS], vehicle_ogm),
             map_image: Array::new(&[1, dims::MAP, dims::MAP, 3], raster::int8_reading(&map_rgb)),

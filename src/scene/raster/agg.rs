@@ -563,6 +563,8 @@ pub struct Cells {
     cur: (i32, i32),
     /// Rows touched: `rows.0 <= rows.1` once something was added.
     rows: (i32, i32),
+    /// Columns touched in each row (window indices; `(w, 0)` for an untouched row).
+    row_cols: Vec<(u32, u32)>,
 }
 
 impl Cells {
@@ -570,15 +572,43 @@ impl Cells {
     /// window to hold every cell a path can reach).
     pub fn new(x0: i32, y0: i32, w: i32, h: i32) -> Cells {
         let n = (w * h) as usize;
-        Cells { x0, y0, w, h, cover: vec![0; n], area: vec![0; n], cur: (0, 0), rows: (i32::MAX, i32::MIN) }
+        Cells {
+            x0,
+            y0,
+            w,
+            h,
+            cover: vec![0; n],
+            area: vec![0; n],
+            cur: (0, 0),
+            rows: (i32::MAX, i32::MIN),
+            row_cols: vec![(w as u32, 0); h as usize],
+        }
+    }
+
+    /// The touched rows as window indices, each with its touched columns.
+    fn touched(&self) -> impl Iterator<Item = (usize, std::ops::RangeInclusive<usize>)> + '_ {
+        let rows = if self.rows.0 <= self.rows.1 {
+            (self.rows.0 - self.y0) as usize..(self.rows.1 - self.y0 + 1) as usize
+        } else {
+            0..0
+        };
+        rows.filter_map(|r| {
+            let (a, b) = self.row_cols[r];
+            (a <= b).then_some((r, a as usize..=b as usize))
+        })
     }
 
     pub fn clear(&mut self) {
+        let w = self.w as usize;
         if self.rows.0 <= self.rows.1 {
-            let (a, b) =
-                ((self.rows.0 - self.y0) as usize * self.w as usize, (self.rows.1 - self.y0 + 1) as usize * self.w as usize);
-            self.cover[a..b].fill(0);
-            self.area[a..b].fill(0);
+            for r in (self.rows.0 - self.y0) as usize..=(self.rows.1 - self.y0) as usize {
+                let (a, b) = self.row_cols[r];
+                if a <= b {
+                    self.cover[r * w + a as usize..=r * w + b as usize].fill(0);
+                    self.area[r * w + a as usize..=r * w + b as usize].fill(0);
+                }
+                self.row_cols[r] = (self.w as u32, 0);
+            }
         }
         self.rows = (i32::MAX, i32::MIN);
     }
@@ -596,6 +626,8 @@ impl Cells {
         self.cover[i] += cover;
         self.area[i] += area;
         self.rows = (self.rows.0.min(self.cur.1), self.rows.1.max(self.cur.1));
+        let cols = &mut self.row_cols[y as usize];
+        *cols = (cols.0.min(x as u32), cols.1.max(x as u32));
     }
 
     fn render_hline(&mut self, ey: i32, x1: i32, y1: i32, x2: i32, y2: i32) {
@@ -756,18 +788,25 @@ impl Cells {
     }
 
     /// The 8-bit covers of the touched rows, as `sweep_scanline` computes them: calls
-    /// `f(x, y, cover)` for every non-zero cover in the window.
+    /// `f(x, y, cover)` for every non-zero cover in the window. Left of a row's touched columns
+    /// the running cover is 0; right of them it stays what it is, which is not 0 where a contour
+    /// ran on past the window's right edge (its cells there are dropped): those pixels are
+    /// covered up to the edge.
     pub fn sweep(&self, mut f: impl FnMut(i32, i32, u8)) {
-        if self.rows.0 > self.rows.1 {
-            return;
-        }
-        for y in self.rows.0..=self.rows.1 {
-            let row = ((y - self.y0) * self.w) as usize;
+        let w = self.w as usize;
+        for (r, cols) in self.touched() {
+            let (row, y) = (r * w, self.y0 + r as i32);
             let mut cover = 0i32;
-            for x in 0..self.w as usize {
+            for x in cols.clone() {
                 cover += self.cover[row + x];
                 let a = Self::alpha((cover << (SUBPIXEL_SHIFT + 1)) - self.area[row + x]);
                 if a != 0 {
+                    f(self.x0 + x as i32, y, a);
+                }
+            }
+            let a = Self::alpha(cover << (SUBPIXEL_SHIFT + 1));
+            if a != 0 {
+                for x in cols.end() + 1..w {
                     f(self.x0 + x as i32, y, a);
                 }
             }
