@@ -117,7 +117,12 @@ impl Georef {
     /// (sigmoid of the logits) interpolated bilinearly between cell centres, 0 outside the
     /// grid (a point within one cell of the edge blends with that 0).
     pub fn occupancy_at(&self, outputs: &Outputs, item: usize, waypoint: usize, points: &[[f64; 2]]) -> Result<Occupancy> {
-        let at = Sampler::new(outputs, item, waypoint)?;
+        self.occupancy_in(&outputs.logits.data, item, waypoint, points)
+    }
+
+    /// [`Georef::occupancy_at`] on logits held elsewhere: `logits` is `[B,256,256,32]`, row-major.
+    pub fn occupancy_in(&self, logits: &[f32], item: usize, waypoint: usize, points: &[[f64; 2]]) -> Result<Occupancy> {
+        let at = Sampler::new(logits, item, waypoint)?;
         let (mut observed, mut occluded) = (Vec::with_capacity(points.len()), Vec::with_capacity(points.len()));
         for p in points {
             let cell = self.world_to_cell(Grid::Output, p[0], p[1]);
@@ -131,7 +136,12 @@ impl Georef {
     /// (where what occupies the point came from, one second earlier), interpolated bilinearly
     /// in the output grid, 0 outside it.
     pub fn flow_at(&self, outputs: &Outputs, item: usize, waypoint: usize, points: &[[f64; 2]]) -> Result<Vec<[f64; 2]>> {
-        let at = Sampler::new(outputs, item, waypoint)?;
+        self.flow_in(&outputs.logits.data, item, waypoint, points)
+    }
+
+    /// [`Georef::flow_at`] on logits held elsewhere: `logits` is `[B,256,256,32]`, row-major.
+    pub fn flow_in(&self, logits: &[f32], item: usize, waypoint: usize, points: &[[f64; 2]]) -> Result<Vec<[f64; 2]>> {
+        let at = Sampler::new(logits, item, waypoint)?;
         Ok(points
             .iter()
             .map(|p| {
@@ -151,16 +161,19 @@ struct Sampler<'a> {
 }
 
 impl<'a> Sampler<'a> {
-    fn new(outputs: &'a Outputs, item: usize, waypoint: usize) -> Result<Sampler<'a>> {
-        let b = outputs.batch();
+    fn new(logits: &'a [f32], item: usize, waypoint: usize) -> Result<Sampler<'a>> {
+        let n = dims::OUT * dims::OUT * dims::LOGITS;
+        if logits.is_empty() || logits.len() % n != 0 {
+            return Err(Error::tensor("output.logits", format!("has {} values, not a multiple of 256 x 256 x 32", logits.len())));
+        }
+        let b = logits.len() / n;
         if item >= b {
             return Err(Error::Config(format!("batch item {item} out of range: the outputs hold {b}")));
         }
         if waypoint >= dims::WAYPOINTS {
             return Err(Error::Config(format!("waypoint {waypoint} out of range 0..{}", dims::WAYPOINTS)));
         }
-        let n = dims::OUT * dims::OUT * dims::LOGITS;
-        Ok(Sampler { logits: &outputs.logits.data[item * n..(item + 1) * n], waypoint })
+        Ok(Sampler { logits: &logits[item * n..(item + 1) * n], waypoint })
     }
 
     /// Channel `c` of the waypoint (through `f`) at integer cell `(r, c)`, 0 outside the grid.
