@@ -7,7 +7,8 @@
 //!   of the predictions at world points.
 //! - [`tfrecord`]: streaming record reader (plain or gzip), both CRCs checked.
 //! - [`example`], [`womd`]: `tf.Example` records into scenes; [`scenario`]: WOMD `Scenario`
-//!   protos into the same scenes, by the rules of Waymo's converter.
+//!   protos into the same scenes, by the rules of Waymo's converter ([`cxx_sort`]: libstdc++'s
+//!   `std::sort`, whose order of ties the converter's agent rows follow).
 //! - [`grids`]: Waymo's occupancy / flow grids for any task config.
 //! - [`inputs`]: the authors' input tensors (`ogm`, `vec_flow`, `actors`, `occl_actors`).
 //! - [`raster`]: our own rasteriser of the road graph (`map_image`).
@@ -18,6 +19,7 @@
 //! and its future ([`sample`]). [`write_scene_file`] writes what `strajnet scene` writes (a
 //! valid `strajnet run` input plus `truth.*`).
 
+pub mod cxx_sort;
 pub mod example;
 pub mod frame;
 pub mod georef;
