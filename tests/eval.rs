@@ -82,11 +82,12 @@ fn bad_input_is_a_named_error() {
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("missing-feature.tfrecord.gz") && err.contains("state/past/x"), "{err}");
-    // A Scenario record (the `scenario/` files) is named as such.
+    // A Scenario record (the `scenario/` files) that Waymo's converter refuses (its SDC index
+    // names a track the cut file lacks) is named as such.
     let out = eval(&[golden("scenario/motion_data_one_scenario-cut.tfrecord.gz").to_str().unwrap(), "--backend", "cpu"]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("motion_data_one_scenario-cut.tfrecord.gz: record 0: this is a WOMD `Scenario` record"), "{err}");
+    assert!(err.contains("motion_data_one_scenario-cut.tfrecord.gz: record 0: Scenario: `sdc_track_index` is 82"), "{err}");
     let out = eval(&[golden("womd-synth.tfrecord.gz").to_str().unwrap(), "--shard", "2/2"]);
     assert!(String::from_utf8_lossy(&out.stderr).contains("need 0 <= K < N"));
     let out = eval(&["--merge", golden("metrics.json").to_str().unwrap()]);

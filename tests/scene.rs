@@ -280,18 +280,17 @@ fn real_record_map_raster_equals_authors_matplotlib_raster() {
     assert_eq!(differing, 0, "pixels differ from the authors' raster");
 }
 
-/// The `tf.Example` that Waymo's converter makes of its `Scenario` test file, and the authors'
-/// preprocessing of it (tests/golden/scenes/scenario/). Two things this record has that the
-/// others lack: a lattice point of a box exactly on a cell boundary (where TensorFlow's own
-/// sine, one ulp off the C library's, decides the cell: `vec_flow` at row 134, column 287 is
-/// 7.667, not 7.5) and crosswalk polygons sampled every metre, whose sharp zig-zag corners
-/// take matplotlib's miter limit (the line width) and its bevel fallback.
-#[test]
-fn converted_scenario_inputs_truth_and_raster_equal_the_goldens() {
-    let p = tfrecord::open(&golden("scenario/converted.tfrecord.gz")).unwrap().next().unwrap().unwrap().payload;
+/// Record 0 of a file of tests/golden/scenes.
+fn first_payload(name: &str) -> Vec<u8> {
+    tfrecord::open(&golden(name)).unwrap().next().unwrap().unwrap().payload
+}
+
+/// The inputs, truth and raster of one record against the goldens of tests/golden/scenes/scenario/
+/// (the authors' preprocessing and Waymo's grids of the converter's `tf.Example`).
+fn assert_scenario_goldens(p: &[u8], name: &str) {
     let f = TensorFile::open(golden("scenario/record-0-inputs.safetensors.gz")).unwrap();
     let g = TensorFile::open(golden("scenario/record-0-grids.safetensors.gz")).unwrap();
-    let s = scene::sample_from_record(&p, 0, Preset::Challenge).unwrap();
+    let s = scene::sample_from_record(p, 0, Preset::Challenge).unwrap();
     assert_eq!(s.scenario_id, "637f20cafde22ff8");
     assert_eq!(diff_u8(&s.ogm_u8, &u8_of(&f, "ogm", &[512, 512, 11, 2])), 0, "ogm");
     let flow = f32_of(&f, "vec_flow", &[512, 512, 2]);
@@ -300,7 +299,7 @@ fn converted_scenario_inputs_truth_and_raster_equal_the_goldens() {
     assert_eq!(diff_f32(&s.inputs.actors.data, &f32_of(&f, "actors", &[48, 11, 8]), 0.0), 0, "actors");
     assert_eq!(diff_f32(&s.inputs.occl_actors.data, &f32_of(&f, "occl_actors", &[16, 11, 8]), 0.0), 0, "occl_actors");
     let gold = u8_of(&f, "map_image", &[256, 256, 3]);
-    let (_, _, differing) = raster_check("scenario-converted", &womd::decode(&p, 0).unwrap(), &gold);
+    let (_, _, differing) = raster_check(name, &scene::decode_record(p, 0).unwrap(), &gold);
     assert_eq!(differing, 0, "pixels differ from the authors' raster");
     let as_u8 = |a: &strajnet::tensors::Array| a.data.iter().map(|&v| v as u8).collect::<Vec<u8>>();
     for (ours, name) in [
@@ -312,6 +311,26 @@ fn converted_scenario_inputs_truth_and_raster_equal_the_goldens() {
     }
     let wflow = f32_of(&g, "waypoints/vehicles/flow", &[8, 256, 256, 2]);
     assert_eq!(diff_f32(&s.truth.flow.data, &wflow, 0.0), 0, "waypoints/vehicles/flow");
+}
+
+/// The `tf.Example` that Waymo's converter makes of its `Scenario` test file, and the authors'
+/// preprocessing of it (tests/golden/scenes/scenario/). Two things this record has that the
+/// others lack: a lattice point of a box exactly on a cell boundary (where TensorFlow's own
+/// sine, one ulp off the C library's, decides the cell: `vec_flow` at row 134, column 287 is
+/// 7.667, not 7.5) and crosswalk polygons sampled every metre, whose sharp zig-zag corners
+/// take matplotlib's miter limit (the line width) and its bevel fallback.
+#[test]
+fn converted_scenario_inputs_truth_and_raster_equal_the_goldens() {
+    assert_scenario_goldens(&first_payload("scenario/converted.tfrecord.gz"), "scenario-converted");
+}
+
+/// The `Scenario` itself, read by `scene::scenario` (the converter's rules), gives the same
+/// inputs, truth and raster bit for bit (tests/scenario.rs compares the scenes field by field).
+#[test]
+fn scenario_record_inputs_truth_and_raster_equal_the_goldens() {
+    let p = first_payload("scenario/motion_data_one_scenario.tfrecord.gz");
+    assert!(womd::scenario_record_id(&p).is_some(), "a Scenario record");
+    assert_scenario_goldens(&p, "scenario-proto");
 }
 
 /// The grids, inputs and truth of the real record equal the authors' preprocessing, as on the
@@ -402,18 +421,54 @@ fn bad_files_give_named_errors() {
     }
 }
 
-/// A WOMD `Scenario` record is named as such, with the files to use instead; no guess, no panic.
+/// `Scenario` records are read as Scenarios (Waymo's converter's rules), not guessed at:
+/// `strajnet scene` on Waymo's test Scenario writes the scene file it writes for the converter's
+/// `tf.Example`; the cut Scenario (one track, which is not the SDC) is the converter's own
+/// failure, named; the tf.Example decoder still names a Scenario record as such.
 #[test]
-#[ignore = "the Scenario reader is being written: this test changes with it"]
 fn scenario_records_are_named_not_guessed() {
-    let path = golden("scenario/motion_data_one_scenario-cut.tfrecord.gz");
-    let e = scene::samples(&path, Preset::Paper).unwrap().next().unwrap().err().unwrap().to_string();
+    let exe = env!("CARGO_BIN_EXE_strajnet");
+    let dir = PathBuf::from(env!("CARGO_TARGET_TMPDIR"));
+    let scene_cmd = |records: &PathBuf, out: &PathBuf| {
+        std::process::Command::new(exe).arg("scene").arg(records).args(["--all", "-o"]).arg(out).output().unwrap()
+    };
+    let (from_scenario, from_converted) = (dir.join("from-scenario.safetensors"), dir.join("from-converted.safetensors"));
+    for (records, out) in
+        [("scenario/motion_data_one_scenario.tfrecord.gz", &from_scenario), ("scenario/converted.tfrecord.gz", &from_converted)]
+    {
+        let o = scene_cmd(&golden(records), out);
+        assert!(o.status.success(), "{records}: {}", String::from_utf8_lossy(&o.stderr));
+    }
+    let (a, b) = (TensorFile::open(&from_scenario).unwrap(), TensorFile::open(&from_converted).unwrap());
+    assert_eq!(a.tensors.keys().collect::<Vec<_>>(), b.tensors.keys().collect::<Vec<_>>());
+    for (name, t) in &b.tensors {
+        let s = &a.tensors[name];
+        assert!((s.dtype, &s.shape) == (t.dtype, &t.shape) && s.bytes == t.bytes, "{name} differs");
+    }
+    assert_eq!(a.metadata, b.metadata);
+    assert_eq!(scene::scenario_ids(&a).unwrap(), ["637f20cafde22ff8"]);
+
+    // The cut Scenario keeps the first track only, and `sdc_track_index` names another: the
+    // converter refuses it (`ValidateScenarioProto`), and so do we, naming the file and record.
+    let cut = golden("scenario/motion_data_one_scenario-cut.tfrecord.gz");
+    let e = scene::samples(&cut, Preset::Paper).unwrap().next().unwrap().err().unwrap().to_string();
     println!("{e}");
-    for want in ["record 0", "WOMD `Scenario` record (scenario `637f20cafde22ff8`)", "not a `tf.Example`", "`tf_example/`"] {
+    for want in ["motion_data_one_scenario-cut.tfrecord.gz", "record 0: Scenario: `sdc_track_index` is", "of its 1 tracks"] {
         assert!(e.contains(want), "`{e}` lacks `{want}`");
     }
-    let payload = tfrecord::open(&path).unwrap().next().unwrap().unwrap().payload;
+    let o = scene_cmd(&cut, &dir.join("cut.safetensors"));
+    assert_eq!(o.status.code(), Some(1), "a named error, not a panic");
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("motion_data_one_scenario-cut.tfrecord.gz: record 0: Scenario: `sdc_track_index`"), "{err}");
+
+    // The tf.Example decoder, called directly, still says what the record is.
+    let payload = tfrecord::open(&cut).unwrap().next().unwrap().unwrap().payload;
     assert_eq!(scene::womd::scenario_record_id(&payload).as_deref(), Some("637f20cafde22ff8"));
+    assert_eq!(scene::record_scenario_id(&payload, 0).unwrap(), "637f20cafde22ff8");
+    let e = womd::decode(&payload, 3).unwrap_err().to_string();
+    for want in ["record 3", "WOMD `Scenario` record (scenario `637f20cafde22ff8`)", "not a `tf.Example`", "`tf_example/`"] {
+        assert!(e.contains(want), "`{e}` lacks `{want}`");
+    }
     assert!(womd::scenario_id(&payload, 3).unwrap_err().to_string().contains("record 3: this is a WOMD `Scenario` record"));
     // tf.Examples are not mistaken for Scenarios, nor is anything else.
     assert_eq!(scene::womd::scenario_record_id(&real_payload()), None);
@@ -424,15 +479,9 @@ fn scenario_records_are_named_not_guessed() {
         let got = scene::womd::scenario_record_id(junk);
         assert!(got.is_none() || junk.starts_with(b"\x2a"), "{junk:?}: {got:?}");
     }
-    // The command says so, naming the file, with exit status 1.
-    let out = std::process::Command::new(env!("CARGO_BIN_EXE_strajnet"))
-        .args(["scene", path.to_str().unwrap(), "--all", "-o"])
-        .arg(PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("scenario.safetensors"))
-        .output()
-        .unwrap();
-    assert_eq!(out.status.code(), Some(1));
-    let err = String::from_utf8_lossy(&out.stderr);
-    assert!(err.contains("motion_data_one_scenario-cut.tfrecord.gz: record 0: this is a WOMD `Scenario` record"), "{err}");
+    for p in [from_scenario, from_converted] {
+        let _ = std::fs::remove_file(p);
+    }
 }
 
 #[test]

@@ -28,7 +28,8 @@ each file is shared by some processes, which take every n-th record and seek ove
 are read through). It writes exact sums to --out-part; `strajnet eval --merge PARTS...` with all N parts prints \
 exactly what one process prints. See docs/metrics.md.")]
 pub struct Args {
-    /// TFRecord files of WOMD `tf.Example`s (`tf_example/validation/...`), plain or gzip
+    /// TFRecord files of WOMD records, `tf.Example`s (`tf_example/validation/...`) or `Scenario`
+    /// protos (`scenario/validation/...`), detected per record; plain or gzip
     #[arg(required_unless_present = "merge")]
     pub records: Vec<PathBuf>,
     /// Weights (.safetensors or a TensorFlow checkpoint); default: the deterministic weights

@@ -315,9 +315,9 @@ fn decode_example(payload: &[u8], index: usize) -> Result<Example> {
             "",
             index as u64,
             format!(
-                "this is a WOMD `Scenario` record{id}, not a `tf.Example`: strajnet reads the Waymo Open Motion \
-                 Dataset's `tf_example/` files (e.g. `uncompressed/tf_example/validation/validation_tfexample.tfrecord-00000-of-00150`), \
-                 not the `scenario/` ones"
+                "this is a WOMD `Scenario` record{id}, not a `tf.Example`: read it with `scene::scenario::decode` \
+                 (`scene::decode_record` and `strajnet scene` read both kinds), or use the Waymo Open Motion Dataset's \
+                 `tf_example/` files (e.g. `uncompressed/tf_example/validation/validation_tfexample.tfrecord-00000-of-00150`)"
             ),
         ));
     }
@@ -327,7 +327,8 @@ fn decode_example(payload: &[u8], index: usize) -> Result<Example> {
 /// Decode a serialized `tf.Example` into a [`Scene`]; `index` (the record's position) names it
 /// in errors. Agent rows keep their order, without WOMD's padding rows; the map keeps the valid
 /// road-graph samples in order; the lights are the current step's valid ones. A WOMD `Scenario`
-/// record is a named error ([`scenario_record_id`]).
+/// record is a named error ([`scenario_record_id`]; [`super::scenario::decode`] reads it, and
+/// [`super::decode_record`] reads either kind).
 pub fn decode(payload: &[u8], index: usize) -> Result<Scene> {
     let ex = decode_example(payload, index)?;
     let c = Checked { index, ex: &ex };
