@@ -35,6 +35,9 @@ __version__: str = _native.__version__
 
 __all__ = [
     "Engine",
+    "frame_inputs",
+    "read_frames",
+    "Georef",
     "read_scenes",
     "waypoint_grids",
     "count_records",
@@ -49,6 +52,7 @@ __all__ = [
     "TRUTH_NAMES",
     "OUTPUT_NAMES",
     "METRIC_NAMES",
+    "FRAME_KEYS",
 ]
 
 PathLike = Union[str, "os.PathLike[str]"]
@@ -56,7 +60,7 @@ Paths = Union[PathLike, Iterable[PathLike]]
 Arrays = Mapping[str, Any]
 
 #: The model inputs ``Engine.run`` reads (other keys of its dict are ignored).
-INPUT_NAMES: Tuple[str, ...] = ("input.ogm", "input.map_image", "input.vec_flow", "input.actors", "input.occl_actors")
+INPUT_NAMES: Tuple[str, ...] = tuple(_native.INPUT_NAMES)
 #: The vehicle ground truth ``metrics`` reads.
 TRUTH_NAMES: Tuple[str, ...] = (
     "truth.observed_occupancy",
@@ -196,6 +200,150 @@ class Engine:
         return repr(self._native)
 
 
+#: The keys of a frame dict and the dtype each is read in (``frame_inputs``, ``Georef``);
+#: ``agents/z``, ``agents/height`` and ``agents/id`` are optional. N agents, M map points, L lights.
+FRAME_KEYS: Dict[str, Any] = {
+    "agents/type": np.int64,  # [N] WOMD object type: 0 unset, 1 vehicle, 2 pedestrian, 3 cyclist, 4 other
+    "agents/x": np.float64,  # [N,11] world x, metres; 10 past states and the current one, oldest first
+    "agents/y": np.float64,  # [N,11]
+    "agents/heading": np.float32,  # [N,11] radians, world frame
+    "agents/length": np.float32,  # [N,11] metres
+    "agents/width": np.float32,  # [N,11] metres
+    "agents/vx": np.float32,  # [N,11] m/s, world frame
+    "agents/vy": np.float32,  # [N,11]
+    "agents/valid": np.bool_,  # [N,11] bool or 0/1 ints
+    "agents/z": np.float64,  # [N,11] optional
+    "agents/height": np.float32,  # [N,11] optional
+    "agents/id": np.int64,  # [N] optional
+    "map/xyz": np.float64,  # [M,3] road-graph points, polylines one after another
+    "map/type": np.int64,  # [M] WOMD road-graph type (0..20)
+    "map/id": np.int64,  # [M] the polyline a point belongs to
+    "lights/x": np.float64,  # [L] traffic lights of the current step: stop point
+    "lights/y": np.float64,  # [L]
+    "lights/state": np.int64,  # [L] WOMD signal state (0..8)
+}
+_FRAME_OPTIONAL = ("agents/z", "agents/height", "agents/id")
+
+
+def _frame(frame: Any) -> Dict[str, Any]:
+    """A frame dict with every array in the dtype the native module reads (no copy where it
+    already is), its keys checked; ``ValueError``s name the key."""
+    d = _mapping(frame, "frame")
+    out: Dict[str, Any] = {}
+    for key, dtype in FRAME_KEYS.items():
+        if key not in d:
+            if key in _FRAME_OPTIONAL:
+                continue
+            raise ValueError(f"frame `{key}`: missing")
+        try:
+            a = np.asarray(d[key])
+        except Exception as e:  # noqa: BLE001 - any failure to make an array names the key
+            raise ValueError(f"frame `{key}`: is not an array ({e})") from None
+        if dtype is np.bool_:
+            if a.dtype.kind in "iu" and a.size and not np.isin(a, (0, 1)).all():
+                raise ValueError(f"frame `{key}`: integer validity must be 0 or 1")
+            ok = a.dtype.kind in "biu"
+        elif dtype is np.int64:
+            ok = a.dtype.kind in "iu"
+        else:
+            ok = a.dtype.kind in "fiu"
+        if not ok or a.dtype.kind == "u" and a.dtype.itemsize == 8 and a.size and a.max() > np.iinfo(np.int64).max:
+            raise ValueError(f"frame `{key}`: dtype {a.dtype} cannot be read as {np.dtype(dtype).name}")
+        out[key] = np.ascontiguousarray(a, dtype=dtype)
+    ego = d.get("ego")
+    if ego is None:
+        raise ValueError("frame `ego`: missing")
+    if isinstance(ego, bool) or not isinstance(ego, (int, np.integer)) or ego < 0:
+        raise ValueError(f"frame `ego`: must be a non-negative integer (an index into the agents), not {ego!r}")
+    out["ego"] = int(ego)
+    if "scenario_id" in d:
+        out["scenario_id"] = str(d["scenario_id"])
+    return out
+
+
+def frame_inputs(frame: Arrays, preset: str = "paper") -> Dict[str, np.ndarray]:
+    """The model inputs of a frame: the scene as a driving stack has it at one instant.
+
+    Args:
+        frame: a dict of numpy arrays with the keys of ``FRAME_KEYS``: ``agents/type`` int
+            ``[N]``; ``agents/x``, ``agents/y``, ``agents/heading``, ``agents/length``,
+            ``agents/width``, ``agents/vx``, ``agents/vy`` float ``[N,11]`` (10 past states and the
+            current one, 10 Hz, oldest first, world frame); ``agents/valid`` bool or 0/1 int
+            ``[N,11]``; ``ego`` an int (the self-driving car's index into the agents, valid at
+            the current step); ``map/xyz`` float ``[M,3]``, ``map/type`` and ``map/id`` int ``[M]``
+            (road-graph points, a polyline's points consecutive and in order); ``lights/x``,
+            ``lights/y`` float ``[L]`` and ``lights/state`` int ``[L]`` (the current step's
+            traffic lights). Optional: ``agents/z``, ``agents/height`` ``[N,11]``, ``agents/id``
+            ``[N]``. Any number of agents, no padding; the values of invalid states are ignored.
+        preset: ``"paper"`` (256-cell input grid) or ``"challenge"`` (512).
+
+    Returns:
+        ``input.ogm`` uint8 ``[1,G,G,11,2]``, ``input.map_image``, ``input.vec_flow``,
+        ``input.actors``, ``input.occl_actors`` (float32): an ``Engine.run`` input, bit for bit
+        what ``read_scenes`` gives for the record the frame came from.
+
+    Raises:
+        ValueError: naming the key: a missing or ragged array, NaN in a valid state, a type or
+            state code out of range, an ego that is not valid at the current step.
+    """
+    return _native.frame_inputs(_frame(frame), preset)
+
+
+def read_frames(path_or_paths: Paths, *, replay: bool = False) -> Iterator[Dict[str, Any]]:
+    """Stream Waymo Open Motion records (``tf.Example`` or ``Scenario``, plain or gzip) as frame
+    dicts: the current step and history only (the keys of ``FRAME_KEYS``, plus ``scenario_id``
+    and ``step``, the recording step the frame is at). Agent rows keep the record's order
+    without its padding rows; the map is the valid road-graph samples.
+
+    With ``replay``, each record gives one frame per step that has 10 past steps (81 for a
+    91-step record), each built from the states up to that step only, as a stack would have
+    seen them (the map and the lights stay the recorded current step's). A frame whose ego is
+    not valid at its step fails ``frame_inputs``.
+    """
+    return _native.read_frames(_paths(path_or_paths), bool(replay))
+
+
+class Georef:
+    """The grids of one frame in its world frame: world ``(x, y)`` to fractional cells and back,
+    and the model's predictions at world points.
+
+    The grids are in the ego's frame at the current step (the ego heading up the image, towards
+    row 0; 3.2 cells per metre); cells are ``(row, col)`` with their centres at integers. The
+    ``"output"`` grid is the 256-cell grid of the logits (ego at row 192, column 128), the
+    ``"input"`` grid the preset's (challenge: 512 cells, ego at row 320, column 256). All in
+    float64: world → cell → world returns a point to within nanometres.
+    """
+
+    def __init__(self, frame: Arrays, preset: str = "paper") -> None:
+        self._native = _native.Georef(_frame(frame), preset)
+
+    def world_to_cell(self, xy: Any, grid: str = "output") -> np.ndarray:
+        """``[K,2]`` world points (x, y) to ``[K,2]`` fractional cells (row, col)."""
+        return self._native.world_to_cell(np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2), grid)
+
+    def cell_to_world(self, rc: Any, grid: str = "output") -> np.ndarray:
+        """``[K,2]`` fractional cells (row, col) to ``[K,2]`` world points (x, y)."""
+        return self._native.cell_to_world(np.ascontiguousarray(rc, dtype=np.float64).reshape(-1, 2), grid)
+
+    def occupancy_at(self, outputs: Arrays, waypoint: int, xy: Any, item: int = 0) -> Dict[str, np.ndarray]:
+        """The predicted vehicle occupancy of ``waypoint`` (0..7, ``waypoint + 1`` seconds
+        ahead) at ``[K,2]`` world points: ``{"observed": [K], "occluded": [K]}`` probabilities
+        (float32), bilinear between cell centres in the output grid, 0 outside it. ``outputs``
+        as ``Engine.run`` returns them (its ``output.logits``); ``item``: the batch item."""
+        points = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        return self._native.occupancy_at(_mapping(outputs, "outputs"), int(waypoint), points, int(item))
+
+    def flow_at(self, outputs: Arrays, waypoint: int, xy: Any, item: int = 0) -> np.ndarray:
+        """The predicted backward flow of ``waypoint`` at ``[K,2]`` world points as ``[K,2]``
+        world-frame displacements in metres (where what is there came from, one second
+        earlier), bilinear in the output grid, 0 outside it."""
+        points = np.ascontiguousarray(xy, dtype=np.float64).reshape(-1, 2)
+        return self._native.flow_at(_mapping(outputs, "outputs"), int(waypoint), points, int(item))
+
+    def __repr__(self) -> str:
+        return "strajnet.Georef(...)"
+
+
 def read_scenes(
     path_or_paths: Paths,
     preset: str = "paper",
@@ -203,7 +351,8 @@ def read_scenes(
     shard: Optional[Tuple[int, int]] = None,
     limit: Optional[int] = None,
 ) -> Iterator[Dict[str, Any]]:
-    """Stream Waymo Open Motion ``tf.Example`` TFRecords (plain or gzip) as scene dicts.
+    """Stream Waymo Open Motion TFRecords (``tf.Example`` or ``Scenario`` records, plain or gzip)
+    as scene dicts.
 
     Each record becomes one dict (batch of one, the layout of a ``strajnet scene`` file):
     ``scenario_id`` (str); the model inputs ``input.ogm`` uint8 ``[1,G,G,11,2]``,
