@@ -13,6 +13,7 @@
 #![warn(missing_docs)]
 
 pub(crate) mod alloc;
+pub mod atomic;
 pub mod config;
 pub(crate) mod cpu;
 pub mod engine;

@@ -10,6 +10,10 @@ mod cli;
 struct Cli {
     #[command(subcommand)]
     command: Command,
+    /// The most bytes one gzip-compressed input may inflate to in memory (e.g. 512MiB, 8GiB);
+    /// a file that expands past it is refused
+    #[arg(long, global = true, value_name = "SIZE", default_value = "8GiB")]
+    max_inflate: String,
 }
 
 #[derive(Subcommand)]
@@ -50,6 +54,13 @@ fn main() {
         std::env::set_var("NODEVICE_SELECT", "1");
     }
     let cli = Cli::parse();
+    match strajnet::tensors::parse_bytes(&cli.max_inflate) {
+        Ok(n) => strajnet::tensors::set_max_inflated(n),
+        Err(e) => {
+            eprintln!("error: --max-inflate: {e}");
+            std::process::exit(2);
+        }
+    }
     let result = match cli.command {
         Command::Info(a) => cli::info::run(a),
         Command::Run(a) => cli::run::run(a),

@@ -6,11 +6,14 @@
 //! [`TensorWriter`] collects tensors and metadata and writes a file.
 
 use crate::error::{Error, Result};
-use safetensors::{Dtype, SafeTensors};
+use safetensors::tensor::Metadata;
+use safetensors::Dtype;
 use std::borrow::Cow;
 use std::collections::{BTreeMap, HashMap};
-use std::io::{Read, Write};
+use std::fs::File;
+use std::io::{BufRead, BufReader, Read};
 use std::path::Path;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 pub use safetensors::Dtype as DType;
 
@@ -142,33 +145,246 @@ pub struct TensorFile {
 
 const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
 
-/// Read a whole file, transparently gunzipping it when it starts with the gzip magic.
-///
-/// Returns [`Error::Io`] when the file cannot be read and [`Error::Format`] for a corrupt gzip
-/// stream.
-pub fn read_maybe_gz(path: &Path) -> Result<Vec<u8>> {
-    let raw = std::fs::read(path).map_err(|e| Error::io(path.display(), e))?;
-    if raw.starts_with(&GZIP_MAGIC) {
-        let mut out = Vec::with_capacity(raw.len() * 4);
-        flate2::read::GzDecoder::new(&raw[..])
-            .read_to_end(&mut out)
-            .map_err(|e| Error::format(path.display(), format!("corrupt gzip stream: {e}")))?;
-        Ok(out)
-    } else {
-        Ok(raw)
+/// The default bound on the bytes a gzip-compressed input may inflate to in memory
+/// ([`max_inflated`]): 8 GiB, about three times the largest file strajnet reads whole (a scene
+/// file of one WOMD validation file, 300 scenes of 8.7 MB: 2.6 GB; weights are 53 MB), and a
+/// third of a 24 GiB machine. A small file that claims or expands to more is refused.
+pub const DEFAULT_MAX_INFLATED: u64 = 8 << 30;
+
+/// safetensors' own bound on a header (the crate's `MAX_HEADER_SIZE`).
+const MAX_HEADER: u64 = 100_000_000;
+
+static MAX_INFLATED: AtomicU64 = AtomicU64::new(DEFAULT_MAX_INFLATED);
+
+/// The process-wide bound on the bytes one gzip-compressed file may inflate to, used by
+/// [`read_maybe_gz`] and [`TensorFile::open`] (default [`DEFAULT_MAX_INFLATED`]; the
+/// `--max-inflate` flag of the command-line tool sets it). Plain files need no bound: their
+/// size on disk is what they declare.
+pub fn max_inflated() -> u64 {
+    MAX_INFLATED.load(Ordering::Relaxed)
+}
+
+/// Set [`max_inflated`] for this process (e.g. from a command-line flag).
+pub fn set_max_inflated(bytes: u64) {
+    MAX_INFLATED.store(bytes, Ordering::Relaxed);
+}
+
+/// A byte count for messages: whole GiB or MiB where it is one (`8 GiB`), else bytes.
+pub fn human_bytes(n: u64) -> String {
+    match n {
+        n if n >= 1 << 30 && n % (1 << 30) == 0 => format!("{} GiB", n >> 30),
+        n if n >= 1 << 20 && n % (1 << 20) == 0 => format!("{} MiB", n >> 20),
+        n if n >= 1 << 30 => format!("{:.1} GiB", n as f64 / (1u64 << 30) as f64),
+        n => format!("{n} bytes"),
     }
 }
 
+/// Parse a size such as `8GiB`, `512MiB`, `100MB` or `123456` (bytes).
+pub fn parse_bytes(s: &str) -> Result<u64> {
+    let t = s.trim();
+    let split = t.find(|c: char| !c.is_ascii_digit()).unwrap_or(t.len());
+    let (num, unit) = t.split_at(split);
+    let mult: u64 = match unit.trim().to_ascii_lowercase().as_str() {
+        "" | "b" => 1,
+        "k" | "kib" => 1 << 10,
+        "m" | "mib" => 1 << 20,
+        "g" | "gib" => 1 << 30,
+        "t" | "tib" => 1 << 40,
+        "kb" => 1_000,
+        "mb" => 1_000_000,
+        "gb" => 1_000_000_000,
+        "tb" => 1_000_000_000_000,
+        u => return Err(Error::Config(format!("size `{s}`: unknown unit `{u}` (use B, KiB, MiB, GiB, TiB, KB, MB, GB or TB)"))),
+    };
+    num.parse::<u64>()
+        .ok()
+        .and_then(|n| n.checked_mul(mult))
+        .ok_or_else(|| Error::Config(format!("size `{s}` is not a number of bytes (e.g. 8GiB)")))
+}
+
+fn expands_past(origin: &str, limit: u64) -> Error {
+    Error::format(
+        origin,
+        format!("gzip stream expands past {} (the limit on inflated inputs; --max-inflate raises it)", human_bytes(limit)),
+    )
+}
+
+/// A file opened for reading, gunzipped on the fly when it starts with the gzip magic, and
+/// the bound on what it may hold: its size when plain, `limit` when compressed.
+fn open_maybe_gz(path: &Path, limit: u64) -> Result<(Box<dyn Read>, u64, bool)> {
+    let io = |e| Error::io(path.display(), e);
+    let file = File::open(path).map_err(io)?;
+    let size = file.metadata().map_err(io)?.len();
+    let mut buf = BufReader::with_capacity(1 << 16, file);
+    let gz = buf.fill_buf().map_err(io)?.starts_with(&GZIP_MAGIC);
+    Ok(if gz { (Box::new(flate2::bufread::GzDecoder::new(buf)), limit, true) } else { (Box::new(buf), size, false) })
+}
+
+/// Read a whole file, transparently gunzipping it when it starts with the gzip magic, up to
+/// [`max_inflated`] bytes (see [`read_maybe_gz_limited`]).
+pub fn read_maybe_gz(path: &Path) -> Result<Vec<u8>> {
+    read_maybe_gz_limited(path, max_inflated())
+}
+
+/// Read a whole file, gunzipping it when it starts with the gzip magic; a stream that inflates
+/// past `limit` bytes stops there (memory holds at most `limit` bytes of it).
+///
+/// Returns [`Error::Io`] when the file cannot be read and [`Error::Format`] for a corrupt gzip
+/// stream or one that `expands past` the limit.
+pub fn read_maybe_gz_limited(path: &Path, limit: u64) -> Result<Vec<u8>> {
+    let (r, bound, gz) = open_maybe_gz(path, limit)?;
+    let origin = path.display().to_string();
+    let mut out = Vec::new();
+    out.try_reserve(bound.min(64 << 20) as usize).map_err(|e| Error::format(&origin, e))?;
+    r.take(bound.saturating_add(1)).read_to_end(&mut out).map_err(|e| {
+        if gz {
+            Error::format(&origin, format!("corrupt gzip stream: {e}"))
+        } else {
+            Error::io(&origin, e)
+        }
+    })?;
+    if gz && out.len() as u64 > limit {
+        return Err(expands_past(&origin, limit));
+    }
+    Ok(out)
+}
+
+/// Fill `buf` from `r`, returning how many bytes came (fewer only at the end of the stream).
+fn read_up_to(r: &mut dyn Read, buf: &mut [u8]) -> std::io::Result<usize> {
+    let mut got = 0;
+    while got < buf.len() {
+        match r.read(&mut buf[got..]) {
+            Ok(0) => break,
+            Ok(n) => got += n,
+            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+            Err(e) => return Err(e),
+        }
+    }
+    Ok(got)
+}
+
+/// Where a safetensors stream comes from, for its checks: a bound on the bytes it may hold
+/// (the file's size, or the inflation limit of a gzip stream) and whether that is its exact
+/// size.
+struct StreamBound<'a> {
+    origin: &'a str,
+    bytes: u64,
+    exact: bool,
+}
+
+impl StreamBound<'_> {
+    fn bad(&self, detail: impl std::fmt::Display) -> Error {
+        Error::format(self.origin, format!("not a valid safetensors file ({detail})"))
+    }
+    /// A read error: the file's, or a gzip stream's (then the stream is corrupt).
+    fn read_failed(&self, e: std::io::Error) -> Error {
+        if self.exact {
+            Error::io(self.origin, e)
+        } else {
+            Error::format(self.origin, format!("corrupt gzip stream: {e}"))
+        }
+    }
+    /// A declared size past the bound: the file is shorter, or the stream would inflate past
+    /// the limit.
+    fn past(&self, what: &str, declared: u64) -> Error {
+        if self.exact {
+            self.bad(format!("{what} declares {declared} bytes, but the file holds {}", self.bytes))
+        } else {
+            Error::format(
+                self.origin,
+                format!(
+                    "gzip stream expands past {}: {what} declares {declared} bytes (the limit on inflated inputs; --max-inflate raises it)",
+                    human_bytes(self.bytes)
+                ),
+            )
+        }
+    }
+}
+
+/// The header of a safetensors stream: its length and the parsed, validated metadata. Sizes
+/// are checked against the bound before anything is allocated for them.
+fn read_header(r: &mut dyn Read, bound: &StreamBound) -> Result<(u64, Metadata)> {
+    let io = |e: std::io::Error| bound.read_failed(e);
+    let mut len = [0u8; 8];
+    if read_up_to(r, &mut len).map_err(io)? < 8 {
+        return Err(bound.bad("shorter than the 8-byte header length"));
+    }
+    let n = u64::from_le_bytes(len);
+    if n > MAX_HEADER {
+        return Err(bound.bad(format!("header of {n} bytes, more than safetensors' {MAX_HEADER}")));
+    }
+    if 8 + n > bound.bytes {
+        return Err(bound.past("the header length", n));
+    }
+    let mut header = Vec::with_capacity(n as usize);
+    r.take(n).read_to_end(&mut header).map_err(io)?;
+    if (header.len() as u64) < n {
+        return Err(bound.bad(format!("truncated header: {} of {n} bytes", header.len())));
+    }
+    let meta: Metadata = serde_json::from_slice(&header).map_err(|e| bound.bad(format!("header: {e}")))?;
+    Ok((n, meta))
+}
+
+/// Read a safetensors stream tensor by tensor: the header first, its declared sizes checked
+/// against the bound, then each tensor into a buffer of exactly its size, then the end.
+fn read_stream(r: &mut dyn Read, bound: &StreamBound) -> Result<TensorFile> {
+    let (n, meta) = read_header(r, bound)?;
+    let total = (8 + n).checked_add(meta.data_len() as u64).ok_or_else(|| bound.bad("sizes overflow"))?;
+    if total > bound.bytes {
+        return Err(bound.past("the header", total));
+    }
+    if bound.exact && total != bound.bytes {
+        return Err(bound.bad(format!("the header declares {total} bytes, but the file holds {}", bound.bytes)));
+    }
+    let io = |e: std::io::Error| bound.read_failed(e);
+    let mut tensors = BTreeMap::new();
+    for name in meta.offset_keys() {
+        let info = meta.info(&name).expect("a key of the header");
+        let len = info.data_offsets.1 - info.data_offsets.0;
+        let mut bytes = Vec::new();
+        bytes.try_reserve_exact(len).map_err(|_| Error::tensor(&name, format!("cannot allocate {len} bytes")))?;
+        r.take(len as u64).read_to_end(&mut bytes).map_err(io)?;
+        if bytes.len() < len {
+            return Err(bound.bad(format!("truncated: tensor `{name}` has {} of its {len} bytes", bytes.len())));
+        }
+        tensors.insert(name, RawTensor { dtype: info.dtype, shape: info.shape.clone(), bytes });
+    }
+    if read_up_to(r, &mut [0u8; 1]).map_err(io)? != 0 {
+        return Err(bound.bad("bytes after the last tensor"));
+    }
+    Ok(TensorFile { origin: bound.origin.to_string(), metadata: meta.metadata().clone().unwrap_or_default(), tensors })
+}
+
+/// Only the metadata of a safetensors file (plain or gzip), without reading its tensors (the
+/// header's `__metadata__`; empty when it has none).
+///
+/// Returns [`Error::Io`] when the file cannot be opened and [`Error::Format`] when its header
+/// is missing, truncated, larger than the file (or the inflation limit) or not valid.
+pub fn read_metadata(path: &Path) -> Result<HashMap<String, String>> {
+    let (mut r, bytes, gz) = open_maybe_gz(path, max_inflated())?;
+    let origin = path.display().to_string();
+    let (_, meta) = read_header(&mut r, &StreamBound { origin: &origin, bytes, exact: !gz })?;
+    Ok(meta.metadata().clone().unwrap_or_default())
+}
+
 impl TensorFile {
-    /// Open a `.safetensors` or `.safetensors.gz` file (gzip is detected by its magic bytes).
-    /// The path becomes the [`origin`](Self::origin).
+    /// Open a `.safetensors` or `.safetensors.gz` file (gzip is detected by its magic bytes),
+    /// inflating at most [`max_inflated`] bytes. The path becomes the [`origin`](Self::origin).
     ///
     /// Returns [`Error::Io`] when the file cannot be read, [`Error::Format`] when it is not
-    /// (gzip-compressed) safetensors.
+    /// (gzip-compressed) safetensors (see [`TensorFile::open_limited`]).
     pub fn open(path: impl AsRef<Path>) -> Result<Self> {
-        let path = path.as_ref();
-        let bytes = read_maybe_gz(path)?;
-        Self::from_bytes(&bytes, &path.display().to_string())
+        Self::open_limited(path.as_ref(), max_inflated())
+    }
+
+    /// Open a safetensors file, plain or gzip, reading it tensor by tensor: the header's
+    /// declared sizes must fit the file (plain) or `limit` (gzip) before anything is allocated
+    /// for them, so a corrupt header or a gzip bomb is an [`Error::Format`] that says so
+    /// (`... expands past N GiB`), and memory holds the tensors once.
+    pub fn open_limited(path: &Path, limit: u64) -> Result<Self> {
+        let (mut r, bytes, gz) = open_maybe_gz(path, limit)?;
+        let origin = path.display().to_string();
+        read_stream(&mut r, &StreamBound { origin: &origin, bytes, exact: !gz })
     }
 
     /// Parse safetensors bytes; `origin` names the source in errors. The bytes are copied, so
@@ -176,17 +392,7 @@ impl TensorFile {
     ///
     /// Returns [`Error::Format`] when `bytes` is not a valid safetensors file.
     pub fn from_bytes(bytes: &[u8], origin: &str) -> Result<Self> {
-        let not_st = |e: safetensors::SafeTensorError| Error::format(origin, format!("not a valid safetensors file ({e})"));
-        let (_, meta) = SafeTensors::read_metadata(bytes).map_err(not_st)?;
-        let st = SafeTensors::deserialize(bytes).map_err(not_st)?;
-        let mut tensors = BTreeMap::new();
-        for (name, view) in st.iter() {
-            tensors.insert(
-                name.to_string(),
-                RawTensor { dtype: view.dtype(), shape: view.shape().to_vec(), bytes: view.data().to_vec() },
-            );
-        }
-        Ok(TensorFile { origin: origin.to_string(), metadata: meta.metadata().clone().unwrap_or_default(), tensors })
+        read_stream(&mut &bytes[..], &StreamBound { origin, bytes: bytes.len() as u64, exact: true })
     }
 
     /// Whether the file holds a tensor called `name`.
@@ -363,27 +569,19 @@ impl TensorWriter {
         safetensors::serialize(self.tensors.iter().map(|(k, v)| (k.as_str(), v)), meta)
             .map_err(|e| Error::format("safetensors writer", e))
     }
-    /// Write to `path`; a name ending in `.gz` is gzip-compressed. Missing parent directories
-    /// are created.
+    /// Write to `path` atomically (a temporary file renamed into place, see [`crate::atomic`]);
+    /// a name ending in `.gz` is gzip-compressed. Missing parent directories are created.
     ///
     /// Returns the errors of [`to_bytes`](Self::to_bytes), and [`Error::Io`] when the file (or a
     /// directory) cannot be written.
     pub fn write(&self, path: impl AsRef<Path>) -> Result<()> {
         let path = path.as_ref();
         let bytes = self.to_bytes()?;
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display(), e))?;
-        }
-        let io = |e| Error::io(path.display(), e);
         if path.extension().is_some_and(|e| e == "gz") {
-            let f = std::fs::File::create(path).map_err(io)?;
-            let mut gz = flate2::write::GzEncoder::new(std::io::BufWriter::new(f), flate2::Compression::new(6));
-            gz.write_all(&bytes).map_err(io)?;
-            gz.finish().map_err(io)?.flush().map_err(io)?;
+            crate::atomic::write_gz(path, |w| w.write_all(&bytes))
         } else {
-            std::fs::write(path, &bytes).map_err(io)?;
+            crate::atomic::write(path, &bytes)
         }
-        Ok(())
     }
 }
 

@@ -106,9 +106,14 @@ fn failure_after_good_records_stops_the_pipeline() {
     tfrecord::write_record(&mut bytes, &good.payload).unwrap();
     tfrecord::write_record(&mut bytes, &bad.payload).unwrap();
     std::fs::write(&path, bytes).unwrap();
-    let out = eval(&[path.to_str().unwrap(), "--backend", "cpu"]);
+    let progress = dir.join("progress.json");
+    let out = eval(&[path.to_str().unwrap(), "--backend", "cpu", "--progress", progress.to_str().unwrap()]);
     assert!(!out.status.success());
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(err.contains("record 1") && err.contains("state/past/x"), "{err}");
+    // The record before the bad one is recorded as done: the progress file is named.
+    assert!(err.contains("progress.json") && err.contains("--resume"), "{err}");
+    let p = strajnet::eval::ProgressFile::read(&progress).unwrap();
+    assert_eq!((p.records, p.aggregate.scenes), (1, 1));
     let _ = std::fs::remove_dir_all(dir);
 }

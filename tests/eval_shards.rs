@@ -157,10 +157,10 @@ fn zero_model(inputs: &strajnet::Inputs) -> strajnet::Result<strajnet::Outputs> 
 }
 
 fn run_lib(files: &[PathBuf], shard: Shard, limit: Option<usize>) -> strajnet::Result<eval::Report> {
-    let opts = Options { files: files.to_vec(), preset: Preset::Paper, limit, shard, scene_threads: 2 };
+    let opts = Options { files: files.to_vec(), preset: Preset::Paper, limit, shard, scene_threads: 2, resume: None };
     let mut progress = Vec::new();
     let mut on_progress = |p: &eval::Progress| progress.push((p.records, p.bytes_done, p.bytes_total));
-    let report = eval::evaluate(&opts, &mut zero_model, Hooks { progress: Some(&mut on_progress), scene: None })?;
+    let report = eval::evaluate(&opts, &mut zero_model, Hooks { progress: Some(&mut on_progress), ..Default::default() })?;
     // Progress ends at the shard's total bytes, and never goes back.
     assert_eq!(progress.last().map(|p| p.1), Some(report.bytes_total));
     assert!(progress.windows(2).all(|w| w[0].0 <= w[1].0 && w[0].1 <= w[1].1), "{progress:?}");

@@ -163,7 +163,6 @@ fn print_stages(session: &Session, gflop: f64) {
 /// The GPU side of `bench`: adapters, roofline fractions per stage, the JSON report.
 mod gpu_report {
     use super::Args;
-    use anyhow::Context;
     use strajnet::roofline::{self, DevicePeak, Peak};
     use strajnet::{Model, PlanRequest, Precision, Session};
 
@@ -197,7 +196,7 @@ mod gpu_report {
             }));
         }
         if let Some(p) = json_out {
-            std::fs::write(p, serde_json::to_string_pretty(&json)?).with_context(|| p.display().to_string())?;
+            strajnet::atomic::write(p, serde_json::to_string_pretty(&json)?)?;
         }
         Ok(())
     }
@@ -284,7 +283,7 @@ mod gpu_report {
 
         pub fn finish(self) -> anyhow::Result<()> {
             if let Some(p) = &self.args.gpu.json {
-                std::fs::write(p, serde_json::to_string_pretty(&self.runs)?).with_context(|| p.display().to_string())?;
+                strajnet::atomic::write(p, serde_json::to_string_pretty(&self.runs)?)?;
             }
             Ok(())
         }

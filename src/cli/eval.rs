@@ -7,7 +7,7 @@ use anyhow::{bail, Context};
 use indicatif::{ProgressBar, ProgressStyle};
 use std::path::PathBuf;
 use strajnet::config::Preset;
-use strajnet::eval::{self, Hooks, Options, Part, RunInfo, ScoredScene, Shard};
+use strajnet::eval::{self, Hooks, Options, Part, ProgressFile, Resume, RunInfo, RunKey, ScoredScene, Shard};
 use strajnet::submit::{self, SubmissionHeader, SubmissionWriter};
 use strajnet::Backend;
 
@@ -26,7 +26,7 @@ use strajnet::Backend;
 waypoint counts. --shard K/N evaluates shard K of N: with at least N files, whole files balanced by size; with fewer, \
 each file is shared by some processes, which take every n-th record and seek over the others' payloads (gzip files \
 are read through). It writes exact sums to --out-part; `strajnet eval --merge PARTS...` with all N parts prints \
-exactly what one process prints. See docs/metrics.md.")]
+exactly what one process prints. A run records its progress (the records done and their exact sums, the submission's length) in a progress file every --checkpoint-every scenes and when it stops; killed or failed, the same command with --resume continues it and ends exactly as an uninterrupted run (a changed input, preset or weights file is refused). See docs/metrics.md.")]
 pub struct Args {
     /// TFRecord files of WOMD `tf.Example`s (`tf_example/validation/...`), plain or gzip
     #[arg(required_unless_present = "merge")]
@@ -76,6 +76,17 @@ pub struct Args {
     /// core; with a GPU, the cores less one, at most 8]
     #[arg(long)]
     pub scene_threads: Option<usize>,
+    /// Continue an interrupted run of the same command from its progress file (a run records
+    /// its progress as it goes; without --resume a leftover progress file is an error)
+    #[arg(long)]
+    pub resume: bool,
+    /// The progress file [default: strajnet-eval-progress-XXXXXXXX.json in the current
+    /// directory, XXXXXXXX a digest of the arguments]; removed when the run completes
+    #[arg(long, value_name = "FILE")]
+    pub progress: Option<PathBuf>,
+    /// Record the progress every N scenes (and when the run stops); 0: only when it stops
+    #[arg(long, value_name = "N", default_value_t = 16)]
+    pub checkpoint_every: usize,
     #[command(flatten)]
     pub engine: super::common::EngineArgs,
 }
@@ -93,6 +104,37 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     let weights = super::common::load_weights(args.weights.as_ref(), explicit, args.seed, None)?;
     let weights_name = args.weights.as_ref().map_or(format!("deterministic seed {}", args.seed), |p| p.display().to_string());
     let (preset, parameters) = (weights.preset, weights.parameter_count());
+    let header = match &args.submit {
+        Some(_) => Some(SubmissionHeader {
+            account_name: args.account_name.clone().context("--submit needs --account-name")?,
+            unique_method_name: args.method_name.clone().context("--submit needs --method-name")?,
+            num_model_parameters: submit::format_parameter_count(parameters),
+            ..Default::default()
+        }),
+        None => None,
+    };
+    let shard_or_all = shard.unwrap_or(Shard::ALL);
+    let submit_shard = args.submit_shard.unwrap_or(shard_or_all.index);
+    let key = RunKey {
+        run: RunInfo {
+            records: args.records.iter().map(|p| p.display().to_string()).collect(),
+            sizes: eval::file_sizes(&args.records)?,
+            limit: args.limit,
+            preset: preset.name().into(),
+            weights: weights_name,
+        },
+        shard: shard_or_all,
+        modified: eval::progress::modification_times(&args.records)?,
+        weights_digest: eval::progress::weights_digest(&weights),
+        submission: args
+            .submit
+            .as_ref()
+            .zip(header.as_ref())
+            .map(|(dir, h)| format!("{} shard {submit_shard}: {h:?}", dir.display())),
+    };
+    let progress_path = args.progress.clone().unwrap_or_else(|| PathBuf::from(key.default_file_name()));
+    let resumed = resume_point(&args, &key, &progress_path)?;
+
     let model = args.engine.load_model(weights, backend)?;
     let mut session = model.session()?;
     let scene_threads = args.scene_threads.unwrap_or(if model.is_gpu() {
@@ -103,23 +145,94 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if scene_threads == 0 {
         bail!("--scene-threads must be at least 1");
     }
-    let opts =
-        Options { files: args.records.clone(), preset, limit: args.limit, shard: shard.unwrap_or(Shard::ALL), scene_threads };
-
-    let mut submission = match &args.submit {
-        Some(dir) => {
-            let header = SubmissionHeader {
-                account_name: args.account_name.clone().context("--submit needs --account-name")?,
-                unique_method_name: args.method_name.clone().context("--submit needs --method-name")?,
-                num_model_parameters: submit::format_parameter_count(parameters),
-                ..Default::default()
-            };
-            Some(SubmissionWriter::new(dir, header, args.submit_shard.unwrap_or(opts.shard.index))?)
-        }
-        None => None,
+    let resume = resumed.as_ref().map(|p| Resume { records: p.records, aggregate: p.aggregate.clone() });
+    let opts = Options { files: args.records.clone(), preset, limit: args.limit, shard: shard_or_all, scene_threads, resume };
+    let submission = match (&args.submit, header) {
+        (Some(dir), Some(h)) => open_submission(dir, h, submit_shard, resumed.as_ref())?,
+        _ => None,
     };
 
     eprintln!("evaluating shard {} of {} file(s) on {} (preset {preset})", opts.shard, opts.files.len(), model.describe());
+    let run = Recorder { key: &key, path: &progress_path };
+    let report = evaluate_recorded(&opts, &mut session, submission, &run, args.checkpoint_every);
+    let (report, submission) = match report {
+        Ok(r) => r,
+        Err(e) => {
+            if progress_path.exists() {
+                eprintln!(
+                    "note: the progress so far is in {}; run the same command with --resume to continue",
+                    progress_path.display()
+                );
+            }
+            return Err(e);
+        }
+    };
+    finish(&args, shard, &key, report, submission, &run)
+}
+
+/// The progress of an interrupted run to continue, if `--resume` asks for it; a leftover
+/// progress file without `--resume` is an error naming it, never silently reused or replaced.
+fn resume_point(args: &Args, key: &RunKey, path: &std::path::Path) -> anyhow::Result<Option<ProgressFile>> {
+    if !path.exists() {
+        if args.resume {
+            eprintln!("note: no progress file {} to resume: starting from the first record", path.display());
+        }
+        return Ok(None);
+    }
+    if !args.resume {
+        bail!(
+            "{} holds the progress of an interrupted run of this evaluation: run the same command with --resume to continue it, or delete the file to start again",
+            path.display()
+        );
+    }
+    let p = ProgressFile::read(path)?;
+    p.check_key(key, path)?;
+    eprintln!("resuming from {}: {} record(s) of shard {} done", path.display(), p.records, key.shard);
+    Ok(Some(p))
+}
+
+/// The submission shard: a new one, or the interrupted run's partial file cut back to its
+/// checkpoint. A shard already moved into place (a run killed after its last checkpoint and
+/// the move) is checked to hold exactly the recorded scenarios and left as it is.
+fn open_submission(
+    dir: &std::path::Path,
+    header: SubmissionHeader,
+    shard: usize,
+    resumed: Option<&ProgressFile>,
+) -> anyhow::Result<Option<SubmissionWriter>> {
+    let Some(progress) = resumed.and_then(|p| p.submission.as_ref()) else {
+        return Ok(Some(SubmissionWriter::new(dir, header, shard)?));
+    };
+    let done = dir.join(submit::shard_file_name(shard));
+    let partial = dir.join(format!(".{}.partial", submit::shard_file_name(shard)));
+    if !partial.exists() && done.exists() {
+        let mut ids: Vec<String> =
+            submit::read_submission(&done)?.scenario_predictions.into_iter().filter_map(|p| p.scenario_id).collect();
+        ids.sort();
+        if ids == progress.scenario_ids {
+            eprintln!("note: submission shard {} is complete already", done.display());
+            return Ok(None);
+        }
+        bail!("{}: holds other scenarios than the progress file records; delete both to start again", done.display());
+    }
+    Ok(Some(SubmissionWriter::resume(dir, header, shard, progress)?))
+}
+
+/// Where and for what run the progress is recorded.
+struct Recorder<'a> {
+    key: &'a RunKey,
+    path: &'a std::path::Path,
+}
+
+/// The pipeline with the progress bar, the submission hook and the checkpoints; returns the
+/// report and the (unfinished) submission writer.
+fn evaluate_recorded(
+    opts: &Options,
+    session: &mut strajnet::Session,
+    submission: Option<SubmissionWriter>,
+    run: &Recorder,
+    every: usize,
+) -> anyhow::Result<(eval::Report, Option<SubmissionWriter>)> {
     let bar = ProgressBar::new(0);
     bar.set_style(
         ProgressStyle::with_template("{spinner} [{elapsed_precise}] {bar:30} {bytes}/{total_bytes}  {msg}")
@@ -132,16 +245,49 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         let rate = p.records as f64 / started.elapsed().as_secs_f64().max(1e-9);
         bar.set_message(format!("{} records  {rate:.2}/s  {}", p.records, p.scenario_id));
     };
+    // Both hooks run on the metrics thread, one after the other.
+    let submission = std::sync::Mutex::new(submission);
     let mut on_scene = |s: &ScoredScene| -> strajnet::Result<()> {
-        match submission.as_mut() {
+        match submission.lock().expect("not poisoned").as_mut() {
             Some(w) => w.add(s.scenario_id, s.observed, s.occluded, s.flow),
             None => Ok(()),
         }
     };
-    let hooks = Hooks { progress: Some(&mut on_progress), scene: Some(&mut on_scene) };
-    let report = eval::evaluate(&opts, &mut |inputs| session.run(inputs), hooks);
+    let mut on_checkpoint = |c: &eval::Checkpoint| -> strajnet::Result<()> {
+        if c.records == 0 {
+            return Ok(()); // nothing to resume from
+        }
+        let sub = submission.lock().expect("not poisoned").as_mut().map(SubmissionWriter::checkpoint).transpose()?;
+        ProgressFile {
+            format: eval::PROGRESS_FORMAT.into(),
+            key: run.key.clone(),
+            records: c.records,
+            aggregate: c.aggregate.clone(),
+            submission: sub,
+        }
+        .write(run.path)
+    };
+    let hooks = Hooks {
+        progress: Some(&mut on_progress),
+        scene: Some(&mut on_scene),
+        checkpoint: Some(&mut on_checkpoint),
+        checkpoint_every: every,
+    };
+    let report = eval::evaluate(opts, &mut |inputs| session.run(inputs), hooks);
     bar.finish_and_clear();
-    let report = report?;
+    Ok((report?, submission.into_inner().expect("not poisoned")))
+}
+
+/// After the last record: the submission moved into place, the part written, the summary
+/// printed, and only then the progress file removed.
+fn finish(
+    args: &Args,
+    shard: Option<Shard>,
+    key: &RunKey,
+    report: eval::Report,
+    submission: Option<SubmissionWriter>,
+    run: &Recorder,
+) -> anyhow::Result<()> {
     let b = &report.busy;
     eprintln!(
         "evaluated {} record(s) in {:.1} s ({:.2} records/s); read {} of {} bytes ({:.1} %); busy: reading {:.1} s, scenes {:.1} s ({} thread(s)), model {:.1} s, metrics {:.1} s",
@@ -160,7 +306,6 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     if let Some(w) = submission {
         eprintln!("wrote submission shard {}", w.finish()?.display());
     }
-
     if let Some(shard) = shard {
         let path =
             args.out_part.clone().unwrap_or_else(|| PathBuf::from(format!("eval-part-{}-of-{}.json", shard.index, shard.count)));
@@ -168,13 +313,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             format: eval::PART_FORMAT.into(),
             shard: shard.index,
             shards: shard.count,
-            run: RunInfo {
-                records: args.records.iter().map(|p| p.display().to_string()).collect(),
-                sizes: report.sizes.clone(),
-                limit: args.limit,
-                preset: preset.name().into(),
-                weights: weights_name,
-            },
+            run: key.run.clone(),
             shares: report.shares.clone(),
             records: report.records,
             bytes_read: report.bytes_read,
@@ -183,7 +322,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         part.write(&path)?;
         eprintln!("wrote part {shard} to {} (merge all parts with `strajnet eval --merge`)", path.display());
     }
-    print_summary(&report.aggregate, args.json)
+    print_summary(&report.aggregate, args.json)?;
+    if run.path.exists() {
+        std::fs::remove_file(run.path)
+            .with_context(|| format!("removing the finished run's progress file {}", run.path.display()))?;
+    }
+    Ok(())
 }
 
 fn print_summary(agg: &strajnet::metrics::Aggregate, json: bool) -> anyhow::Result<()> {

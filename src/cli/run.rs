@@ -1,7 +1,7 @@
 //! `strajnet run`: one forward pass (or `--repeat N` timed passes) on an input file.
 
 use super::common::{load_inputs, load_weights, stats_ms, EngineArgs};
-use anyhow::{Context, Result};
+use anyhow::Result;
 use std::path::PathBuf;
 use std::time::Instant;
 use strajnet::tensors::TensorWriter;
@@ -126,7 +126,7 @@ pub fn run(a: Args) -> Result<()> {
     if let Some(ids) = file.meta("scenario_ids") {
         w.meta("scenario_ids", ids);
     }
-    w.write(&a.output).with_context(|| format!("writing {}", a.output.display()))?;
+    w.write(&a.output)?; // its errors name the file
     let l = &outputs.logits;
     let (lo, hi) = l.data.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
     let occ = outputs.observed_occupancy();

@@ -103,13 +103,8 @@ fn all_streamed(args: &Args) -> anyhow::Result<(usize, Vec<String>)> {
         Ok(n)
     });
     bar.finish_and_clear();
-    match result {
-        Ok(n) => Ok((n, ids)),
-        Err(e) => {
-            let _ = std::fs::remove_file(&args.output);
-            Err(e)
-        }
-    }
+    // On an error the writer's temporary file is removed and an older file of the name stays.
+    result.map(|n| (n, ids))
 }
 
 pub fn run(args: Args) -> anyhow::Result<()> {
@@ -147,7 +142,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         }
         let built = start.elapsed().as_secs_f64();
         let ids = batch.scenario_ids().to_vec();
-        batch.write(&args.output).with_context(|| format!("writing {}", args.output.display()))?;
+        batch.write(&args.output)?; // its errors name the file
         (read, ids, built)
     };
     let total = start.elapsed().as_secs_f64();

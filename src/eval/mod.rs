@@ -8,6 +8,8 @@
 //!   thread) and the metrics, joined by bounded channels; progress through a callback; a
 //!   [`Report`] with the exact sums, counts, busy times and bytes read.
 //! - [`part`]: the part file of one shard and the exact [`merge`] of all of them.
+//! - [`progress`]: the progress file that lets a killed run resume exactly ([`Options::resume`],
+//!   [`Hooks::checkpoint`]).
 //!
 //! The library prints nothing and reads no environment variable.
 //!
@@ -23,6 +25,7 @@
 //!     limit: None,
 //!     shard: Shard::ALL,
 //!     scene_threads: 1,
+//!     resume: None,
 //! };
 //! let report = evaluate(&opts, &mut |inputs| session.run(inputs), Hooks::default())?;
 //! println!("{}", report.aggregate.summary().to_table());
@@ -31,8 +34,12 @@
 
 pub mod part;
 pub mod pipeline;
+pub mod progress;
 pub mod source;
 
 pub use part::{merge, Part, RunInfo, PART_FORMAT};
-pub use pipeline::{evaluate, Busy, Hooks, Options, Progress, Report, ScoredScene};
+pub use pipeline::{
+    evaluate, Busy, Checkpoint, CheckpointHook, Hooks, Options, Progress, Report, Resume, SceneHook, ScoredScene,
+};
+pub use progress::{ProgressFile, RunKey, PROGRESS_FORMAT};
 pub use source::{file_sizes, plan, CountingReader, FileShare, Shard, ShareReader};

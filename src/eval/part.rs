@@ -52,24 +52,29 @@ pub struct Part {
 }
 
 impl Part {
-    /// Write as pretty-printed JSON to `path`.
+    /// Write as pretty-printed JSON to `path`, atomically (see [`crate::atomic`]).
     pub fn write(&self, path: &Path) -> Result<()> {
         let text = serde_json::to_string_pretty(self).map_err(|e| Error::other(path.display(), e))?;
-        std::fs::write(path, text).map_err(|e| Error::io(path.display(), e))
+        crate::atomic::write(path, text)
     }
 
     /// Read and check one part file.
     pub fn read(path: &Path) -> Result<Part> {
-        let text = std::fs::read_to_string(path).map_err(|e| Error::io(path.display(), e))?;
+        let text = std::fs::read(path).map_err(|e| Error::io(path.display(), e))?;
+        Part::from_json(&text, &path.display().to_string())
+    }
+
+    /// Parse and check a part file's bytes; `origin` names it in errors ([`Error::Format`]).
+    pub fn from_json(text: &[u8], origin: &str) -> Result<Part> {
         let part: Part =
-            serde_json::from_str(&text).map_err(|e| Error::format(path.display(), format!("not an eval part file ({e})")))?;
+            serde_json::from_slice(text).map_err(|e| Error::format(origin, format!("not an eval part file ({e})")))?;
         if part.format != PART_FORMAT {
-            return Err(Error::format(path.display(), format!("format `{}`, expected `{PART_FORMAT}`", part.format)));
+            return Err(Error::format(origin, format!("format `{}`, expected `{PART_FORMAT}`", part.format)));
         }
         if part.shard >= part.shards {
-            return Err(Error::format(path.display(), format!("shard {} of {}", part.shard, part.shards)));
+            return Err(Error::format(origin, format!("shard {} of {}", part.shard, part.shards)));
         }
-        part.aggregate.validate(&path.display().to_string())?;
+        part.aggregate.validate(origin)?;
         Ok(part)
     }
 }

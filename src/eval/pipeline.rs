@@ -30,6 +30,29 @@ pub struct Options {
     pub shard: Shard,
     /// Threads building scenes from records (at least 1).
     pub scene_threads: usize,
+    /// Continue an interrupted run of the same options from its checkpoint (see
+    /// [`super::progress`]): its records are read over, not evaluated, and its sums are the
+    /// starting point.
+    pub resume: Option<Resume>,
+}
+
+/// Where a resumed run starts: what an interrupted run of the same options had finished.
+#[derive(Clone, Debug)]
+pub struct Resume {
+    /// This shard's records already evaluated, the first ones in shard order.
+    pub records: usize,
+    /// Their exact sums.
+    pub aggregate: Aggregate,
+}
+
+/// What [`Hooks::checkpoint`] is given: a consistent cut of the run, the first `records` of
+/// this shard's records scored (and handed to [`Hooks::scene`]), no other.
+#[derive(Clone, Copy, Debug)]
+pub struct Checkpoint<'a> {
+    /// Records of this shard evaluated so far (a resumed run's included).
+    pub records: usize,
+    /// Their exact sums.
+    pub aggregate: &'a Aggregate,
 }
 
 /// Where the run stands, reported between model passes.
@@ -59,15 +82,27 @@ pub struct ScoredScene<'a> {
     pub metrics: &'a SceneMetrics,
 }
 
+/// [`Hooks::scene`]: called with each scored scene.
+pub type SceneHook<'a> = &'a mut (dyn FnMut(&ScoredScene) -> Result<()> + Send);
+/// [`Hooks::checkpoint`]: called with a consistent cut of the run.
+pub type CheckpointHook<'a> = &'a mut (dyn FnMut(&Checkpoint) -> Result<()> + Send);
+
 /// Optional callbacks: `progress` on the calling thread after every model pass, `scene` on the
-/// metrics thread for every scene in record order (an error stops the run).
+/// metrics thread for every scene in record order (an error stops the run), `checkpoint` on
+/// the metrics thread every `checkpoint_every` scenes and when the run stops.
 #[derive(Default)]
 pub struct Hooks<'a> {
     /// Called on the calling thread after every model pass.
     pub progress: Option<&'a mut dyn FnMut(&Progress)>,
     /// Called on the metrics thread for every scene, in record order; an error stops the run.
-    #[allow(clippy::type_complexity)]
-    pub scene: Option<&'a mut (dyn FnMut(&ScoredScene) -> Result<()> + Send)>,
+    pub scene: Option<SceneHook<'a>>,
+    /// Called on the metrics thread after every `checkpoint_every`-th scene (after its `scene`
+    /// call) and once when the stage ends, also when another stage failed (but not after the
+    /// metrics stage's own failure, which may have left a scene half handled): what it records
+    /// lets a later run resume ([`Options::resume`]). An error stops the run.
+    pub checkpoint: Option<CheckpointHook<'a>>,
+    /// Scenes between checkpoints (0: only the final one).
+    pub checkpoint_every: usize,
 }
 
 /// Seconds each stage spent working (not waiting on the others).
@@ -136,24 +171,29 @@ pub fn evaluate(opts: &Options, model: &mut dyn FnMut(&Inputs) -> Result<Outputs
     let bytes_total: u64 = shares.iter().map(|s| sizes[s.file]).sum();
     let read = AtomicU64::new(0);
     let done = AtomicU64::new(0);
-    let Hooks { progress, scene: scene_hook } = hooks;
+    let Hooks { progress, scene: scene_hook, checkpoint, checkpoint_every } = hooks;
+    let (skip, start) = match &opts.resume {
+        Some(r) => (r.records, r.aggregate.clone()),
+        None => (0, Aggregate::new(WAYPOINTS)),
+    };
+    let sink = ScoreSink { scene: scene_hook, checkpoint, every: checkpoint_every, records: skip, aggregate: start };
 
     std::thread::scope(|scope| {
         let (job_txs, job_rxs): (Vec<_>, Vec<_>) = (0..builders).map(|_| sync_channel::<Job>(1)).unzip();
         let (scene_txs, scene_rxs): (Vec<_>, Vec<_>) = (0..builders).map(|_| sync_channel::<Result<SceneSample>>(1)).unzip();
         let (pred_tx, pred_rx) = sync_channel::<Scored>(2);
         let (read, done, sizes, shares) = (&read, &done, &sizes, &shares);
-        let reader = scope.spawn(move || read_records(opts, shares, sizes, job_txs, read, done));
+        let reader = scope.spawn(move || read_records(opts, (shares, sizes), job_txs, read, done));
         let builder_threads: Vec<_> = job_rxs
             .into_iter()
             .zip(scene_txs)
             .map(|(jobs, tx)| scope.spawn(move || build_scenes(jobs, opts.preset, tx)))
             .collect();
-        let scorer = scope.spawn(move || score(pred_rx, scene_hook));
+        let scorer = scope.spawn(move || score(pred_rx, sink));
 
         // The model, on this thread, in record order.
         let mut progress = progress;
-        let (mut model_result, mut model_busy, mut records) = (Ok(()), 0f64, 0usize);
+        let (mut model_result, mut model_busy, mut records) = (Ok(()), 0f64, skip);
         for seq in 0.. {
             // A closed channel means the reader and that builder are done: no more scenes.
             let Ok(sample) = scene_rxs[seq % builders].recv() else { break };
@@ -215,14 +255,15 @@ pub fn evaluate(opts: &Options, model: &mut dyn FnMut(&Inputs) -> Result<Outputs
 /// to know where the limit falls. Returns the seconds spent reading.
 fn read_records(
     opts: &Options,
-    shares: &[FileShare],
-    sizes: &[u64],
+    (shares, sizes): (&[FileShare], &[u64]),
     builders: Vec<SyncSender<Job>>,
     read: &AtomicU64,
     done: &AtomicU64,
 ) -> Result<f64> {
     let mut busy = 0f64;
     let mut seq = 0usize;
+    // A resumed run's records: walked over (payloads seeked over where the file allows).
+    let mut to_skip = opts.resume.as_ref().map_or(0, |r| r.records);
     // With a limit: the number of records in files [0, counted_to).
     let (mut before, mut counted_to) = (0usize, 0usize);
     let mut base = 0u64;
@@ -240,6 +281,9 @@ fn read_records(
         }
         let origin: Arc<str> = path.display().to_string().into();
         let mut records = ShareReader::open(path, *share)?;
+        if to_skip > 0 {
+            to_skip -= records.skip_own(to_skip)?;
+        }
         busy += t.elapsed().as_secs_f64();
         let outcome = loop {
             let t = Instant::now();
@@ -288,16 +332,25 @@ fn build_scenes(jobs: Receiver<Job>, preset: Preset, tx: SyncSender<Result<Scene
     busy
 }
 
-/// Metrics stage: score every scene, add it to the sums, hand it to the hook.
-#[allow(clippy::type_complexity)]
-fn score(
-    rx: Receiver<Scored>,
-    mut hook: Option<&mut (dyn FnMut(&ScoredScene) -> Result<()> + Send)>,
-) -> Result<(Aggregate, f64)> {
-    let mut agg = Aggregate::new(WAYPOINTS);
-    let mut busy = 0f64;
-    for s in rx {
-        let started = Instant::now();
+/// The metrics stage's state: the sums so far and the hooks it calls.
+struct ScoreSink<'a> {
+    scene: Option<SceneHook<'a>>,
+    checkpoint: Option<CheckpointHook<'a>>,
+    every: usize,
+    records: usize,
+    aggregate: Aggregate,
+}
+
+impl ScoreSink<'_> {
+    fn checkpoint(&mut self) -> Result<()> {
+        match self.checkpoint.as_mut() {
+            Some(c) => c(&Checkpoint { records: self.records, aggregate: &self.aggregate }),
+            None => Ok(()),
+        }
+    }
+
+    /// Score one scene, add it to the sums, hand it to the hooks.
+    fn add(&mut self, s: &Scored) -> Result<()> {
         let (observed, occluded, flow) = (s.outputs.observed_occupancy(), s.outputs.occluded_occupancy(), s.outputs.flow());
         let t = &s.truth;
         let truth = Truth {
@@ -309,8 +362,9 @@ fn score(
         let pred = Prediction { observed_occupancy: &observed.data, occluded_occupancy: &occluded.data, flow: &flow.data };
         let m = metrics::scene_metrics(&pred, &truth, WAYPOINTS, OUT, OUT)
             .map_err(|e| Error::other(format!("metrics of scenario {}", s.scenario_id), e))?;
-        agg.add(&m)?;
-        if let Some(h) = hook.as_mut() {
+        // The hook first: a scene is counted only once it is handed on, so a checkpoint's sums
+        // and what the hook wrote always hold the same scenes.
+        if let Some(h) = self.scene.as_mut() {
             h(&ScoredScene {
                 scenario_id: &s.scenario_id,
                 observed: &observed.data,
@@ -319,7 +373,24 @@ fn score(
                 metrics: &m,
             })?;
         }
+        self.aggregate.add(&m)?;
+        self.records += 1;
+        if self.every > 0 && self.records.is_multiple_of(self.every) {
+            self.checkpoint()?;
+        }
+        Ok(())
+    }
+}
+
+/// Metrics stage: score every scene, add it to the sums, hand it to the hooks; a last
+/// checkpoint when the scenes stop coming (after a failure elsewhere too).
+fn score(rx: Receiver<Scored>, mut sink: ScoreSink) -> Result<(Aggregate, f64)> {
+    let mut busy = 0f64;
+    for s in rx {
+        let started = Instant::now();
+        sink.add(&s)?;
         busy += started.elapsed().as_secs_f64();
     }
-    Ok((agg, busy))
+    sink.checkpoint()?;
+    Ok((sink.aggregate, busy))
 }

@@ -235,6 +235,22 @@ impl ShareReader {
         self.seen
     }
 
+    /// Walk over up to `n` of this share's records (and the others' between them) without
+    /// reading their payloads where the file can seek; returns how many of this share's were
+    /// passed (fewer than `n` only at the end of the file). For a resumed run.
+    pub fn skip_own(&mut self, n: usize) -> Result<usize> {
+        let mut skipped = 0;
+        while skipped < n {
+            let index = self.seen;
+            match self.step(false) {
+                None => break,
+                Some(Err(e)) => return Err(e.into()),
+                Some(Ok(_)) => skipped += usize::from(self.share.takes(index)),
+            }
+        }
+        Ok(skipped)
+    }
+
     /// The next record of this share, skipping the others'.
     pub fn next_record(&mut self) -> Option<std::result::Result<Record, TfRecordError>> {
         loop {

@@ -68,15 +68,18 @@ impl Image {
     /// Returns [`Error::Io`] when the file cannot be created and [`Error::Format`] when PNG
     /// encoding or writing fails.
     pub fn write_png(&self, path: &Path) -> Result<()> {
-        let io = |e: std::io::Error| Error::io(path.display(), e);
-        let file = std::fs::File::create(path).map_err(io)?;
-        let mut enc = png::Encoder::new(std::io::BufWriter::new(file), self.width as u32, self.height as u32);
+        let mut file = crate::atomic::AtomicFile::create(path)?;
+        let mut enc = png::Encoder::new(&mut file, self.width as u32, self.height as u32);
         enc.set_color(png::ColorType::Rgb);
         enc.set_depth(png::BitDepth::Eight);
         enc.set_compression(png::Compression::High);
-        let png_err = |e: png::EncodingError| Error::format(path.display(), format!("PNG encoding failed: {e}"));
+        let png_err = |e: png::EncodingError| match e {
+            png::EncodingError::IoError(e) => Error::io(path.display(), e),
+            e => Error::format(path.display(), format!("PNG encoding failed: {e}")),
+        };
         let mut w = enc.write_header().map_err(png_err)?;
         w.write_image_data(&self.rgb).map_err(png_err)?;
-        w.finish().map_err(png_err)
+        w.finish().map_err(png_err)?;
+        file.commit().map(drop)
     }
 }

@@ -403,11 +403,11 @@ pub fn write_comparison_png(path: &std::path::Path, ours: &[u8], golden: &[u8]) 
             put(&mut img, 2 * SIZE + 8, diff);
         }
     }
-    let file = std::fs::File::create(path).map_err(|e| crate::error::Error::io(path.display(), e))?;
-    let mut enc = png::Encoder::new(std::io::BufWriter::new(file), w as u32, h as u32);
+    let mut file = crate::atomic::AtomicFile::create(path)?;
+    let mut enc = png::Encoder::new(&mut file, w as u32, h as u32);
     enc.set_color(png::ColorType::Rgb);
     enc.set_depth(png::BitDepth::Eight);
     let png_err = |e: png::EncodingError| crate::error::Error::other(path.display(), e);
     enc.write_header().map_err(png_err)?.write_image_data(&img).map_err(png_err)?;
-    Ok(())
+    file.commit().map(drop)
 }

@@ -8,11 +8,11 @@
 //! may differ); `TensorFile::open` reads either.
 
 use super::{SceneSample, MAP_RGB, TRUTH_FLOW, TRUTH_FLOW_ORIGIN, TRUTH_OBSERVED, TRUTH_OCCLUDED};
+use crate::atomic::AtomicFile;
 use crate::config::{dims, Preset};
 use crate::error::{Error, Result};
 use crate::io::{ACTORS, MAP_IMAGE, OCCL_ACTORS, OGM, VEC_FLOW};
 use std::collections::BTreeMap;
-use std::fs::File;
 use std::io::{Seek, SeekFrom, Write};
 use std::path::{Path, PathBuf};
 
@@ -26,9 +26,10 @@ struct Slot {
     start: u64,
 }
 
-/// Writes the scenes of one scene file in order, each straight to its place.
+/// Writes the scenes of one scene file in order, each straight to its place (under a temporary
+/// name until [`SceneFileWriter::finish`] moves the complete file into place).
 pub struct SceneFileWriter {
-    file: File,
+    file: AtomicFile,
     path: PathBuf,
     preset: Preset,
     ids: Vec<String>,
@@ -92,13 +93,10 @@ impl SceneFileWriter {
             s.start += data_start;
         }
         let io = |e| Error::io(path.display(), e);
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display(), e))?;
-        }
-        let mut file = File::create(path).map_err(io)?;
+        let mut file = AtomicFile::create(path)?;
         file.write_all(&(json.len() as u64).to_le_bytes()).map_err(io)?;
         file.write_all(&json).map_err(io)?;
-        file.set_len(data_start + offset).map_err(io)?;
+        file.file_mut()?.set_len(data_start + offset).map_err(io)?;
         Ok(SceneFileWriter { file, path: path.to_path_buf(), preset, ids: ids.to_vec(), next: 0, slots })
     }
 
@@ -158,14 +156,14 @@ impl SceneFileWriter {
         Ok(())
     }
 
-    /// Check that every announced scene was written and flush the file.
-    pub fn finish(mut self) -> Result<()> {
+    /// Check that every announced scene was written, flush the file and move it into place.
+    pub fn finish(self) -> Result<()> {
         if self.next != self.ids.len() {
             return Err(Error::other(
                 self.path.display(),
                 format!("{} of the {} announced scenes were written", self.next, self.ids.len()),
             ));
         }
-        self.file.flush().map_err(|e| Error::io(self.path.display(), e))
+        self.file.commit().map(drop)
     }
 }

@@ -52,6 +52,13 @@ pub enum TfRecordErrorKind {
     },
     /// The underlying reader failed (including a corrupt gzip stream).
     Io(String),
+    /// The length header (checksum valid) announces more than the per-record cap.
+    TooLong {
+        /// The announced payload length.
+        len: u64,
+        /// The cap ([`MAX_RECORD_BYTES`] unless set with [`RecordReader::with_max_record`]).
+        max: u64,
+    },
 }
 
 /// A TFRecord error with the record's index and byte offset.
@@ -85,6 +92,9 @@ impl TfRecordError {
                 format!("{at}: payload fails its CRC32C check (stored {stored:#010x}, computed {computed:#010x})")
             }
             TfRecordErrorKind::Io(e) => format!("{at}: read error: {e}"),
+            TfRecordErrorKind::TooLong { len, max } => {
+                format!("{at}: announces a {len}-byte payload, more than the {max}-byte cap on one record (corrupt?)")
+            }
         }
     }
 }
@@ -115,6 +125,11 @@ pub fn masked_crc(bytes: &[u8]) -> u32 {
 /// checksum-valid) length cannot make us allocate gigabytes before reading anything.
 const MAX_PREALLOC: u64 = 16 << 20;
 
+/// The default cap on one record's payload: 64 MiB, fifty times a WOMD `tf.Example` record
+/// (1.2 MB) and more than ten times a `Scenario` one. A longer (checksum-valid) length is an
+/// error before anything is read or allocated for it.
+pub const MAX_RECORD_BYTES: u64 = 64 << 20;
+
 /// Iterator over the records of a TFRecord stream.
 pub struct RecordReader<R: Read> {
     inner: R,
@@ -122,12 +137,19 @@ pub struct RecordReader<R: Read> {
     index: usize,
     offset: u64,
     done: bool,
+    max_record: u64,
 }
 
 impl<R: Read> RecordReader<R> {
     /// Read records from an uncompressed TFRecord stream; `origin` names it in errors.
     pub fn new(inner: R, origin: impl Into<String>) -> Self {
-        RecordReader { inner, origin: origin.into(), index: 0, offset: 0, done: false }
+        RecordReader { inner, origin: origin.into(), index: 0, offset: 0, done: false, max_record: MAX_RECORD_BYTES }
+    }
+
+    /// Refuse records whose payload is longer than `bytes` (default [`MAX_RECORD_BYTES`]).
+    pub fn with_max_record(mut self, bytes: u64) -> Self {
+        self.max_record = bytes;
+        self
     }
 
     fn err(&self, kind: TfRecordErrorKind) -> TfRecordError {
@@ -178,6 +200,9 @@ impl<R: Read> RecordReader<R> {
         skip: impl FnOnce(&mut R, u64) -> std::io::Result<()>,
     ) -> Option<Result<Option<Record>, TfRecordError>> {
         let len = match self.header()? {
+            Ok(len) if len > self.max_record => {
+                return Some(Err(self.err(TfRecordErrorKind::TooLong { len, max: self.max_record })))
+            }
             Ok(len) => len,
             Err(e) => return Some(Err(e)),
         };
@@ -331,6 +356,20 @@ mod tests {
         let reader = maybe_gunzip(std::io::Cursor::new(gz.finish().unwrap())).unwrap();
         let recs: Vec<_> = RecordReader::new(reader, "mem").collect::<Result<_, _>>().unwrap();
         assert_eq!(recs[0].payload, b"abc");
+    }
+
+    #[test]
+    fn a_length_past_the_cap_is_refused_unread() {
+        // A valid header announcing 1 TB, and no payload: refused before any allocation.
+        let len = (1u64 << 40).to_le_bytes();
+        let mut bytes = len.to_vec();
+        bytes.extend_from_slice(&masked_crc(&len).to_le_bytes());
+        let e = RecordReader::new(&bytes[..], "mem").next().unwrap().unwrap_err();
+        assert_eq!(e.kind, TfRecordErrorKind::TooLong { len: 1 << 40, max: MAX_RECORD_BYTES });
+        assert!(e.to_string().contains("more than the 67108864-byte cap"), "{e}");
+        let small = file_of(&[b"0123456789"]);
+        assert!(RecordReader::new(&small[..], "mem").with_max_record(9).next().unwrap().is_err());
+        assert!(RecordReader::new(&small[..], "mem").with_max_record(10).next().unwrap().is_ok());
     }
 
     #[test]

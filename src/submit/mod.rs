@@ -14,12 +14,13 @@ pub mod pack;
 pub mod predictions;
 pub mod proto;
 
+use crate::atomic::AtomicFile;
 use crate::config::dims;
 use crate::error::{Error, Result};
 use prost::Message;
 use rayon::prelude::*;
-use std::fs::File;
-use std::io::{BufWriter, Read, Write};
+use serde::{Deserialize, Serialize};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Shards in the official test-set split.
@@ -150,22 +151,48 @@ pub fn scenario_prediction(
 
 /// Writes one submission shard, a scenario at a time.
 ///
-/// The shard is written under a hidden `.NAME.partial` name in the same directory and renamed
-/// at [`finish`](Self::finish); a writer dropped without `finish` leaves only that partial
-/// file.
+/// The shard is written under a hidden `.NAME.partial` name in the same directory and moved
+/// into place at [`finish`](Self::finish) (flushed to disk first, see [`crate::atomic`]); a
+/// writer dropped without `finish` leaves only that partial file, which
+/// [`resume`](Self::resume) continues from a [`checkpoint`](Self::checkpoint).
 pub struct SubmissionWriter {
-    path: PathBuf,
-    tmp: PathBuf,
-    out: BufWriter<File>,
+    out: AtomicFile,
     header: SubmissionHeader,
     count: usize,
     ids: std::collections::HashSet<String>,
 }
 
+/// Where a shard being written stood at a [`SubmissionWriter::checkpoint`]: the partial file's
+/// length then (everything after it is cut off on resuming) and the scenarios it holds.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SubmissionProgress {
+    /// Bytes of the partial file that were flushed to disk at the checkpoint.
+    pub bytes: u64,
+    /// The scenario ids written before the checkpoint, sorted.
+    pub scenario_ids: Vec<String>,
+}
+
 impl std::fmt::Debug for SubmissionWriter {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("SubmissionWriter").field("path", &self.path).field("scenarios", &self.count).finish()
+        f.debug_struct("SubmissionWriter").field("path", &self.out.path()).field("scenarios", &self.count).finish()
     }
+}
+
+fn check_header(header: &SubmissionHeader, shard: usize) -> Result<()> {
+    if shard >= NUM_SHARDS {
+        return Err(Error::other("submission", format!("shard {shard} is out of range (0..{NUM_SHARDS})")));
+    }
+    for (field, v) in [("account_name", &header.account_name), ("unique_method_name", &header.unique_method_name)] {
+        if v.trim().is_empty() {
+            return Err(Error::other("submission header", format!("`{field}` is empty (the challenge server requires it)")));
+        }
+    }
+    Ok(())
+}
+
+/// The final and the partial path of shard `shard` in `dir`.
+fn shard_paths(dir: &Path, shard: usize) -> (PathBuf, PathBuf) {
+    (dir.join(shard_file_name(shard)), dir.join(format!(".{}.partial", shard_file_name(shard))))
 }
 
 impl SubmissionWriter {
@@ -175,19 +202,9 @@ impl SubmissionWriter {
     /// Returns [`Error::Other`] when `shard` is out of range or `account_name` or
     /// `unique_method_name` is blank, and [`Error::Io`] when the file cannot be written.
     pub fn new(dir: &Path, header: SubmissionHeader, shard: usize) -> Result<Self> {
-        if shard >= NUM_SHARDS {
-            return Err(Error::other("submission", format!("shard {shard} is out of range (0..{NUM_SHARDS})")));
-        }
-        for (field, v) in [("account_name", &header.account_name), ("unique_method_name", &header.unique_method_name)] {
-            if v.trim().is_empty() {
-                return Err(Error::other("submission header", format!("`{field}` is empty (the challenge server requires it)")));
-            }
-        }
-        std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display(), e))?;
-        let path = dir.join(shard_file_name(shard));
-        let tmp = dir.join(format!(".{}.partial", shard_file_name(shard)));
-        let file = File::create(&tmp).map_err(|e| Error::io(tmp.display(), e))?;
-        let mut out = BufWriter::new(file);
+        check_header(&header, shard)?;
+        let (path, tmp) = shard_paths(dir, shard);
+        let mut out = AtomicFile::resumable(&path, &tmp, None)?;
         // Fields 1..6 first; the predictions (7) follow; 8..12 at `finish`.
         let mut head = header.to_proto();
         head.uses_lidar_data = None;
@@ -195,7 +212,35 @@ impl SubmissionWriter {
         head.uses_public_model_pretraining = None;
         head.num_model_parameters = None;
         out.write_all(&head.encode_to_vec()).map_err(|e| Error::io(tmp.display(), e))?;
-        Ok(SubmissionWriter { path, tmp, out, header, count: 0, ids: Default::default() })
+        Ok(SubmissionWriter { out, header, count: 0, ids: Default::default() })
+    }
+
+    /// Continue the partial shard of an interrupted writer from its checkpoint `progress`:
+    /// the partial file is cut to `progress.bytes` (dropping whatever was written after the
+    /// checkpoint) and the scenarios it records count as written.
+    ///
+    /// Returns the errors of [`new`](Self::new), and [`Error::Io`] naming the partial file when
+    /// it is missing or shorter than the checkpoint says.
+    pub fn resume(dir: &Path, header: SubmissionHeader, shard: usize, progress: &SubmissionProgress) -> Result<Self> {
+        check_header(&header, shard)?;
+        let (path, tmp) = shard_paths(dir, shard);
+        let out = AtomicFile::resumable(&path, &tmp, Some(progress.bytes))?;
+        let ids: std::collections::HashSet<String> = progress.scenario_ids.iter().cloned().collect();
+        Ok(SubmissionWriter { out, header, count: ids.len(), ids })
+    }
+
+    /// Flush the partial file to disk; what it returns lets [`resume`](Self::resume) continue
+    /// from here after a kill. Errors are [`Error::Io`].
+    pub fn checkpoint(&mut self) -> Result<SubmissionProgress> {
+        let bytes = self.out.sync()?;
+        let mut scenario_ids: Vec<String> = self.ids.iter().cloned().collect();
+        scenario_ids.sort();
+        Ok(SubmissionProgress { bytes, scenario_ids })
+    }
+
+    /// The partial file being written (moved to the shard's name by `finish`).
+    pub fn partial_path(&self) -> &Path {
+        self.out.temp_path()
     }
 
     /// Add one scenario: `observed` / `occluded` are `[8*256*256]` probabilities, `flow` is
@@ -213,7 +258,7 @@ impl SubmissionWriter {
         let p = scenario_prediction(scenario_id, observed, occluded, flow)?;
         let mut buf = Vec::with_capacity(p.encoded_len() + 8);
         prost::encoding::message::encode(7, &p, &mut buf);
-        self.out.write_all(&buf).map_err(|e| Error::io(self.tmp.display(), e))?;
+        self.out.write_all(&buf).map_err(|e| self.out.error(e))?;
         self.count += 1;
         Ok(())
     }
@@ -232,7 +277,7 @@ impl SubmissionWriter {
     /// shard into place; returns its path. A shard with no scenario is valid. Errors are
     /// [`Error::Io`].
     pub fn finish(self) -> Result<PathBuf> {
-        let SubmissionWriter { path, tmp, mut out, header, .. } = self;
+        let SubmissionWriter { mut out, header, .. } = self;
         let full = header.to_proto();
         let tail = proto::ChallengeSubmission {
             uses_lidar_data: full.uses_lidar_data,
@@ -241,21 +286,21 @@ impl SubmissionWriter {
             num_model_parameters: full.num_model_parameters,
             ..Default::default()
         };
-        let io = |e| Error::io(tmp.display(), e);
-        out.write_all(&tail.encode_to_vec()).map_err(io)?;
-        out.flush().map_err(io)?;
-        drop(out);
-        std::fs::rename(&tmp, &path).map_err(|e| Error::io(path.display(), e))?;
-        Ok(path)
+        out.write_all(&tail.encode_to_vec()).map_err(|e| out.error(e))?;
+        out.commit()
     }
 }
 
 /// Decode a submission shard (for checks and tests); a gzip-compressed file is inflated first.
 /// Returns [`Error::Io`] when it cannot be read and [`Error::Format`] when it does not decode.
 pub fn read_submission(path: &Path) -> Result<proto::ChallengeSubmission> {
-    let bytes = crate::tensors::read_maybe_gz(path)?;
-    proto::ChallengeSubmission::decode(&bytes[..])
-        .map_err(|e| Error::format(path.display(), format!("not a ChallengeSubmission: {e}")))
+    decode_submission(&crate::tensors::read_maybe_gz(path)?, &path.display().to_string())
+}
+
+/// Decode a submission shard's bytes (uncompressed); [`Error::Format`] naming `origin` when
+/// they are not a `ChallengeSubmission`.
+pub fn decode_submission(bytes: &[u8], origin: &str) -> Result<proto::ChallengeSubmission> {
+    proto::ChallengeSubmission::decode(bytes).map_err(|e| Error::format(origin, format!("not a ChallengeSubmission: {e}")))
 }
 
 /// One waypoint unpacked: uint8 occupancies `[256*256]` and int8 flow `[256*256*2]`.
@@ -287,33 +332,10 @@ pub fn unpack_waypoint(w: &proto::Waypoint) -> Result<UnpackedWaypoint> {
 /// (the header's `__metadata__` string values; empty when it has none).
 ///
 /// Returns [`Error::Io`] when the file cannot be opened and [`Error::Format`] when its header is
-/// missing, truncated, over 100 MiB or not JSON.
+/// missing, truncated, over 100 MB, larger than the file or not valid (see
+/// [`crate::tensors::read_metadata`]).
 pub fn safetensors_metadata(path: &Path) -> Result<std::collections::HashMap<String, String>> {
-    let file = File::open(path).map_err(|e| Error::io(path.display(), e))?;
-    let mut raw = std::io::BufReader::new(file);
-    let mut magic = [0u8; 2];
-    let n = raw.read(&mut magic).map_err(|e| Error::io(path.display(), e))?;
-    let head = std::io::Cursor::new(magic[..n].to_vec()).chain(raw);
-    let mut r: Box<dyn Read> = if magic == [0x1f, 0x8b] { Box::new(flate2::read::GzDecoder::new(head)) } else { Box::new(head) };
-    let bad = |d: String| Error::format(path.display(), d);
-    let mut len = [0u8; 8];
-    r.read_exact(&mut len).map_err(|e| bad(format!("not a safetensors file ({e})")))?;
-    let len = u64::from_le_bytes(len);
-    if len > 100 << 20 {
-        return Err(bad(format!("not a safetensors file (header of {len} bytes)")));
-    }
-    let mut header = vec![0u8; len as usize];
-    r.read_exact(&mut header).map_err(|e| bad(format!("truncated safetensors header ({e})")))?;
-    let json: serde_json::Value = serde_json::from_slice(&header).map_err(|e| bad(format!("safetensors header: {e}")))?;
-    let mut out = std::collections::HashMap::new();
-    if let Some(m) = json.get("__metadata__").and_then(|m| m.as_object()) {
-        for (k, v) in m {
-            if let Some(s) = v.as_str() {
-                out.insert(k.clone(), s.to_string());
-            }
-        }
-    }
-    Ok(out)
+    crate::tensors::read_metadata(path)
 }
 
 /// The `scenario_ids` metadata (a JSON list in batch order) of a safetensors file's metadata;
@@ -348,17 +370,14 @@ pub fn pack_archive(dir: &Path, out: &Path) -> Result<Vec<String>> {
     for n in &names {
         read_submission(&dir.join(n)).map_err(|e| Error::other(dir.join(n).display(), format!("refusing to pack: {e}")))?;
     }
-    if let Some(parent) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        std::fs::create_dir_all(parent).map_err(|e| Error::io(parent.display(), e))?;
-    }
+    let file = AtomicFile::create(out)?;
     let io = |e| Error::io(out.display(), e);
-    let file = File::create(out).map_err(io)?;
-    let gz = flate2::write::GzEncoder::new(BufWriter::new(file), flate2::Compression::default());
+    let gz = flate2::write::GzEncoder::new(file, flate2::Compression::default());
     let mut tar = tar::Builder::new(gz);
     for n in &names {
         tar.append_path_with_name(dir.join(n), n).map_err(|e| Error::io(dir.join(n).display(), e))?;
     }
     let gz = tar.into_inner().map_err(io)?;
-    gz.finish().map_err(io)?.flush().map_err(io)?;
+    gz.finish().map_err(io)?.commit()?;
     Ok(names)
 }

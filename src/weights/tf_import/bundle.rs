@@ -96,11 +96,27 @@ impl Bundle {
         let prefix = prefix_of(path);
         let index = index_path(&prefix);
         let origin = index.display().to_string();
+        let size = std::fs::metadata(&index).map_err(|e| Error::io(&origin, e))?.len();
+        // An index holds one small entry per tensor (20 KB for this model); one of gigabytes is
+        // not an index, and is refused before it is read into memory.
+        if size > MAX_INDEX_BYTES {
+            return Err(Error::format(
+                &origin,
+                format!("{size} bytes: larger than any checkpoint index ({MAX_INDEX_BYTES} at most); not an .index file?"),
+            ));
+        }
         let bytes = std::fs::read(&index).map_err(|e| Error::io(&origin, e))?;
+        Self::from_index(&bytes, prefix, &origin)
+    }
+
+    /// Parse the bytes of an index file (`origin` names it in errors) for the checkpoint at
+    /// `prefix`; the checks and errors of [`open`](Self::open).
+    pub fn from_index(bytes: &[u8], prefix: PathBuf, origin: &str) -> Result<Bundle> {
+        let origin = origin.to_string();
         let mut header: Option<BundleHeaderProto> = None;
         let mut entries = BTreeMap::new();
         let mut problems = Vec::new();
-        for (key, value) in table::read_table(&bytes, &origin)? {
+        for (key, value) in table::read_table(bytes, &origin)? {
             if key.is_empty() {
                 header = Some(
                     BundleHeaderProto::decode(&value[..])
@@ -234,35 +250,54 @@ impl Bundle {
     pub fn read(&mut self, key: &str) -> Result<Vec<u8>> {
         let e = self.entries.get(key).ok_or_else(|| Error::tensor(key, "not in the checkpoint"))?.clone();
         let path = self.shard_path(e.shard);
-        let io = |err| Error::io(path.display(), err);
         let file = match self.shards.entry(e.shard) {
             std::collections::btree_map::Entry::Occupied(o) => o.into_mut(),
-            std::collections::btree_map::Entry::Vacant(v) => v.insert(File::open(&path).map_err(io)?),
+            std::collections::btree_map::Entry::Vacant(v) => {
+                v.insert(File::open(&path).map_err(|err| Error::io(path.display(), err))?)
+            }
         };
-        file.seek(SeekFrom::Start(e.offset)).map_err(io)?;
-        let len = usize::try_from(e.size).map_err(|_| Error::tensor(key, "too large for this machine"))?;
-        let mut buf = Vec::new();
-        buf.try_reserve_exact(len).map_err(|_| Error::tensor(key, format!("cannot allocate {len} bytes")))?;
-        file.take(e.size).read_to_end(&mut buf).map_err(io)?;
-        if buf.len() != len {
-            return Err(Error::tensor(
-                key,
-                format!("data shard {} ends after {} of its {len} bytes (truncated?)", path.display(), buf.len()),
-            ));
-        }
-        let actual = crc32c::crc32c(&buf);
-        if actual != e.crc32c {
-            return Err(Error::tensor(
-                key,
-                format!(
-                    "CRC32C mismatch in {}: stored {:#010x}, computed {actual:#010x} (corrupt data)",
-                    path.display(),
-                    e.crc32c
-                ),
-            ));
-        }
-        Ok(buf)
+        read_entry(file, &e, &path.display().to_string())
     }
+}
+
+/// An index larger than this is refused unread (a real one holds ~100 bytes per tensor).
+pub const MAX_INDEX_BYTES: u64 = 256 << 20;
+
+/// Read entry `e`'s bytes from its data shard `shard` (named `origin` in errors) and verify
+/// their CRC32C. The byte range must lie inside the shard, which is checked before anything is
+/// allocated for it.
+///
+/// Returns [`Error::Tensor`] naming the key when the range is outside the shard (truncated?) or
+/// the CRC32C differs (corrupt data), and [`Error::Io`] when the shard cannot be read.
+pub fn read_entry<R: Read + Seek>(shard: &mut R, e: &Entry, origin: &str) -> Result<Vec<u8>> {
+    let io = |err| Error::io(origin, err);
+    let key = &e.key;
+    let shard_len = shard.seek(SeekFrom::End(0)).map_err(io)?;
+    let end = e.offset.checked_add(e.size).filter(|&end| end <= shard_len).ok_or_else(|| {
+        Error::tensor(
+            key,
+            format!(
+                "data shard {origin} holds {shard_len} bytes, but the tensor's {} bytes at offset {} end past it (truncated?)",
+                e.size, e.offset
+            ),
+        )
+    })?;
+    let len = usize::try_from(end - e.offset).map_err(|_| Error::tensor(key, "too large for this machine"))?;
+    shard.seek(SeekFrom::Start(e.offset)).map_err(io)?;
+    let mut buf = Vec::new();
+    buf.try_reserve_exact(len).map_err(|_| Error::tensor(key, format!("cannot allocate {len} bytes")))?;
+    shard.take(e.size).read_to_end(&mut buf).map_err(io)?;
+    if buf.len() != len {
+        return Err(Error::tensor(key, format!("data shard {origin} ends after {} of its {len} bytes (truncated?)", buf.len())));
+    }
+    let actual = crc32c::crc32c(&buf);
+    if actual != e.crc32c {
+        return Err(Error::tensor(
+            key,
+            format!("CRC32C mismatch in {origin}: stored {:#010x}, computed {actual:#010x} (corrupt data)", e.crc32c),
+        ));
+    }
+    Ok(buf)
 }
 
 /// One tensor to write with [`write_bundle`].
@@ -332,10 +367,9 @@ pub fn write_bundle(prefix: &Path, tensors: &[NewTensor], num_shards: usize) -> 
         index.push((t.key.as_bytes().to_vec(), entry.encode_to_vec()));
     }
     let index_file = index_path(prefix);
-    std::fs::write(&index_file, table::write_table(&index)).map_err(|e| Error::io(index_file.display(), e))?;
+    // The shards first, the index last: a checkpoint whose index exists is complete.
     for (s, data) in shards.iter().enumerate() {
-        let p = shard_path(prefix, s, num_shards);
-        std::fs::write(&p, data).map_err(|e| Error::io(p.display(), e))?;
+        crate::atomic::write(shard_path(prefix, s, num_shards), data)?;
     }
-    Ok(())
+    crate::atomic::write(&index_file, table::write_table(&index))
 }

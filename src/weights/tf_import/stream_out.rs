@@ -4,15 +4,15 @@
 //!
 //! The header (names, dtypes, shapes, byte ranges, metadata) is known before any data is read,
 //! so it is written first; the tensors then follow in header order. The file is written under a
-//! temporary name and renamed at [`StreamWriter::finish`], so a failed import leaves nothing
-//! that looks like a weights file.
+//! temporary name and renamed at [`StreamWriter::finish`] ([`crate::atomic`]), so a failed
+//! import leaves nothing that looks like a weights file.
 
+use crate::atomic::AtomicFile;
 use crate::error::{Error, Result};
 use safetensors::tensor::{Metadata, TensorInfo};
 use safetensors::Dtype;
 use std::collections::HashMap;
-use std::fs::File;
-use std::io::{BufWriter, Write};
+use std::io::Write;
 use std::path::{Path, PathBuf};
 
 /// Bytes per element of the dtypes an import writes.
@@ -26,8 +26,8 @@ fn dtype_size(d: Dtype) -> usize {
 }
 
 enum Out {
-    Plain(BufWriter<File>),
-    Gz(flate2::write::GzEncoder<BufWriter<File>>),
+    Plain(AtomicFile),
+    Gz(flate2::write::GzEncoder<AtomicFile>),
 }
 
 impl Out {
@@ -37,23 +37,22 @@ impl Out {
             Out::Gz(w) => w.write_all(b),
         }
     }
-    fn finish(self) -> std::io::Result<()> {
-        let mut file = match self {
+    /// Finish the stream and move the file into place.
+    fn commit(self, path: &Path) -> Result<PathBuf> {
+        let file = match self {
             Out::Plain(w) => w,
-            Out::Gz(w) => w.finish()?,
+            Out::Gz(w) => w.finish().map_err(|e| Error::io(path.display(), e))?,
         };
-        file.flush()?;
-        file.into_inner().map_err(|e| e.into_error())?.sync_all()
+        file.commit()
     }
 }
 
-/// A safetensors file being written one tensor at a time, under the temporary name
-/// `PATH.partial` until [`finish`](Self::finish) renames it to `PATH`.
+/// A safetensors file being written one tensor at a time, under a temporary name (see
+/// [`crate::atomic`]) until [`finish`](Self::finish) moves it to `PATH`.
 ///
-/// Dropping it without `finish` or [`abandon`](Self::abandon) leaves the `.partial` file behind.
+/// Dropping it without `finish` (or [`abandon`](Self::abandon)) removes the temporary file.
 pub struct StreamWriter {
     path: PathBuf,
-    tmp: PathBuf,
     out: Out,
     /// (name, byte length) in the order the data must come.
     expected: Vec<(String, usize)>,
@@ -81,21 +80,16 @@ impl StreamWriter {
         let mut header = serde_json::to_vec(&meta).map_err(|e| Error::format(path.display(), e))?;
         header.resize(header.len().next_multiple_of(8), b' ');
 
-        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-            std::fs::create_dir_all(dir).map_err(|e| Error::io(dir.display(), e))?;
-        }
-        let tmp = PathBuf::from(format!("{}.partial", path.display()));
-        let file = File::create(&tmp).map_err(|e| Error::io(tmp.display(), e))?;
-        let buf = BufWriter::with_capacity(1 << 20, file);
+        let file = AtomicFile::create(path)?;
         let mut out = if path.extension().is_some_and(|e| e == "gz") {
-            Out::Gz(flate2::write::GzEncoder::new(buf, flate2::Compression::new(6)))
+            Out::Gz(flate2::write::GzEncoder::new(file, flate2::Compression::new(6)))
         } else {
-            Out::Plain(buf)
+            Out::Plain(file)
         };
-        let io = |e| Error::io(tmp.display(), e);
+        let io = |e| Error::io(path.display(), e);
         out.write_all(&(header.len() as u64).to_le_bytes()).map_err(io)?;
         out.write_all(&header).map_err(io)?;
-        Ok(StreamWriter { path: path.to_path_buf(), tmp, out, expected, next: 0 })
+        Ok(StreamWriter { path: path.to_path_buf(), out, expected, next: 0 })
     }
 
     /// The next tensor's bytes; names must come in the order given to [`create`](Self::create).
@@ -112,7 +106,7 @@ impl StreamWriter {
                 format!("out of order or wrong size for the header (expected `{want}`, {len} bytes; got {} bytes)", bytes.len()),
             ));
         }
-        self.out.write_all(bytes).map_err(|e| Error::io(self.tmp.display(), e))?;
+        self.out.write_all(bytes).map_err(|e| Error::io(self.path.display(), e))?;
         self.next += 1;
         Ok(())
     }
@@ -128,19 +122,12 @@ impl StreamWriter {
             self.abandon();
             return Err(Error::tensor(missing, "never written"));
         }
-        let StreamWriter { path, tmp, out, .. } = self;
-        if let Err(e) = out.finish() {
-            let _ = std::fs::remove_file(&tmp);
-            return Err(Error::io(tmp.display(), e));
-        }
-        std::fs::rename(&tmp, &path).map_err(|e| Error::io(path.display(), e))?;
-        Ok(path)
+        let StreamWriter { path, out, .. } = self;
+        out.commit(&path)
     }
 
     /// Remove the partial file (after an error).
     pub fn abandon(self) {
-        let tmp = self.tmp.clone();
-        drop(self);
-        let _ = std::fs::remove_file(tmp);
+        drop(self); // the temporary file goes with it
     }
 }
