@@ -266,6 +266,14 @@ impl Session {
     pub fn stage_times(&self) -> &[StageTime] {
         &self.stage_times
     }
+
+    /// Test hook (for the GPU fault tests): destroy the GPU device under this session and its
+    /// model, as a driver reset or a removed GPU would; later runs fail with
+    /// [`crate::Error::DeviceLost`]. Does nothing on the CPU backend.
+    #[doc(hidden)]
+    pub fn lose_device_for_testing(&self) {
+        self.exec.lose_device();
+    }
 }
 
 fn check_batch(batch: usize) -> Result<()> {

@@ -84,6 +84,9 @@ pub(crate) trait ExecSession: Send {
     fn run(&mut self, graph: &Arc<Graph>, feeds: &[&Array], capture: Capture, profile: bool) -> Result<RunOutput>;
     /// Bytes of activation storage this session allocates for `graph` with `capture`.
     fn activation_bytes(&self, graph: &Graph, capture: Capture) -> Result<u64>;
+    /// Test hook: lose the device under the session, as a driver reset or a removed GPU would
+    /// (the GPU device is destroyed); a backend without a device does nothing.
+    fn lose_device(&self) {}
 }
 
 /// A small cache of per-graph state (plans), keyed by the graph's identity and the capture set,

@@ -318,6 +318,10 @@ impl GpuContext {
             return Err(Error::OutOfMemory(format!("{what}: out of device memory: {e}")));
         }
         if let Some(e) = v {
+            // On a lost (or destroyed) device every call fails validation: say it was lost.
+            // The loss callback runs in a poll.
+            let _ = self.device.poll(wgpu::PollType::Poll);
+            self.take_error()?;
             return Err(Error::Validation(format!("{what}: {e}")));
         }
         self.take_error()?;

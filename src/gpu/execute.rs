@@ -492,6 +492,10 @@ impl ExecSession for GpuSession {
         let m = plan.memory();
         Ok(m.pool + m.output)
     }
+
+    fn lose_device(&self) {
+        self.shared.ctx.device.destroy();
+    }
 }
 
 /// Allocate a plan's buffers (weight arenas shared) and bind groups.

@@ -3,6 +3,7 @@
 //! model's stages run on their own ([`StageRunner`]).
 
 pub mod compare;
+pub mod fuzz;
 #[cfg(feature = "gpu")]
 pub mod ops;
 
