@@ -17,6 +17,43 @@ use std::path::PathBuf;
 use strajnet::scene::example::{BytesList, Example, Feature, Kind};
 use strajnet::scene::tfrecord;
 
+/// The shard file, plain or through a gzip encoder.
+enum Out {
+    Plain(strajnet::atomic::AtomicFile),
+    Gz(flate2::write::GzEncoder<strajnet::atomic::AtomicFile>),
+}
+
+impl Out {
+    fn new(file: strajnet::atomic::AtomicFile, gz: bool) -> Out {
+        if gz {
+            Out::Gz(flate2::write::GzEncoder::new(file, flate2::Compression::fast()))
+        } else {
+            Out::Plain(file)
+        }
+    }
+    fn finish(self) -> std::io::Result<strajnet::atomic::AtomicFile> {
+        match self {
+            Out::Plain(f) => Ok(f),
+            Out::Gz(g) => g.finish(),
+        }
+    }
+}
+
+impl Write for Out {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        match self {
+            Out::Plain(f) => f.write(buf),
+            Out::Gz(g) => g.write(buf),
+        }
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        match self {
+            Out::Plain(f) => f.flush(),
+            Out::Gz(g) => g.flush(),
+        }
+    }
+}
+
 fn main() {
     if let Err(e) = run() {
         eprintln!("error: {e}");
@@ -45,15 +82,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let output = output.ok_or("-o OUT is required")?;
     let first = tfrecord::open(&input)?.next().ok_or("the input has no record")??;
     let mut example = Example::decode(&first.payload[..])?;
-    if let Some(dir) = output.parent() {
-        std::fs::create_dir_all(dir)?;
-    }
-    let file = std::io::BufWriter::with_capacity(1 << 20, std::fs::File::create(&output)?);
-    let mut out: Box<dyn Write> = if output.extension().is_some_and(|e| e == "gz") {
-        Box::new(flate2::write::GzEncoder::new(file, flate2::Compression::fast()))
-    } else {
-        Box::new(file)
-    };
+    // Written atomically (a temporary file renamed into place), as every strajnet output.
+    let file = strajnet::atomic::AtomicFile::create(&output)?;
+    let gz = output.extension().is_some_and(|e| e == "gz");
+    let mut out = Out::new(file, gz);
     if example.features.is_none() {
         return Err("the record has no features".into());
     }
@@ -70,8 +102,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         tfrecord::write_record(&mut out, &payload)?;
         bytes += payload.len() as u64 + 16;
     }
-    out.flush()?;
-    drop(out);
+    out.finish()?.commit()?;
     println!("wrote {records} record(s), {bytes} bytes of TFRecord, to {}", output.display());
     Ok(())
 }

@@ -142,7 +142,21 @@ fn parts_and_submissions(root: &Path) -> Res<()> {
     let mut sub = seeds(root, "submission");
     let golden_shard =
         strajnet::tensors::read_maybe_gz(&golden("submission/occupancy_flow_submission.binproto-00000-of-00150.gz"))?;
-    sub.put(&golden_shard)
+    sub.put(&golden_shard)?;
+    // A small shard: one scenario of constant grids (each compresses to a few dozen bytes).
+    let dir = std::env::temp_dir().join(format!("strajnet-seeds-sub-{}", std::process::id()));
+    let header = strajnet::submit::SubmissionHeader {
+        account_name: "a@b.c".into(),
+        unique_method_name: "seed".into(),
+        num_model_parameters: "13M".into(),
+        ..Default::default()
+    };
+    let mut w = strajnet::submit::SubmissionWriter::new(&dir, header, 0)?;
+    w.add("seed-scenario", &half, &zeros, &flow)?;
+    let path = w.finish()?;
+    sub.put(&std::fs::read(&path)?)?;
+    let _ = std::fs::remove_dir_all(dir);
+    Ok(())
 }
 
 fn main() -> Res<()> {

@@ -102,11 +102,12 @@ pub fn eval_part(data: &[u8]) {
     let _ = twice.merge(&part.aggregate);
 }
 
-/// A submission shard: decoded, every waypoint of every scenario inflated and size-checked.
+/// A submission shard: decoded, every waypoint of the first scenarios inflated and size-checked
+/// (a few: more inflate the same code again, slowly).
 #[cfg(feature = "submit")]
 pub fn submission(data: &[u8]) {
     let Ok(sub) = crate::submit::decode_submission(data, "fuzz") else { return };
-    for p in sub.scenario_predictions.iter().take(64) {
+    for p in sub.scenario_predictions.iter().take(4) {
         for w in &p.waypoints {
             let _ = crate::submit::unpack_waypoint(w);
         }
