@@ -35,7 +35,7 @@ run() {
     local t=$1 secs=$2
     mkdir -p "$out/corpus/$t" "$out/artifacts/$t"
     local max_len=()
-    [ "$t" = tf_example ] && max_len=(-max_len=2000000)
+    case $t in tf_example | scenario) max_len=(-max_len=2000000) ;; esac
     "$bin/$t" "$out/corpus/$t" "$out/seeds/$t" "${max_len[@]}" -max_total_time="$secs" -rss_limit_mb=2048 \
         -print_final_stats=1 -artifact_prefix="$out/artifacts/$t/" 2>"$out/$t.log" || {
         tail -n 40 "$out/$t.log"

@@ -76,7 +76,17 @@ fn tfrecords(root: &Path) -> Res<()> {
             ex.put(&p)?;
         }
     }
-    ex.put(&payloads("scenes/scenario/motion_data_one_scenario-cut.tfrecord.gz")?[0])
+    ex.put(&payloads("scenes/scenario/motion_data_one_scenario-cut.tfrecord.gz")?[0])?;
+    let mut sc = seeds(root, "scenario");
+    sc.put(&payloads("scenes/scenario/motion_data_one_scenario.tfrecord.gz")?[0])?;
+    sc.put(&payloads("scenes/scenario/motion_data_one_scenario-cut.tfrecord.gz")?[0])?;
+    // Frames: a few agents, map points and lights over plain values (see testing::fuzz::frame).
+    let mut fr = seeds(root, "frame");
+    let values: Vec<u8> = (0..400).flat_map(|i| (f64::from(i) * 0.37 - 40.0).to_le_bytes()).collect();
+    for header in [[3u8, 4, 2, 0, 0, 0], [12, 30, 5, 3, 0, 0], [1, 0, 0, 0, 1, 0], [5, 2, 1, 4, 2, 0]] {
+        fr.put(&[&header[..], &values[..]].concat())?;
+    }
+    Ok(())
 }
 
 fn checkpoints(root: &Path) -> Res<()> {

@@ -163,7 +163,7 @@ struct Sampler<'a> {
 impl<'a> Sampler<'a> {
     fn new(logits: &'a [f32], item: usize, waypoint: usize) -> Result<Sampler<'a>> {
         let n = dims::OUT * dims::OUT * dims::LOGITS;
-        if logits.is_empty() || logits.len() % n != 0 {
+        if logits.is_empty() || !logits.len().is_multiple_of(n) {
             return Err(Error::tensor("output.logits", format!("has {} values, not a multiple of 256 x 256 x 32", logits.len())));
         }
         let b = logits.len() / n;

@@ -19,6 +19,10 @@ pub const TARGETS: &[(&str, Target)] = &[
     ("tfrecord", tfrecord),
     #[cfg(feature = "scene")]
     ("tf_example", tf_example),
+    #[cfg(feature = "scene")]
+    ("scenario", scenario),
+    #[cfg(feature = "scene")]
+    ("frame", frame),
     #[cfg(feature = "tf-import")]
     ("tf_index", tf_index),
     #[cfg(feature = "tf-import")]
@@ -58,8 +62,87 @@ pub fn tfrecord(data: &[u8]) {
 /// grids are built from the same decoding).
 #[cfg(feature = "scene")]
 pub fn tf_example(data: &[u8]) {
-    let _ = crate::scene::womd::Womd::scenario_id(data, 0);
+    let _ = crate::scene::womd::scenario_id(data, 0);
     let _ = crate::scene::sample_from_record(data, 0, crate::Preset::Paper);
+}
+
+/// A WOMD `Scenario` record payload: decoded by the converter's rules and built into model
+/// inputs and truth.
+#[cfg(feature = "scene")]
+pub fn scenario(data: &[u8]) {
+    if let Ok(scene) = crate::scene::scenario::decode(data, 0) {
+        let _ = crate::scene::sample(&scene, crate::Preset::Paper);
+    }
+}
+
+/// A frame as a driving stack would hand it over (the Rust, Python and C entry points all end
+/// in `Frame::validate`): the bytes give the counts, the codes, the validity and every value
+/// (NaN, infinities and huge ones included), possibly inconsistent lengths; a frame that
+/// validates is built into inputs for both presets and georeferenced.
+#[cfg(feature = "scene")]
+pub fn frame(data: &[u8]) {
+    let Some(frame) = frame_of_bytes(data) else { return };
+    if frame.validate().is_err() {
+        return;
+    }
+    for preset in [crate::Preset::Paper, crate::Preset::Challenge] {
+        let _ = crate::scene::FrameInputs::new(&frame, preset);
+        if let Ok(g) = crate::scene::georef::Georef::new(&frame, preset) {
+            let c = g.world_to_cell(crate::scene::georef::Grid::Input, 1.0, 2.0);
+            let _ = g.cell_to_world(crate::scene::georef::Grid::Output, c);
+        }
+    }
+}
+
+/// A frame from fuzz bytes: a header of counts (agents, map points, lights, the ego, flags for
+/// ragged arrays), then values read cyclically from the rest.
+#[cfg(feature = "scene")]
+fn frame_of_bytes(data: &[u8]) -> Option<crate::scene::Frame> {
+    use crate::scene::frame::{Agents, Lights, MapPoints, ObjectType, Tracks, HISTORY};
+    let (header, body) = data.split_first_chunk::<6>()?;
+    if body.len() < 8 {
+        return None;
+    }
+    let (n, m, l) = (header[0] as usize % 48, header[1] as usize * 4, header[2] as usize % 20);
+    let ragged = header[4];
+    let mut at = 0usize;
+    let mut f64s = || {
+        let i = at % (body.len() - 7);
+        at += 8;
+        f64::from_le_bytes(body[i..i + 8].try_into().expect("8 bytes"))
+    };
+    let steps = if ragged & 1 == 1 { HISTORY - 1 } else { HISTORY };
+    let k = n * steps - usize::from(ragged & 2 == 2 && n > 0);
+    let mut floats = |count: usize| -> Vec<f32> { (0..count).map(|_| f64s() as f32).collect() };
+    let (heading, length, width, vx, vy) = (floats(k), floats(k), floats(k), floats(k), floats(k));
+    let mut f64s_vec = |count: usize| -> Vec<f64> { (0..count).map(|_| f64s()).collect() };
+    let (x, y) = (f64s_vec(k), f64s_vec(n * steps));
+    let (mx, my, mz) = (f64s_vec(m), f64s_vec(m), f64s_vec(m));
+    let (lx, ly) = (f64s_vec(l), f64s_vec(l));
+    let byte = |i: usize| body[i % body.len()];
+    let history = Tracks {
+        steps,
+        x,
+        y,
+        heading,
+        length,
+        width,
+        vx,
+        vy,
+        valid: (0..n * steps).map(|i| byte(i) & 1 == 1 || i % steps == steps - 1).collect(),
+        ..Tracks::default()
+    };
+    let kind = (0..n).map(|a| ObjectType::from_code(i64::from(byte(a) % 5)).unwrap_or(ObjectType::Other)).collect();
+    let map = MapPoints {
+        x: mx,
+        y: my,
+        z: mz,
+        kind: (0..m).map(|i| i32::from(byte(3 * i) % 24)).collect(),
+        id: (0..m).map(|i| i64::from(byte(i) / 16)).collect(),
+    };
+    let lights = Lights { x: lx, y: ly, state: (0..l).map(|i| i32::from(byte(7 * i) % 10)).collect() };
+    let agents = Agents { kind, id: Vec::new(), history };
+    Some(crate::scene::Frame { scenario_id: String::new(), agents, ego: header[3] as usize % (n + 1), map, lights })
 }
 
 /// A TF checkpoint's `.index` file: the table and every entry decoded and checked.
