@@ -8,11 +8,14 @@
 //! Around it: [`weights`] (schema, validation, deterministic init, TensorFlow checkpoint
 //! import), [`Inputs`] / [`Outputs`], [`scene`] (Waymo Open Motion records to model inputs and
 //! truth), [`metrics`] (the official occupancy-flow metrics), [`render`] (pictures),
-//! [`submit`] (challenge submissions) and [`eval`] (streaming, sharded evaluation).
+//! [`submit`] (challenge submissions) and [`eval`] (streaming, sharded evaluation); with the
+//! `capi` feature, `capi`: the C interface of `include/strajnet.h`.
 
 #![warn(missing_docs)]
 
 pub(crate) mod alloc;
+#[cfg(feature = "capi")]
+pub mod capi;
 pub mod config;
 pub(crate) mod cpu;
 pub mod engine;

@@ -10,26 +10,12 @@ use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use std::path::PathBuf;
 use std::sync::Mutex;
-use strajnet::config::resolve_preset;
 use strajnet::io::{Inputs, Outputs, ACTORS, MAP_IMAGE, OCCL_ACTORS, OGM, VEC_FLOW};
 use strajnet::weights::Weights;
 use strajnet::{Backend, Model, ModelOptions, Precision, Preset, Session};
 
 /// The `input.*` names the model reads.
 pub const INPUT_NAMES: [&str; 5] = [OGM, MAP_IMAGE, VEC_FLOW, ACTORS, OCCL_ACTORS];
-
-/// Weights as `strajnet run` loads them (src/cli/common.rs `load_weights`, without an input
-/// grid): a safetensors file or TF checkpoint with its preset (`preset` overrides the file's
-/// metadata), or the deterministic weights of `seed` for `preset` (default paper).
-fn load_weights(path: Option<PathBuf>, preset: Option<Preset>, seed: u64) -> strajnet::Result<Weights> {
-    match path {
-        Some(p) => {
-            let chosen = preset.or(Weights::peek_preset(&p)?);
-            Weights::load(&p, chosen)
-        }
-        None => Ok(Weights::deterministic(resolve_preset(preset, None, None)?, seed)),
-    }
-}
 
 /// The model on one backend, with a pool of sessions (one per concurrent caller).
 #[pyclass(name = "Engine", module = "strajnet._strajnet", frozen)]
@@ -59,20 +45,14 @@ impl PyEngine {
         let precision: Precision = precision.parse().map_err(to_py)?;
         let (model, unused, origin, parameters) = py.detach(|| {
             lib(|| {
-                let w = load_weights(weights, preset, seed)?;
-                let (unused, origin, parameters) = (w.unused.clone(), w.origin.clone(), w.parameter_count());
+                // The preset rules of `strajnet run`, without an input grid.
+                let w = Weights::resolve(weights.as_deref(), preset, seed, None)?;
+                let (unused, origin, parameters) = (w.unused_warning(), w.origin.clone(), w.parameter_count());
                 let opts = ModelOptions { backend, precision, ..Default::default() };
                 Ok((Model::load(w, &opts)?, unused, origin, parameters))
             })
         })?;
-        if !unused.is_empty() {
-            let msg = format!(
-                "{} tensor(s) in {origin} are not used by preset `{}`: {}{}",
-                unused.len(),
-                model.preset(),
-                unused.iter().take(8).cloned().collect::<Vec<_>>().join(", "),
-                if unused.len() > 8 { ", ..." } else { "" }
-            );
+        if let Some(msg) = unused {
             let category = py.get_type::<pyo3::exceptions::PyUserWarning>();
             PyErr::warn(py, &category, &std::ffi::CString::new(msg).unwrap_or_default(), 1)?;
         }

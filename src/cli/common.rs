@@ -2,7 +2,6 @@
 
 use anyhow::{Context, Result};
 use std::path::{Path, PathBuf};
-use strajnet::config::resolve_preset;
 use strajnet::io::Inputs;
 use strajnet::tensors::TensorFile;
 use strajnet::weights::Weights;
@@ -106,35 +105,14 @@ pub fn load_inputs(path: Option<&Path>) -> Result<(Inputs, TensorFile, String)> 
 }
 
 /// Weights from a file (safetensors or TF checkpoint) or the deterministic ones, with the
-/// preset resolved from `--preset`, the file's metadata and the input grid.
+/// preset resolved from `--preset`, the file's metadata and the input grid
+/// ([`Weights::resolve`]); tensors the preset does not use are a warning on stderr.
 pub fn load_weights(path: Option<&PathBuf>, preset: Option<Preset>, seed: u64, input_grid: Option<usize>) -> Result<Weights> {
-    match path {
-        Some(p) => {
-            let from_file = Weights::peek_preset(p)?;
-            let explicit_or_file = preset.or(from_file);
-            let chosen = match explicit_or_file {
-                Some(x) => Some(resolve_preset(Some(x), None, input_grid)?),
-                None => input_grid.map(|g| resolve_preset(None, None, Some(g))).transpose()?,
-            };
-            let w = Weights::load(p, chosen)?;
-            resolve_preset(Some(w.preset), None, input_grid)?;
-            if !w.unused.is_empty() {
-                eprintln!(
-                    "warning: {} tensor(s) in {} are not used by preset `{}`: {}",
-                    w.unused.len(),
-                    p.display(),
-                    w.preset,
-                    w.unused.iter().take(8).cloned().collect::<Vec<_>>().join(", ")
-                        + if w.unused.len() > 8 { ", ..." } else { "" }
-                );
-            }
-            Ok(w)
-        }
-        None => {
-            let p = resolve_preset(preset, None, input_grid)?;
-            Ok(Weights::deterministic(p, seed))
-        }
+    let w = Weights::resolve(path.map(PathBuf::as_path), preset, seed, input_grid)?;
+    if let Some(warning) = w.unused_warning() {
+        eprintln!("warning: {warning}");
     }
+    Ok(w)
 }
 
 /// median, min, max of durations in milliseconds.

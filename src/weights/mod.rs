@@ -175,6 +175,42 @@ impl Weights {
         preset_of(&TensorFile::open(path)?)
     }
 
+    /// The weights a command or binding asks for, with the preset rules of `strajnet run`: a
+    /// file (safetensors or TF checkpoint) under `preset`, else the preset in its metadata,
+    /// else the one the input grid implies; without a file the deterministic weights of `seed`
+    /// for `preset` (or the input grid's, or paper). A preset that does not fit the input grid
+    /// is an [`Error::Config`]. The CLI, the Python package and the C interface all load
+    /// weights through this one function.
+    pub fn resolve(path: Option<&Path>, preset: Option<Preset>, seed: u64, input_grid: Option<usize>) -> Result<Weights> {
+        use crate::config::resolve_preset;
+        let Some(p) = path else {
+            return Ok(Weights::deterministic(resolve_preset(preset, None, input_grid)?, seed));
+        };
+        let chosen = match preset.or(Weights::peek_preset(p)?) {
+            Some(x) => Some(resolve_preset(Some(x), None, input_grid)?),
+            None => input_grid.map(|g| resolve_preset(None, None, Some(g))).transpose()?,
+        };
+        let w = Weights::load(p, chosen)?;
+        resolve_preset(Some(w.preset), None, input_grid)?;
+        Ok(w)
+    }
+
+    /// The warning about tensors of the source that the preset does not use (the first eight
+    /// named), or `None` when every tensor is used.
+    pub fn unused_warning(&self) -> Option<String> {
+        if self.unused.is_empty() {
+            return None;
+        }
+        let names = self.unused.iter().take(8).cloned().collect::<Vec<_>>().join(", ");
+        let more = if self.unused.len() > 8 { ", ..." } else { "" };
+        Some(format!(
+            "{} tensor(s) in {} are not used by preset `{}`: {names}{more}",
+            self.unused.len(),
+            self.origin,
+            self.preset
+        ))
+    }
+
     /// The tensor with engine name `name`.
     ///
     /// # Panics
