@@ -107,11 +107,23 @@ fn main() -> Result<(), strajnet::Error> {
             assert!(equal, "round {round}: logits differ from the first run");
         }
     }
+    // What the C call does besides the pass: copy the caller's bytes and read them as inputs
+    // (`TensorFile` + `Inputs::from_file`), timed alone, many times (it is small and steady).
+    let mut conversion = Vec::new();
+    for _ in 0..50 {
+        let t = Instant::now();
+        let copy = TensorFile { tensors: file.tensors.clone(), ..Default::default() };
+        std::hint::black_box(Inputs::from_file(&copy)?);
+        conversion.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    let minimum = |v: &[f64]| v.iter().copied().fold(f64::INFINITY, f64::min);
+    let [min_rust, min_file, min_c] = [minimum(&times[0]), minimum(&times[1]), minimum(&times[2])];
     let [rust, rust_file, c] = times.map(median);
     println!("{rounds} rounds on {} ({path}), logits equal bit for bit in every run", model.describe());
-    println!("Rust Session::run(&Inputs):             median {rust:8.1} ms");
-    println!("Rust Inputs::from_file + Session::run:  median {rust_file:8.1} ms");
-    println!("C    strajnet_session_run(buffers):     median {c:8.1} ms");
+    println!("Rust Session::run(&Inputs):             median {rust:8.1} ms, min {min_rust:8.1} ms");
+    println!("Rust Inputs::from_file + Session::run:  median {rust_file:8.1} ms, min {min_file:8.1} ms");
+    println!("C    strajnet_session_run(buffers):     median {c:8.1} ms, min {min_c:8.1} ms");
+    println!("the C call's input copy and conversion alone: median {:.2} ms (50 runs)", median(conversion));
     println!(
         "C over Rust: {:+.1} ms ({:+.2} %); C over Rust from the same raw tensors: {:+.1} ms ({:+.2} %)",
         c - rust,
