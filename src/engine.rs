@@ -11,12 +11,13 @@
 //! ```
 
 use crate::config::Preset;
+use crate::cpu::kernels::KernelSet;
 use crate::cpu::{CpuModel, PreparedWeights};
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, StageTime, StepError};
 use crate::io::{Inputs, Outputs};
 use crate::model::Graph;
-use crate::options::{Backend, ModelOptions, Precision, RunOptions};
+use crate::options::{Backend, CpuKernels, ModelOptions, Precision, RunOptions};
 use crate::tensors::Array;
 use crate::weights::Weights;
 use std::collections::HashMap;
@@ -59,7 +60,7 @@ impl std::fmt::Debug for Model {
 pub fn cpu_activation_bytes(preset: Preset, batch: usize, intermediates: bool) -> Result<u64> {
     check_batch(batch)?;
     let capture = if intermediates { Capture::Intermediates } else { Capture::None };
-    Ok(crate::cpu::activation_bytes(&crate::model::build(preset, batch), capture))
+    Ok(crate::cpu::activation_bytes(&crate::model::build(preset, batch), capture, KernelSet::best()))
 }
 
 impl Model {
@@ -70,7 +71,7 @@ impl Model {
         let graph1 = Arc::new(crate::model::build(preset, 1));
         let prepared = Arc::new(PreparedWeights::new(&graph1, &weights));
         let cpu = |prepared: &Arc<PreparedWeights>| -> Result<Box<dyn ExecModel>> {
-            Ok(Box::new(CpuModel::new(prepared.clone(), options.threads)?))
+            Ok(Box::new(CpuModel::new(prepared.clone(), options.threads, KernelSet::resolve(options.cpu_kernels)?)?))
         };
         if options.precision != Precision::F32 && options.backend == Backend::Cpu {
             return Err(Error::Config("precision f16 is a GPU mode (the CPU path is f32)".into()));
@@ -163,6 +164,12 @@ impl Model {
         self.inner.exec.is_gpu()
     }
 
+    /// The CPU kernel set the model runs (`auto` resolved: never [`CpuKernels::Auto`]); `None`
+    /// on a GPU.
+    pub fn cpu_kernels(&self) -> Option<CpuKernels> {
+        self.inner.exec.cpu_kernels().map(KernelSet::option)
+    }
+
     /// Messages about what loading decided (whether tensor cores are used and why not, a
     /// precision that does not apply, ...): for the caller to show or log.
     pub fn load_notes(&self) -> &[String] {
@@ -212,7 +219,8 @@ impl Model {
     /// On the CPU backend this compares the CPU path with itself.
     pub fn compare_with_cpu(&self, inputs: &Inputs) -> Result<Vec<StepError>> {
         let (graph, feeds) = self.feeds(inputs)?;
-        let reference = CpuModel::new(self.inner.prepared.clone(), self.inner.options.threads)?;
+        let kernels = KernelSet::resolve(self.inner.options.cpu_kernels)?;
+        let reference = CpuModel::new(self.inner.prepared.clone(), self.inner.options.threads, kernels)?;
         let mut test = self.inner.exec.session()?;
         let mut cpu = reference.session()?;
         crate::exec::compare_steps(test.as_mut(), cpu.as_mut(), &graph, &feeds)

@@ -71,6 +71,10 @@ pub(crate) trait ExecModel: Send + Sync {
     fn describe(&self) -> String;
     /// Whether this backend runs on a GPU.
     fn is_gpu(&self) -> bool;
+    /// The CPU kernel set a CPU backend runs (`None` on a GPU).
+    fn cpu_kernels(&self) -> Option<crate::cpu::kernels::KernelSet> {
+        None
+    }
     /// A new session: its own activation storage and plan cache.
     fn session(&self) -> Result<Box<dyn ExecSession>>;
 }
@@ -193,7 +197,7 @@ mod tests {
 
     fn cpu_session(g: &Graph, seed: u64) -> Box<dyn ExecSession> {
         let prepared = Arc::new(PreparedWeights::new(g, &Weights::deterministic(Preset::Paper, seed)));
-        CpuModel::new(prepared, None).unwrap().session().unwrap()
+        CpuModel::new(prepared, None, crate::cpu::kernels::KernelSet::best()).unwrap().session().unwrap()
     }
 
     /// Two executors that differ only in their weights diverge first at the first step that

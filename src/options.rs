@@ -66,6 +66,64 @@ impl FromStr for GemmVariant {
     }
 }
 
+/// Which kernels the CPU path multiplies with.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum CpuKernels {
+    /// The best set this CPU runs: AVX-512, else AVX2 + FMA, else the fallback.
+    #[default]
+    Auto,
+    /// The crate's own kernels on AVX-512 F (an error where the CPU lacks it).
+    Avx512,
+    /// The crate's own kernels on AVX2 + FMA (an error where the CPU lacks them); on an AVX-512
+    /// machine, a way to test and time them.
+    Avx2,
+    /// The `gemm` crate (its own run-time choice of SIMD) with padded copies for the
+    /// convolutions: what CPUs without AVX2 run.
+    Fallback,
+}
+
+impl CpuKernels {
+    /// The name the command line and [`FromStr`] use (`auto`, `avx512`, `avx2`, `fallback`).
+    pub fn name(self) -> &'static str {
+        match self {
+            CpuKernels::Auto => "auto",
+            CpuKernels::Avx512 => "avx512",
+            CpuKernels::Avx2 => "avx2",
+            CpuKernels::Fallback => "fallback",
+        }
+    }
+
+    /// The sets this CPU runs, best first (never [`CpuKernels::Auto`]; the fallback always, last).
+    pub fn supported() -> Vec<CpuKernels> {
+        crate::cpu::kernels::KernelSet::supported().into_iter().map(|k| k.option()).collect()
+    }
+
+    /// The set `auto` stands for on this CPU (the others stand for themselves); an error naming
+    /// what is missing where the CPU cannot run the set.
+    pub fn resolve(self) -> Result<CpuKernels> {
+        Ok(crate::cpu::kernels::KernelSet::resolve(self)?.option())
+    }
+}
+
+impl std::fmt::Display for CpuKernels {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for CpuKernels {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "auto" => Ok(CpuKernels::Auto),
+            "avx512" => Ok(CpuKernels::Avx512),
+            "avx2" => Ok(CpuKernels::Avx2),
+            "fallback" => Ok(CpuKernels::Fallback),
+            o => Err(Error::Config(format!("unknown CPU kernel set `{o}` (expected auto, avx512, avx2 or fallback)"))),
+        }
+    }
+}
+
 /// Numeric precision of the GPU path.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Precision {
@@ -108,6 +166,8 @@ pub struct ModelOptions {
     /// CPU: the number of threads of the model's own thread pool (`None`: rayon's global pool,
     /// one thread per core).
     pub threads: Option<usize>,
+    /// CPU: the kernel set (loading fails where the CPU cannot run the one asked for).
+    pub cpu_kernels: CpuKernels,
     /// GPU numeric precision.
     pub precision: Precision,
     /// GPU: subgroup kernels (layer norm, attention) where the adapter has subgroups of at most
@@ -129,6 +189,7 @@ impl Default for ModelOptions {
             gemm: GemmVariant::Auto,
             buffer_reuse: true,
             threads: None,
+            cpu_kernels: CpuKernels::Auto,
             precision: Precision::F32,
             subgroups: true,
             shader_checks: false,

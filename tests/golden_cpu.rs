@@ -1,34 +1,63 @@
-//! The CPU path against the golden cases computed by the authors' TensorFlow code.
+//! The CPU path against the golden cases computed by the authors' TensorFlow code, with every
+//! CPU kernel set this machine runs (AVX-512, AVX2 + FMA, the `gemm` crate fallback).
 
 mod common;
 use common::*;
 use strajnet::tensors::TensorFile;
 use strajnet::testing::compare_files;
-use strajnet::{Backend, Inputs, RunOptions};
+use strajnet::{CpuKernels, Inputs, RunOptions, Session};
+
+/// A CPU session with the kernel set `kernels`.
+fn cpu_session(c: &Case, kernels: CpuKernels) -> Session {
+    let opts = strajnet::ModelOptions { backend: strajnet::Backend::Cpu, cpu_kernels: kernels, ..Default::default() };
+    let model = strajnet::Model::load(weights(c), &opts).expect("model loads");
+    assert_eq!(model.cpu_kernels(), Some(kernels), "the model runs the kernel set asked for");
+    model.session().expect("session opens")
+}
 
 fn run_case(i: usize) {
     let c = case(i);
-    let mut e = session(weights(&c), Backend::Cpu);
-    let t = std::time::Instant::now();
-    let o = e.run(&c.inputs).unwrap();
-    let cmp = logits_error(&o, &c);
-    println!(
-        "{} ({}): logits rel L2 {:.3e}, max abs {:.3e} at {:?} [{:?}] in {:?}",
-        c.name,
-        c.preset,
-        cmp.rel_l2,
-        cmp.max_abs,
-        cmp.worst,
-        cmp.window,
-        t.elapsed()
-    );
-    assert!(
-        cmp.within(REL_TOL, ABS_TOL),
-        "{}: logits rel L2 {:.3e} / max abs {:.3e} exceed {REL_TOL:e} / {ABS_TOL:e}",
-        c.name,
-        cmp.rel_l2,
-        cmp.max_abs
-    );
+    for kernels in CpuKernels::supported() {
+        let mut e = cpu_session(&c, kernels);
+        let t = std::time::Instant::now();
+        let o = e.run(&c.inputs).unwrap();
+        let cmp = logits_error(&o, &c);
+        println!(
+            "{} ({}, {kernels} kernels): logits rel L2 {:.3e}, max abs {:.3e} at {:?} [{:?}] in {:?}",
+            c.name,
+            c.preset,
+            cmp.rel_l2,
+            cmp.max_abs,
+            cmp.worst,
+            cmp.window,
+            t.elapsed()
+        );
+        assert!(
+            cmp.within(REL_TOL, ABS_TOL),
+            "{} ({kernels} kernels): logits rel L2 {:.3e} / max abs {:.3e} exceed {REL_TOL:e} / {ABS_TOL:e}",
+            c.name,
+            cmp.rel_l2,
+            cmp.max_abs
+        );
+    }
+}
+
+/// Every kernel set the CPU runs is tested: the fallback everywhere, AVX2 + FMA and AVX-512
+/// where the CPU has them (the CI machine has at least AVX2).
+#[test]
+fn kernel_sets_of_this_cpu() {
+    let sets = CpuKernels::supported();
+    println!("CPU kernel sets on this machine: {sets:?}");
+    assert_eq!(sets.last(), Some(&CpuKernels::Fallback));
+    assert!(!sets.contains(&CpuKernels::Auto));
+    for k in [CpuKernels::Avx512, CpuKernels::Avx2] {
+        let opts = strajnet::ModelOptions { backend: strajnet::Backend::Cpu, cpu_kernels: k, ..Default::default() };
+        let loaded = strajnet::Model::load(strajnet::Weights::deterministic(strajnet::Preset::Paper, 1), &opts);
+        match loaded {
+            Ok(m) => assert!(sets.contains(&k) && m.describe().contains(if k == CpuKernels::Avx2 { "AVX2" } else { "AVX-512" })),
+            Err(e) => assert!(!sets.contains(&k) && e.to_string().contains(k.name()), "{e}"),
+        }
+    }
 }
 
 #[test]
@@ -58,34 +87,38 @@ fn case_5_paper_busy() {
 fn case_1_intermediates() {
     let c = case(1);
     let inter = TensorFile::open(golden("inter/case-1-inter.safetensors.gz")).unwrap();
-    let mut e = session(weights(&c), Backend::Cpu);
-    let o = e.run_with(&c.inputs, &RunOptions { intermediates: true, ..Default::default() }).unwrap();
-    let ours = outputs_file(&o);
-    let cmp = compare_files(&ours, &inter).unwrap();
-    assert_eq!(cmp.len(), inter.tensors.len(), "every golden intermediate has a counterpart");
-    let mut first_bad = None;
-    for x in &cmp {
-        println!("{:40} rel L2 {:.3e}  max abs {:.3e}  {:?}", x.name, x.rel_l2, x.max_abs, x.window);
-        if x.rel_l2 >= REL_TOL && first_bad.is_none() {
-            first_bad = Some(x.name.clone());
+    for kernels in CpuKernels::supported() {
+        let mut e = cpu_session(&c, kernels);
+        let o = e.run_with(&c.inputs, &RunOptions { intermediates: true, ..Default::default() }).unwrap();
+        let ours = outputs_file(&o);
+        let cmp = compare_files(&ours, &inter).unwrap();
+        assert_eq!(cmp.len(), inter.tensors.len(), "every golden intermediate has a counterpart");
+        let mut first_bad = None;
+        for x in &cmp {
+            println!("{kernels}: {:40} rel L2 {:.3e}  max abs {:.3e}  {:?}", x.name, x.rel_l2, x.max_abs, x.window);
+            if x.rel_l2 >= REL_TOL && first_bad.is_none() {
+                first_bad = Some(x.name.clone());
+            }
         }
+        assert!(first_bad.is_none(), "{kernels} kernels: first diverging intermediate: {first_bad:?}");
     }
-    assert!(first_bad.is_none(), "first diverging intermediate: {first_bad:?}");
 }
 
 /// Two different cases stacked into a batch of 2 equal the two batch-1 runs.
 #[test]
 fn batch_of_two_equals_two_single_runs() {
     let (c1, c5) = (case(1), case(5));
-    // Case 5 uses weights seed 4; run both scenes with case 1's weights.
-    let mut e = session(weights(&c1), Backend::Cpu);
     let both = Inputs::concat(&[c1.inputs.clone(), c5.inputs.clone()]).unwrap();
-    let ob = e.run(&both).unwrap();
-    for (i, c) in [&c1, &c5].into_iter().enumerate() {
-        let single = e.run(&c.inputs).unwrap();
-        let item = ob.logits.item(i);
-        let cmp = strajnet::testing::errors("logits", &item, &single.logits.item(0)).unwrap();
-        println!("batch item {i}: rel L2 {:.3e} max abs {:.3e}", cmp.rel_l2, cmp.max_abs);
-        assert!(cmp.rel_l2 < 1e-6 && cmp.max_abs < 1e-4, "batch item {i} differs from its single run");
+    for kernels in CpuKernels::supported() {
+        // Case 5 uses weights seed 4; run both scenes with case 1's weights.
+        let mut e = cpu_session(&c1, kernels);
+        let ob = e.run(&both).unwrap();
+        for (i, c) in [&c1, &c5].into_iter().enumerate() {
+            let single = e.run(&c.inputs).unwrap();
+            let item = ob.logits.item(i);
+            let cmp = strajnet::testing::errors("logits", &item, &single.logits.item(0)).unwrap();
+            println!("{kernels}: batch item {i}: rel L2 {:.3e} max abs {:.3e}", cmp.rel_l2, cmp.max_abs);
+            assert!(cmp.rel_l2 < 1e-6 && cmp.max_abs < 1e-4, "{kernels} kernels: batch item {i} differs from its single run");
+        }
     }
 }

@@ -107,7 +107,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         // --- CPU kernel choice per shape class (src/cpu/kernel.rs, measurements in docs/cpu.md) ---
         if path == "cpu" {
             println!("  CPU matrix-product kernels:");
-            for (class, kernel) in strajnet::testing::cpu_kernel_choices() {
+            for (class, kernel) in strajnet::testing::cpu_kernel_choices(args.engine.cpu_kernels)? {
                 println!("    {class:<32} {kernel}");
             }
         }

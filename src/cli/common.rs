@@ -6,7 +6,7 @@ use strajnet::config::resolve_preset;
 use strajnet::io::Inputs;
 use strajnet::tensors::TensorFile;
 use strajnet::weights::Weights;
-use strajnet::{AdapterOptions, Backend, GemmVariant, Model, ModelOptions, Precision, Preset};
+use strajnet::{AdapterOptions, Backend, CpuKernels, GemmVariant, Model, ModelOptions, Precision, Preset};
 
 /// How the model is loaded: adapter, kernels, threads (shared by `run`, `bench`, `eval`).
 /// The environment variables `WGPU_BACKEND`, `WGPU_ADAPTER_NAME` and `STRAJNET_GPU_GEMM` are
@@ -40,6 +40,10 @@ pub struct EngineArgs {
     /// CPU threads [default: one per core]
     #[arg(long)]
     pub threads: Option<usize>,
+    /// CPU kernel set: auto (the best this CPU runs), avx512, avx2 (the own kernels on that
+    /// instruction set; an error where the CPU lacks it) or fallback (the gemm crate)
+    #[arg(long, default_value = "auto", value_name = "SET")]
+    pub cpu_kernels: CpuKernels,
     /// GPU storage precision: f32 (exact) or f16 (weights and activations stored as f16,
     /// accumulation, norms and softmax in f32)
     #[arg(long, default_value = "f32")]
@@ -80,6 +84,7 @@ impl EngineArgs {
             subgroups: !self.no_subgroups,
             shader_checks: self.shader_checks,
             threads: self.threads,
+            cpu_kernels: self.cpu_kernels,
             precision: if backend == Backend::Cpu { Precision::F32 } else { self.precision },
         })
     }

@@ -3,9 +3,10 @@
 //! [`attend`]: logits by a matrix product, an op-specific bias, softmax, then the value product.
 
 use super::act::exp;
-use super::kernel::{self, Epilogue, Seg, SharedOut};
+use super::kernels::{self, Epilogue, Lhs, Rhs, Seg, SharedOut};
 use super::matmul::{matmul_strided, Parallelism};
-use super::workspace::Workspace;
+use super::Cx;
+use super::View;
 use rayon::prelude::*;
 
 /// Numerically stable softmax in place (the reference form, for the gemm-crate paths).
@@ -100,18 +101,18 @@ fn region(r: usize, s: usize, w: usize, shift: usize) -> usize {
     }
 }
 
+/// The windows of a Swin attention: heads, window side, cyclic shift (section 5).
+#[derive(Clone, Copy, Debug)]
+pub struct Windows {
+    pub heads: usize,
+    pub win: usize,
+    pub shift: usize,
+}
+
 /// Window attention on `qkv [B,S,S,3C]` with `rpe [225,heads]`; output `[B,S,S,C]`, unshifted.
-#[allow(clippy::too_many_arguments)]
-pub fn window_attention(
-    qkv: &[f32],
-    shape: &[usize],
-    rpe: &[f32],
-    heads: usize,
-    win: usize,
-    shift: usize,
-    y: &mut [f32],
-    ws: &Workspace,
-) {
+pub fn window_attention(qkv: View, rpe: &[f32], windows: Windows, y: &mut [f32], cx: Cx) {
+    let Windows { heads, win, shift } = windows;
+    let (shape, qkv, ws) = (qkv.shape, qkv.data, cx.ws);
     let (b, s, c3) = (shape[0], shape[1], shape[3]);
     let c = c3 / 3;
     let d = c / heads;
@@ -135,7 +136,7 @@ pub fn window_attention(
         let col = (wc * win + i % win + shift) % s;
         (bi * s + r) * s + col
     };
-    if kernel::available() {
+    if let Some(own) = cx.own() {
         let out = SharedOut::new(&mut y[..b * s * s * c]);
         (0..b * nw * nw).into_par_iter().for_each(|w_id| {
             let (bi, wr, wc) = (w_id / (nw * nw), (w_id / nw) % nw, w_id % nw);
@@ -159,28 +160,18 @@ pub fn window_attention(
             let mut logits = ws.take(n * n);
             for h in 0..heads {
                 let seg = [Seg { a: 0, b: 0, k: d }];
-                kernel::gemm_rows(n, n, &q, h * d, c, &seg, &kt[h * d * n..], n, Epilogue::default(), &mut logits, |i| i * n);
+                let kth = Rhs { data: &kt[h * d * n..], ld: n, n };
+                own.gemm(kernels::strided(&q, &seg, n, (h * d, c)), kth, Epilogue::default(), &mut logits, |i| i * n);
                 let hb = &bias[h * n * n..(h + 1) * n * n];
                 for i in 0..n {
                     let mask = masked.then(|| (&labels[..], labels[i]));
                     bias_softmax(&mut logits[i * n..(i + 1) * n], Some(&hb[i * n..(i + 1) * n]), mask);
                 }
                 let seg = [Seg { a: 0, b: 0, k: n }];
+                let (lhs, vh) =
+                    (Lhs { data: &logits, rows: n, row: |i| i * n, segs: &seg }, Rhs { data: &v[h * d..], ld: c, n: d });
                 // SAFETY: each window writes its own tokens' rows, each head its own columns.
-                unsafe {
-                    kernel::gemm_shared(
-                        n,
-                        d,
-                        &logits,
-                        |i| i * n,
-                        &seg,
-                        &v[h * d..],
-                        c,
-                        Epilogue::default(),
-                        out,
-                        |i| toks[i] * c + h * d,
-                    );
-                }
+                unsafe { own.gemm_shared(lhs, vh, Epilogue::default(), out, |i| toks[i] * c + h * d) };
             }
         });
         return;
@@ -241,26 +232,25 @@ pub fn window_attention(
     }
 }
 
-/// Masked MHA core over groups: `q [G,N,h*d]`, `k, v [G,M,h*d]`, masks `[G,N]` / `[G,M]`.
-/// Rows without a valid key become uniform averages, by literally adding -1e10 in f32.
-#[allow(clippy::too_many_arguments)]
-pub fn masked_attention(
-    q: &[f32],
-    k: &[f32],
-    v: &[f32],
-    qmask: Option<&[f32]>,
-    kmask: &[f32],
-    groups: usize,
-    n: usize,
-    m: usize,
-    heads: usize,
-    d: usize,
-    out: &mut [f32],
-    ws: &Workspace,
-) {
+/// The sizes of a masked MHA: `groups` independent groups of `n` queries and `m` keys, `heads`
+/// heads of `d` channels.
+#[derive(Clone, Copy, Debug)]
+pub struct Heads {
+    pub groups: usize,
+    pub n: usize,
+    pub m: usize,
+    pub heads: usize,
+    pub d: usize,
+}
+
+/// Masked MHA core over groups: `q [G,N,h*d]`, `k, v [G,M,h*d]`, masks `[G,N]` (optional) /
+/// `[G,M]`. Rows without a valid key become uniform averages, by literally adding -1e10 in f32.
+pub fn masked_attention([q, k, v]: [&[f32]; 3], (qmask, kmask): (Option<&[f32]>, &[f32]), sz: Heads, out: &mut [f32], cx: Cx) {
+    let Heads { groups, n, m, heads, d } = sz;
+    let ws = cx.ws;
     let hd = heads * d;
     let scale = 1.0 / (d as f32).sqrt();
-    if kernel::available() {
+    if let Some(own) = cx.own() {
         // Tasks of (group, head, block of up to 64 queries).
         let qb = 64.min(n);
         let blocks = n.div_ceil(qb);
@@ -283,7 +273,13 @@ pub fn masked_attention(
             let km = &kmask[g * m..(g + 1) * m];
             let mut logits = ws.take(rows * m);
             let seg = [Seg { a: 0, b: 0, k: d }];
-            kernel::gemm_rows(rows, m, &qs, 0, d, &seg, &kt, m, Epilogue::default(), &mut logits, |i| i * m);
+            own.gemm(
+                kernels::strided(&qs, &seg, rows, (0, d)),
+                Rhs { data: &kt, ld: m, n: m },
+                Epilogue::default(),
+                &mut logits,
+                |i| i * m,
+            );
             for i in 0..rows {
                 let qmi = qmask.map_or(1.0, |qm| qm[g * n + i0 + i]);
                 let row = &mut logits[i * m..(i + 1) * m];
@@ -293,21 +289,13 @@ pub fn masked_attention(
                 bias_softmax(row, None, None);
             }
             let seg = [Seg { a: 0, b: 0, k: m }];
+            let vh = Rhs { data: &v[g * m * hd + h * d..], ld: hd, n: d };
             // SAFETY: tasks write disjoint (query rows, head columns).
             unsafe {
-                kernel::gemm_shared(
-                    rows,
-                    d,
-                    &logits,
-                    |i| i * m,
-                    &seg,
-                    &v[g * m * hd + h * d..],
-                    hd,
-                    Epilogue::default(),
-                    o,
-                    |i| (g * n + i0 + i) * hd + h * d,
-                );
-            }
+                own.gemm_shared(kernels::strided(&logits, &seg, rows, (0, m)), vh, Epilogue::default(), o, |i| {
+                    (g * n + i0 + i) * hd + h * d
+                })
+            };
         });
         return;
     }
@@ -451,7 +439,13 @@ mod tests {
     /// (uniform averages), ragged query blocks (70 queries) and a head size of 42.
     #[test]
     fn masked_attention_matches_the_definition() {
-        let ws = Workspace::new();
+        let ws = crate::cpu::workspace::Workspace::new();
+        for kernels in crate::cpu::kernels::KernelSet::supported() {
+            masked_attention_on(Cx { kernels, ws: &ws });
+        }
+    }
+
+    fn masked_attention_on(cx: Cx) {
         let mut seed = 21u64;
         let (groups, n, m, heads, d) = (2, 70, 9, 3, 42);
         let hd = heads * d;
@@ -461,7 +455,7 @@ mod tests {
         let qmask: Vec<f32> = (0..groups * n).map(|i| (i % 5 != 0) as u8 as f32).collect();
         let kmask: Vec<f32> = (0..groups * m).map(|i| (i % 3 != 1 && i >= m) as u8 as f32).collect();
         let mut got = vec![f32::NAN; groups * n * hd];
-        masked_attention(&q, &k, &v, Some(&qmask), &kmask, groups, n, m, heads, d, &mut got, &ws);
+        masked_attention([&q, &k, &v], (Some(&qmask), &kmask), Heads { groups, n, m, heads, d }, &mut got, cx);
         let scale = 1.0 / (d as f64).sqrt();
         for g in 0..groups {
             for h in 0..heads {
@@ -486,7 +480,11 @@ mod tests {
                     for e in 0..d {
                         let want: f64 = (0..m).map(|j| ex[j] / sum * v[(g * m + j) * hd + h * d + e] as f64).sum();
                         let g_ = got[(g * n + i) * hd + h * d + e] as f64;
-                        assert!((g_ - want).abs() < 1e-5, "group {g} head {h} query {i} channel {e}: {g_} vs {want}");
+                        assert!(
+                            (g_ - want).abs() < 1e-5,
+                            "{}: group {g} head {h} query {i} channel {e}: {g_} vs {want}",
+                            cx.kernels.name()
+                        );
                     }
                 }
             }

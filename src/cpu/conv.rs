@@ -1,8 +1,10 @@
 //! Convolutions (MODEL.md sections 1, 7, 11): nearest-Up2 + 3x3 conv as four 2x2 phase convs,
 //! 3x3 `same` conv, TimeConv with pre-summed taps, grouped 3x3 conv, FG-MSA group projection.
 //!
-//! The 3x3 / 2x2 convs run as matrix products on a zero-padded copy of the image: with the
-//! padded row width `W+2`, output row `p = r*(W+2) + c` of kernel tap `(dr, dc)` reads padded
+//! With the own kernels ([`super::kernels`]) the 3x3 and 2x2 convs are implicit GEMMs on the
+//! image in place (one segment per kernel row; border pixels get only the taps inside the image)
+//! and the 2-channel heads a dot-product kernel. On the fallback (the `gemm` crate) they run as
+//! matrix products on a zero-padded copy of the image: with the padded row width `W+2`, output row `p = r*(W+2) + c` of kernel tap `(dr, dc)` reads padded
 //! pixel `p + (1+dr)*(W+2) + (1+dc)`, so a tap's left operand is the padded image itself,
 //! offset, with row stride `Cin`. Horizontally adjacent taps are adjacent in memory, so one
 //! product with `k = taps*Cin` covers a whole kernel row. The two extra columns of each padded
@@ -10,9 +12,10 @@
 
 use super::act;
 use super::dense::{act_residual, epilogue};
-use super::kernel::{self, Epilogue, Seg, SharedOut};
+use super::kernels::{self, Epilogue, Lhs, Narrow, Own, Rhs, Seg, SharedOut};
 use super::matmul::{matmul, matmul_strided, Parallelism};
 use super::workspace::{Scratch, Workspace};
+use super::{Cx, View};
 use crate::model::Act;
 use rayon::prelude::*;
 
@@ -75,7 +78,25 @@ fn scatter(acc: &[f32], h: usize, w: usize, co: usize, bias: &[f32], out: &mut [
     }
 }
 
-/// A stride-1 kernel for [`conv_out_row`]: tap `(ti, tj)` (`ti < kh`, `tj < kw`) of output
+/// A convolution's (or TimeConv's) weights as the kernels read them: `w` in rows of `ld` values
+/// (`co`, or a packed copy's row stride on the own kernels), the bias `[co]`, the activation
+/// after the bias.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvW<'a> {
+    pub w: &'a [f32],
+    pub ld: usize,
+    pub bias: &'a [f32],
+    pub co: usize,
+    pub act: Act,
+}
+
+/// `(images, H, W, Cin)` of an `[..,H,W,Cin]` shape (the leading axes are images).
+fn images(shape: &[usize]) -> (usize, usize, usize, usize) {
+    let k = shape.len();
+    (shape[..k - 3].iter().product(), shape[k - 3], shape[k - 2], shape[k - 1])
+}
+
+/// A stride-1 kernel for [`conv_kernel`]: tap `(ti, tj)` (`ti < kh`, `tj < kw`) of output
 /// pixel `(r, c)` reads input pixel `(r + dr0 + ti, c + dc0 + tj)` (zero outside the image) and
 /// weight rows `b0 + (ti*kw + tj)*Cin ..`.
 struct Taps {
@@ -86,6 +107,33 @@ struct Taps {
     b0: usize,
 }
 
+impl Taps {
+    /// The four 2x2 phase kernels of an Up2 + 3x3 conv: phase (pr, pc) reads rows
+    /// `r-1+pr+ti`, columns `c-1+pc+tj`; the B rows of tap (ti, tj) start at
+    /// `((phase*2 + ti)*2 + tj)*Cin` (the `UpPhases` layout).
+    fn up_phases(ci: usize) -> Vec<Taps> {
+        (0..4).map(|p| Taps { kh: 2, kw: 2, dr0: (p / 2) as isize - 1, dc0: (p % 2) as isize - 1, b0: p * 4 * ci }).collect()
+    }
+
+    /// One segment per kernel row `ti_lo..ti_hi`, covering the taps `tj_lo..tj_hi` of it, for an
+    /// image `w` pixels wide with `ci` channels.
+    fn segs(&self, (w, ci): (usize, usize), (ti_lo, ti_hi): (usize, usize), (tj_lo, tj_hi): (usize, usize)) -> Vec<Seg> {
+        (ti_lo..ti_hi)
+            .map(|ti| Seg {
+                a: ((self.dr0 + ti as isize) * w as isize + self.dc0 + tj_lo as isize) * ci as isize,
+                b: self.b0 + (ti * self.kw + tj_lo) * ci,
+                k: (tj_hi - tj_lo) * ci,
+            })
+            .collect()
+    }
+
+    /// The columns `[lo, hi)` whose taps are all inside an image `w` wide (empty: `lo == hi`).
+    fn interior(&self, w: usize) -> (usize, usize) {
+        let cols: Vec<usize> = (0..w).filter(|&c| tap_range(c, self.dc0, self.kw, w) == (0, self.kw)).collect();
+        (cols.first().copied().unwrap_or(0), cols.last().map_or(0, |c| c + 1))
+    }
+}
+
 /// The valid tap range `[lo, hi)` along one axis for output coordinate `r`: taps `t < k` read
 /// input `r + d0 + t`, inside `0..len`.
 fn tap_range(r: usize, d0: isize, k: usize, len: usize) -> (usize, usize) {
@@ -94,146 +142,91 @@ fn tap_range(r: usize, d0: isize, k: usize, len: usize) -> (usize, usize) {
     (lo, hi)
 }
 
-/// A stride-1 conv on `n` images `x [H,W,Cin]` with the AVX-512 kernel, reading the images in
+/// Where [`conv_kernel`] writes: output pixel `(phase, r, c)` of image `img` at
+/// `out[img*per_img + at(phase, r, c)..+co]`.
+struct PhaseOut<'o, F> {
+    out: &'o mut [f32],
+    per_img: usize,
+    at: F,
+}
+
+/// A stride-1 conv on the images `x [..,H,W,Cin]` with the own kernels, reading the images in
 /// place (no padded copy, no im2col). `phases` holds one [`Taps`] per output phase (one for a
-/// plain conv, four for Up2 + conv); output pixel `(phase, r, c)` of image `img` goes to
-/// `out[img*out_img + at(phase, r, c)..+co]`. One task per (image, phase, band of rows); in a
-/// task, the pixels whose taps are all inside the image run row by row, one segment per kernel
-/// row, and the border columns run down the column in tiles of rows with the same valid kernel
-/// rows. Bias and ELU are fused into the stores; another activation runs after.
-#[allow(clippy::too_many_arguments)]
-fn conv_kernel(
-    x: &[f32],
-    n: usize,
-    (h, w, ci): (usize, usize, usize),
-    phases: &[Taps],
-    wt: &[f32],
-    ldw: usize,
-    bias: &[f32],
-    co: usize,
-    a: Act,
-    out: &mut [f32],
-    out_img: usize,
-    at: impl Fn(usize, usize, usize) -> usize + Sync,
-) {
-    let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: None };
+/// plain conv, four for Up2 + conv). One task per (image, phase, band of rows); in a task, the
+/// pixels whose taps are all inside the image run row by row, one segment per kernel row, and
+/// the border columns run down the column in tiles of rows with the same valid kernel rows.
+/// Bias and ELU are fused into the stores; another activation runs after.
+fn conv_kernel(own: Own, x: View, phases: &[Taps], wt: ConvW, dst: PhaseOut<impl Fn(usize, usize, usize) -> usize + Sync>) {
+    let (n, h, w, ci) = images(x.shape);
+    let epi = Epilogue { bias: Some(wt.bias), elu: wt.act == Act::Elu, residual: None };
+    let rhs = Rhs { data: wt.w, ld: wt.ld, n: wt.co };
     // Where all phases' weights fit comfortably in L2, a task runs every phase of its rows (the
     // input rows are read once for all phases); otherwise one phase per task (its weights are
     // reused over all the image's rows).
-    let phases_inside = phases.len() > 1 && 4 * phases.len() * phases[0].kh * phases[0].kw * ci * co <= 1 << 20;
+    let phases_inside = phases.len() > 1 && 4 * phases.len() * phases[0].kh * phases[0].kw * ci * wt.co <= 1 << 20;
     let per_img = if phases_inside { 1 } else { phases.len() };
     let bands = 16usize.div_ceil(n * per_img).clamp(1, h);
     let band_rows = h.div_ceil(bands);
-    let shared = SharedOut::new(&mut out[..n * out_img]);
+    let (out_img, at) = (dst.per_img, &dst.at);
+    let shared = SharedOut::new(&mut dst.out[..n * out_img]);
     (0..n * per_img * bands).into_par_iter().for_each(|task| {
         let (img, pt, band) = (task / (per_img * bands), (task / bands) % per_img, task % bands);
         let my_phases = if phases_inside { 0..phases.len() } else { pt..pt + 1 };
-        let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
+        let ximg = &x.data[img * h * w * ci..(img + 1) * h * w * ci];
         let (r0, r1) = (band * band_rows, ((band + 1) * band_rows).min(h));
-        let segs = |t: &Taps, (ti_lo, ti_hi): (usize, usize), (tj_lo, tj_hi): (usize, usize)| -> Vec<Seg> {
-            (ti_lo..ti_hi)
-                .map(|ti| Seg {
-                    a: ((t.dr0 + ti as isize) * w as isize + t.dc0 + tj_lo as isize) * ci as isize,
-                    b: t.b0 + (ti * t.kw + tj_lo) * ci,
-                    k: (tj_hi - tj_lo) * ci,
-                })
-                .collect()
-        };
-        let interior = |t: &Taps| -> (usize, usize) {
-            let cols: Vec<usize> = (0..w).filter(|&c| tap_range(c, t.dc0, t.kw, w) == (0, t.kw)).collect();
-            (cols.first().copied().unwrap_or(0), cols.last().map_or(0, |c| c + 1))
-        };
         for r in r0..r1 {
             for ph in my_phases.clone() {
                 let t = &phases[ph];
-                let (c_lo, c_hi) = interior(t);
-                let sg = segs(t, tap_range(r, t.dr0, t.kh, h), (0, t.kw));
+                let (c_lo, c_hi) = t.interior(w);
+                let sg = t.segs((w, ci), tap_range(r, t.dr0, t.kh, h), (0, t.kw));
+                let lhs = Lhs { data: ximg, rows: c_hi - c_lo, row: |i| (r * w + c_lo + i) * ci, segs: &sg };
                 // SAFETY: tasks write disjoint output pixels (their own image, phases and rows).
-                unsafe {
-                    kernel::gemm_shared(
-                        c_hi - c_lo,
-                        co,
-                        ximg,
-                        |i| (r * w + c_lo + i) * ci,
-                        &sg,
-                        wt,
-                        ldw,
-                        epi,
-                        shared,
-                        |i| img * out_img + at(ph, r, c_lo + i),
-                    );
-                }
+                unsafe { own.gemm_shared(lhs, rhs, epi, shared, |i| img * out_img + at(ph, r, c_lo + i)) };
             }
         }
         for ph in my_phases {
             let t = &phases[ph];
             let rows_of = |r: usize| tap_range(r, t.dr0, t.kh, h);
-            let (c_lo, c_hi) = interior(t);
+            let (c_lo, c_hi) = t.interior(w);
             for c in (0..c_lo).chain(c_hi.max(c_lo)..w) {
                 let cols = tap_range(c, t.dc0, t.kw, w);
                 let mut r = r0;
                 while r < r1 {
                     let rows = rows_of(r);
                     let e = (r + 1..r1).find(|&e| rows_of(e) != rows).unwrap_or(r1);
-                    let sg = segs(t, rows, cols);
+                    let sg = t.segs((w, ci), rows, cols);
+                    let lhs = Lhs { data: ximg, rows: e - r, row: |i| ((r + i) * w + c) * ci, segs: &sg };
                     // SAFETY: as above.
-                    unsafe {
-                        kernel::gemm_shared(
-                            e - r,
-                            co,
-                            ximg,
-                            |i| ((r + i) * w + c) * ci,
-                            &sg,
-                            wt,
-                            ldw,
-                            epi,
-                            shared,
-                            |i| img * out_img + at(ph, r + i, c),
-                        );
-                    }
+                    unsafe { own.gemm_shared(lhs, rhs, epi, shared, |i| img * out_img + at(ph, r + i, c)) };
                     r = e;
                 }
             }
         }
     });
-    if !matches!(a, Act::None | Act::Elu) {
-        out[..n * out_img].par_chunks_mut(1 << 14).for_each(|o| act::apply_slice(a, o));
+    if !matches!(wt.act, Act::None | Act::Elu) {
+        dst.out[..n * out_img].par_chunks_mut(1 << 14).for_each(|o| act::apply_slice(wt.act, o));
     }
 }
 
 /// Nearest Up2 + 3x3 conv on `x [N,H,W,Cin]` with phase kernels `[2,2,2,2,Cin,Cout]` (rows of
-/// `ldw` values: `Cout`, or a packed copy's row stride on the AVX-512 path).
-#[allow(clippy::too_many_arguments)]
-pub fn up_conv3x3(
-    x: &[f32],
-    shape: &[usize],
-    wp: &[f32],
-    ldw: usize,
-    bias: &[f32],
-    co: usize,
-    a: Act,
-    out: &mut [f32],
-    ws: &Workspace,
-) {
-    let k = shape.len();
-    let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
-    let n: usize = shape[..k - 3].iter().product();
-    let (ho, wo) = (2 * h, 2 * w);
+/// `wt.ld` values: `Cout`, or a packed copy's row stride on the own kernels).
+pub fn up_conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
+    let (n, h, w, ci) = images(x.shape);
+    let (ho, wo, co) = (2 * h, 2 * w, wt.co);
     let per = ci * co;
-    if kernel::available() {
-        // Phase (pr, pc) reads rows r-1+pr+ti, columns c-1+pc+tj; the B rows of tap (ti, tj)
-        // start at ((phase*2 + ti)*2 + tj)*Cin.
-        let phases: Vec<Taps> =
-            (0..4).map(|p| Taps { kh: 2, kw: 2, dr0: (p / 2) as isize - 1, dc0: (p % 2) as isize - 1, b0: p * 4 * ci }).collect();
-        conv_kernel(x, n, (h, w, ci), &phases, wp, ldw, bias, co, a, out, ho * wo * co, |p, r, c| {
-            ((2 * r + p / 2) * wo + 2 * c + p % 2) * co
-        });
+    if let Some(own) = cx.own() {
+        let dst = PhaseOut {
+            out,
+            per_img: ho * wo * co,
+            at: |p: usize, r: usize, c: usize| ((2 * r + p / 2) * wo + 2 * c + p % 2) * co,
+        };
+        conv_kernel(own, x, &Taps::up_phases(ci), wt, dst);
         return;
     }
-    assert_eq!(ldw, co, "the gemm-crate path reads unpacked weights");
+    assert_eq!(wt.ld, co, "the gemm-crate path reads unpacked weights");
     out[..n * ho * wo * co].par_chunks_mut(ho * wo * co).enumerate().for_each(|(img, oimg)| {
-        let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
-        let mut acc = ws.take(h * (w + 2) * co);
+        let xp = pad_image(&x.data[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, cx.ws);
+        let mut acc = cx.ws.take(h * (w + 2) * co);
         for pr in 0..2 {
             for pc in 0..2 {
                 // Phase (pr, pc) reads rows r-1+pr+ti, columns c-1+pc+tj, ti, tj in {0, 1}.
@@ -242,41 +235,33 @@ pub fn up_conv3x3(
                         dr: pr as isize - 1 + ti as isize,
                         dc: pc as isize - 1,
                         taps: 2,
-                        w: &wp[((pr * 2 + pc) * 2 + ti) * 2 * per..][..2 * per],
+                        w: &wt.w[((pr * 2 + pc) * 2 + ti) * 2 * per..][..2 * per],
                         ldw: co,
                     })
                     .collect();
                 conv_products(&xp, h, w, ci, co, &rows, &mut acc, narrow(co));
-                scatter(&acc, h, w, co, bias, oimg, |r, c| (2 * r + pr) * wo + 2 * c + pc);
+                scatter(&acc, h, w, co, wt.bias, oimg, |r, c| (2 * r + pr) * wo + 2 * c + pc);
             }
         }
-        act::apply_slice(a, oimg);
+        act::apply_slice(wt.act, oimg);
     });
 }
 
 /// Nearest Up2 + 3x3 conv (ELU or none) on `x [N,H,W,Cin]`, then a 3x3 `same` conv with
-/// `hco <= 4` outputs (a head) on its result, in one pass with the AVX-512 kernels: the Up2
-/// conv's output never exists as a whole. One task per (image, band of low-resolution rows)
-/// computes the Up2 conv's output rows one at a time into a ring of 4 rows (in cache) and each
-/// head row as soon as its three input rows are there; a band recomputes the one output row above
-/// and below it that its head rows need. `out [N,2H,2W,hco]`.
-#[allow(clippy::too_many_arguments)]
-pub fn up_conv3x3_head(
-    x: &[f32],
-    shape: &[usize],
-    (wp, ldw, bias, co, a): (&[f32], usize, &[f32], usize, Act),
-    (hw, hbias, hco, ha): (&[f32], &[f32], usize, Act),
-    out: &mut [f32],
-    ws: &Workspace,
-) {
-    assert!(kernel::available() && matches!(a, Act::None | Act::Elu) && narrow(hco));
-    let k = shape.len();
-    let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
-    let n: usize = shape[..k - 3].iter().product();
-    let (ho, wo) = (2 * h, 2 * w);
-    let phases: Vec<Taps> =
-        (0..4).map(|p| Taps { kh: 2, kw: 2, dr0: (p / 2) as isize - 1, dc0: (p % 2) as isize - 1, b0: p * 4 * ci }).collect();
-    let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: None };
+/// `head.co <= 4` outputs (a head, unpacked weights) on its result, in one pass with the own
+/// kernels: the Up2 conv's output never exists as a whole. One task per (image, band of
+/// low-resolution rows) computes the Up2 conv's output rows one at a time into a ring of 4 rows
+/// (in cache) and each head row as soon as its three input rows are there; a band recomputes the
+/// one output row above and below it that its head rows need. `out [N,2H,2W,head.co]`.
+pub fn up_conv3x3_head(x: View, up: ConvW, head: ConvW, out: &mut [f32], cx: Cx) {
+    let own = cx.own().expect("the fused Up2 conv + head runs on the own kernels");
+    assert!(matches!(up.act, Act::None | Act::Elu) && narrow(head.co));
+    let (n, h, w, ci) = images(x.shape);
+    let (ho, wo, co, hco) = (2 * h, 2 * w, up.co, head.co);
+    let phases = Taps::up_phases(ci);
+    let epi = Epilogue { bias: Some(up.bias), elu: up.act == Act::Elu, residual: None };
+    let rhs = Rhs { data: up.w, ld: up.ld, n: co };
+    let narrow_head = Narrow { w: head.w, bias: head.bias, co: hco };
     let bands = 16usize.div_ceil(n).clamp(1, h);
     let band_rows = h.div_ceil(bands);
     let mut chunks: Vec<&mut [f32]> = Vec::new();
@@ -286,9 +271,9 @@ pub fn up_conv3x3_head(
     let bands = chunks.len() / n;
     chunks.into_par_iter().enumerate().for_each(|(task, oband)| {
         let (img, band) = (task / bands, task % bands);
-        let ximg = &x[img * h * w * ci..(img + 1) * h * w * ci];
+        let ximg = &x.data[img * h * w * ci..(img + 1) * h * w * ci];
         let (r0, r1) = (band * band_rows, ((band + 1) * band_rows).min(h));
-        let mut ring = ws.take(4 * wo * co);
+        let mut ring = cx.ws.take(4 * wo * co);
         let row_len = wo * co;
         // Output row `big` (= 2r + pr) of the Up2 conv into ring slot big % 4.
         let up_row = |big: usize, ring: &mut [f32]| {
@@ -297,33 +282,15 @@ pub fn up_conv3x3_head(
             for pc in 0..2 {
                 let t = &phases[pr * 2 + pc];
                 let rows = tap_range(r, t.dr0, t.kh, h);
-                let segs = |(tj_lo, tj_hi): (usize, usize)| -> Vec<Seg> {
-                    (rows.0..rows.1)
-                        .map(|ti| Seg {
-                            a: ((t.dr0 + ti as isize) * w as isize + t.dc0 + tj_lo as isize) * ci as isize,
-                            b: t.b0 + (ti * t.kw + tj_lo) * ci,
-                            k: (tj_hi - tj_lo) * ci,
-                        })
-                        .collect()
-                };
-                let inside: Vec<usize> = (0..w).filter(|&c| tap_range(c, t.dc0, t.kw, w) == (0, t.kw)).collect();
-                let (c_lo, c_hi) = (inside.first().copied().unwrap_or(0), inside.last().map_or(0, |c| c + 1));
-                let sg = segs((0, t.kw));
-                kernel::gemm(
-                    c_hi - c_lo,
-                    co,
-                    ximg,
-                    |i| (r * w + c_lo + i) * ci,
-                    &sg,
-                    wp,
-                    ldw,
-                    epi,
-                    dst,
-                    |i| (2 * (c_lo + i) + pc) * co,
-                );
+                let (c_lo, c_hi) = t.interior(w);
+                let sg = t.segs((w, ci), rows, (0, t.kw));
+                let lhs = Lhs { data: ximg, rows: c_hi - c_lo, row: |i| (r * w + c_lo + i) * ci, segs: &sg };
+                own.gemm(lhs, rhs, epi, dst, |i| (2 * (c_lo + i) + pc) * co);
                 for c in (0..c_lo).chain(c_hi.max(c_lo)..w) {
-                    let sg = segs(tap_range(c, t.dc0, t.kw, w));
-                    kernel::gemm(1, co, ximg, |_| (r * w + c) * ci, &sg, wp, ldw, epi, dst, |_| (2 * c + pc) * co);
+                    let sg = t.segs((w, ci), rows, tap_range(c, t.dc0, t.kw, w));
+                    own.gemm(Lhs { data: ximg, rows: 1, row: |_| (r * w + c) * ci, segs: &sg }, rhs, epi, dst, |_| {
+                        (2 * c + pc) * co
+                    });
                 }
             }
         };
@@ -331,8 +298,8 @@ pub fn up_conv3x3_head(
             let slot = |b: usize| &ring[(b % 4) * row_len..(b % 4 + 1) * row_len];
             let rows = [(big > 0).then(|| slot(big - 1)), Some(slot(big)), (big + 1 < ho).then(|| slot(big + 1))];
             let o = &mut oband[(big - 2 * r0) * wo * hco..(big - 2 * r0 + 1) * wo * hco];
-            kernel::conv3x3_narrow_rows(rows, wo, co, hw, hbias, hco, o);
-            act::apply_slice(ha, o);
+            own.conv3x3_narrow_rows(rows, (wo, co), narrow_head, o);
+            act::apply_slice(head.act, o);
         };
         let (first, last) = ((2 * r0).saturating_sub(1), (2 * r1).min(ho - 1));
         for big in first..=last {
@@ -391,77 +358,59 @@ fn conv3x3_narrow(
     }
 }
 
-/// 3x3 `same` conv on `x [N,H,W,Cin]` with `W [9*Cin,Cout]` (rows of `ldw` values).
-#[allow(clippy::too_many_arguments)]
-pub fn conv3x3(
-    x: &[f32],
-    shape: &[usize],
-    wt: &[f32],
-    ldw: usize,
-    bias: &[f32],
-    co: usize,
-    a: Act,
-    out: &mut [f32],
-    ws: &Workspace,
-) {
-    let k = shape.len();
-    let (h, w, ci) = (shape[k - 3], shape[k - 2], shape[k - 1]);
-    let n: usize = shape[..k - 3].iter().product();
+/// 3x3 `same` conv on `x [N,H,W,Cin]` with `W [9*Cin,Cout]` (rows of `wt.ld` values).
+pub fn conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
+    let (n, h, w, ci) = images(x.shape);
+    let co = wt.co;
     let per = ci * co;
     let out = &mut out[..n * h * w * co];
-    if narrow(co) && kernel::available() {
-        assert_eq!(ldw, co, "narrow convs read unpacked weights");
-        out.par_chunks_mut(w * co).enumerate().for_each(|(task, orow)| {
-            let (img, r) = (task / h, task % h);
-            kernel::conv3x3_narrow_row(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, wt, bias, co, r, orow);
-            act::apply_slice(a, orow);
-        });
-        return;
+    match cx.own() {
+        Some(own) if narrow(co) => {
+            assert_eq!(wt.ld, co, "narrow convs read unpacked weights");
+            let head = Narrow { w: wt.w, bias: wt.bias, co };
+            out.par_chunks_mut(w * co).enumerate().for_each(|(task, orow)| {
+                let (img, r) = (task / h, task % h);
+                own.conv3x3_narrow_row(&x.data[img * h * w * ci..(img + 1) * h * w * ci], (h, w, ci), r, head, orow);
+                act::apply_slice(wt.act, orow);
+            });
+            return;
+        }
+        Some(own) => {
+            let taps = [Taps { kh: 3, kw: 3, dr0: -1, dc0: -1, b0: 0 }];
+            conv_kernel(own, x, &taps, wt, PhaseOut { out, per_img: h * w * co, at: |_, r: usize, c: usize| (r * w + c) * co });
+            return;
+        }
+        None => {}
     }
     if narrow(co) {
         out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
-            let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
-            conv3x3_narrow(&xp, h, w, ci, wt, bias, co, oimg, ws);
-            act::apply_slice(a, oimg);
+            let xp = pad_image(&x.data[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, cx.ws);
+            conv3x3_narrow(&xp, h, w, ci, wt.w, wt.bias, co, oimg, cx.ws);
+            act::apply_slice(wt.act, oimg);
         });
         return;
     }
-    if kernel::available() {
-        let taps = [Taps { kh: 3, kw: 3, dr0: -1, dc0: -1, b0: 0 }];
-        conv_kernel(x, n, (h, w, ci), &taps, wt, ldw, bias, co, a, out, h * w * co, |_, r, c| (r * w + c) * co);
-        return;
-    }
-    assert_eq!(ldw, co, "the gemm-crate path reads unpacked weights");
+    assert_eq!(wt.ld, co, "the gemm-crate path reads unpacked weights");
     out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
-        let xp = pad_image(&x[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, ws);
+        let xp = pad_image(&x.data[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, cx.ws);
         let rows: Vec<KernelRow> = (0..3)
-            .map(|i| KernelRow { dr: i as isize - 1, dc: -1, taps: 3, w: &wt[i * 3 * per..][..3 * per], ldw: co })
+            .map(|i| KernelRow { dr: i as isize - 1, dc: -1, taps: 3, w: &wt.w[i * 3 * per..][..3 * per], ldw: co })
             .collect();
-        let mut acc = ws.take(h * (w + 2) * co);
+        let mut acc = cx.ws.take(h * (w + 2) * co);
         conv_products(&xp, h, w, ci, co, &rows, &mut acc, narrow(co));
-        scatter(&acc, h, w, co, bias, oimg, |r, c| r * w + c);
-        act::apply_slice(a, oimg);
+        scatter(&acc, h, w, co, wt.bias, oimg, |r, c| r * w + c);
+        act::apply_slice(wt.act, oimg);
     });
 }
 
-/// TimeConv on a repeated input: `y[b,t] = act(x[b]·Keff[t] + bias) (+ r[b,t])`; `Keff [8,C,Co]`
-/// with rows of `ldk` values.
-#[allow(clippy::too_many_arguments)]
-pub fn time_conv(
-    x: &[f32],
-    shape: &[usize],
-    keff: &[f32],
-    ldk: usize,
-    bias: &[f32],
-    co: usize,
-    a: Act,
-    residual: Option<&[f32]>,
-    out: &mut [f32],
-) {
-    let (b, h, w, ci) = (shape[0], shape[1], shape[2], shape[3]);
+/// TimeConv on a repeated input: `y[b,t] = act(x[b]·Keff[t] + bias) (+ r[b,t])`; `x [B,H,W,C]`,
+/// `Keff [8,C,Co]` with rows of `keff.ld` values.
+pub fn time_conv(x: View, keff: ConvW, residual: Option<&[f32]>, out: &mut [f32], cx: Cx) {
+    let (b, h, w, ci) = images(x.shape);
+    let (co, a, bias) = (keff.co, keff.act, keff.bias);
     let px = h * w;
-    let steps = keff.len() / (ci * ldk);
-    if kernel::available() {
+    let steps = keff.w.len() / (ci * keff.ld);
+    if let Some(own) = cx.own() {
         // Tasks of up to 256 pixels of one (batch, step) image.
         let per_task = 256.min(px);
         let tasks_per_img = px.div_ceil(per_task);
@@ -478,18 +427,18 @@ pub fn time_conv(
             let res = residual.map(|r| &r[(bt * px + p0) * co..(bt * px + p0 + m) * co]);
             let fused = matches!(a, Act::None | Act::Elu);
             let epi = Epilogue { bias: Some(bias), elu: a == Act::Elu, residual: res.filter(|_| fused) };
-            let kt = &keff[t * ci * ldk..(t + 1) * ci * ldk];
-            kernel::gemm_rows(m, co, x, (bi * px + p0) * ci, ci, &seg, kt, ldk, epi, o, |i| i * co);
+            let kt = Rhs { data: &keff.w[t * ci * keff.ld..(t + 1) * ci * keff.ld], ld: keff.ld, n: co };
+            own.gemm(kernels::strided(x.data, &seg, m, ((bi * px + p0) * ci, ci)), kt, epi, o, |i| i * co);
             if !fused {
                 act_residual(o, a, res);
             }
         });
         return;
     }
-    assert_eq!(ldk, co, "the gemm-crate path reads unpacked weights");
+    assert_eq!(keff.ld, co, "the gemm-crate path reads unpacked weights");
     out[..b * steps * px * co].par_chunks_mut(px * co).enumerate().for_each(|(bt, o)| {
         let (bi, t) = (bt / steps, bt % steps);
-        matmul(px, co, ci, &x[bi * px * ci..], ci, &keff[t * ci * co..], co, o, co, false, Parallelism::None);
+        matmul(px, co, ci, &x.data[bi * px * ci..], ci, &keff.w[t * ci * co..], co, o, co, false, Parallelism::None);
         epilogue(o, co, Some(bias), a, residual.map(|r| &r[bt * px * co..(bt + 1) * px * co]));
     });
 }
@@ -549,8 +498,18 @@ pub fn group_project(x: &[f32], shape: &[usize], p: &[f32], groups: usize, o: us
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::cpu::kernels::KernelSet;
     use crate::model::Transform;
     use crate::tensors::Array;
+
+    /// One context per kernel set this CPU runs.
+    fn contexts(ws: &Workspace) -> Vec<Cx<'_>> {
+        KernelSet::supported().into_iter().map(|kernels| Cx { kernels, ws }).collect()
+    }
+
+    fn cw<'a>(w: &'a [f32], bias: &'a [f32], co: usize, act: Act) -> ConvW<'a> {
+        ConvW { w, ld: co, bias, co, act }
+    }
 
     fn rnd(seed: &mut u64, n: usize) -> Vec<f32> {
         (0..n)
@@ -603,16 +562,30 @@ mod tests {
     #[test]
     fn convs_match_the_definition() {
         let ws = Workspace::new();
+        for cx in contexts(&ws) {
+            convs_match_the_definition_on(cx);
+        }
+    }
+
+    fn convs_match_the_definition_on(cx: Cx) {
+        let what = cx.kernels.name();
         let mut seed = 3u64;
-        for &(n, h, w, ci, co) in &[(1, 1, 1, 3, 5), (2, 3, 7, 19, 37), (1, 5, 2, 16, 2), (2, 9, 11, 33, 48), (1, 4, 13, 20, 70)]
-        {
+        for &(n, h, w, ci, co) in &[
+            (1, 1, 1, 3, 5),
+            (2, 3, 7, 19, 37),
+            (1, 5, 2, 16, 2),
+            (2, 9, 11, 33, 48),
+            (1, 4, 13, 20, 70),
+            (1, 6, 9, 8, 1),
+            (2, 2, 5, 9, 12),
+        ] {
             let x = rnd(&mut seed, n * h * w * ci);
             let k = rnd(&mut seed, 9 * ci * co);
             let b = rnd(&mut seed, co);
             let shape = [n, h, w, ci];
             let mut got = vec![f32::NAN; n * h * w * co];
-            conv3x3(&x, &shape, &k, co, &b, co, Act::None, &mut got, &ws);
-            close(&got, &naive_conv3x3(&x, n, h, w, ci, &k, &b, co), &format!("conv3x3 {shape:?} -> {co}"));
+            conv3x3(View { data: &x, shape: &shape }, cw(&k, &b, co, Act::None), &mut got, cx);
+            close(&got, &naive_conv3x3(&x, n, h, w, ci, &k, &b, co), &format!("{what}: conv3x3 {shape:?} -> {co}"));
             if co <= 4 {
                 continue;
             }
@@ -629,9 +602,9 @@ mod tests {
             }
             let phases = crate::model::prepare::transform(&Array::new(&[3, 3, ci, co], k.clone()), Transform::UpPhases);
             let mut got = vec![f32::NAN; n * ho * wo * co];
-            up_conv3x3(&x, &shape, &phases, co, &b, co, Act::Elu, &mut got, &ws);
+            up_conv3x3(View { data: &x, shape: &shape }, cw(&phases, &b, co, Act::Elu), &mut got, cx);
             let want: Vec<f32> = naive_conv3x3(&up, n, ho, wo, ci, &k, &b, co).into_iter().map(act::elu).collect();
-            close(&got, &want, &format!("up_conv3x3 {shape:?} -> {co}"));
+            close(&got, &want, &format!("{what}: up_conv3x3 {shape:?} -> {co}"));
         }
     }
 
@@ -639,12 +612,15 @@ mod tests {
     /// borders, 1-row images).
     #[test]
     fn fused_up_conv_and_head_equal_the_two_ops() {
-        if !kernel::available() {
-            return;
-        }
         let ws = Workspace::new();
+        for cx in contexts(&ws).into_iter().filter(|cx| cx.own().is_some()) {
+            fused_up_conv_and_head_on(cx);
+        }
+    }
+
+    fn fused_up_conv_and_head_on(cx: Cx) {
         let mut seed = 17u64;
-        for &(n, h, w, ci, co, hco) in &[(2, 5, 3, 7, 19, 2), (1, 1, 4, 16, 48, 2), (3, 9, 6, 5, 33, 3)] {
+        for &(n, h, w, ci, co, hco) in &[(2, 5, 3, 7, 19, 2), (1, 1, 4, 16, 48, 2), (3, 9, 6, 5, 33, 3), (1, 4, 7, 9, 16, 1)] {
             let x = rnd(&mut seed, n * h * w * ci);
             let k = rnd(&mut seed, 9 * ci * co);
             let b = rnd(&mut seed, co);
@@ -654,26 +630,35 @@ mod tests {
             let phases = crate::model::prepare::transform(&Array::new(&[3, 3, ci, co], k), Transform::UpPhases);
             let (ho, wo) = (2 * h, 2 * w);
             let mut mid = vec![f32::NAN; n * ho * wo * co];
-            up_conv3x3(&x, &shape, &phases, co, &b, co, Act::Elu, &mut mid, &ws);
+            up_conv3x3(View { data: &x, shape: &shape }, cw(&phases, &b, co, Act::Elu), &mut mid, cx);
             let mut want = vec![f32::NAN; n * ho * wo * hco];
-            conv3x3(&mid, &[n, ho, wo, co], &hk, hco, &hb, hco, Act::None, &mut want, &ws);
+            conv3x3(View { data: &mid, shape: &[n, ho, wo, co] }, cw(&hk, &hb, hco, Act::None), &mut want, cx);
             let mut got = vec![f32::NAN; n * ho * wo * hco];
-            up_conv3x3_head(&x, &shape, (&phases, co, &b, co, Act::Elu), (&hk, &hb, hco, Act::None), &mut got, &ws);
-            close(&got, &want, &format!("up_conv3x3_head {shape:?} -> {co} -> {hco}"));
+            let (up, head) = (cw(&phases, &b, co, Act::Elu), cw(&hk, &hb, hco, Act::None));
+            up_conv3x3_head(View { data: &x, shape: &shape }, up, head, &mut got, cx);
+            close(&got, &want, &format!("{}: up_conv3x3_head {shape:?} -> {co} -> {hco}", cx.kernels.name()));
         }
     }
 
     /// TimeConv with the fused ELU and residual against the definition.
     #[test]
     fn time_conv_matches_the_definition() {
+        let ws = Workspace::new();
+        for cx in contexts(&ws) {
+            for (b, h, w, ci, co) in [(2, 3, 5, 21, 40), (1, 17, 19, 7, 9)] {
+                time_conv_on(cx, (b, h, w, ci, co));
+            }
+        }
+    }
+
+    fn time_conv_on(cx: Cx, (b, h, w, ci, co): (usize, usize, usize, usize, usize)) {
         let mut seed = 9u64;
-        let (b, h, w, ci, co) = (2, 3, 5, 21, 40);
         let x = rnd(&mut seed, b * h * w * ci);
         let keff = rnd(&mut seed, 8 * ci * co);
         let bias = rnd(&mut seed, co);
         let res = rnd(&mut seed, b * 8 * h * w * co);
         let mut got = vec![f32::NAN; b * 8 * h * w * co];
-        time_conv(&x, &[b, h, w, ci], &keff, co, &bias, co, Act::Elu, Some(&res), &mut got);
+        time_conv(View { data: &x, shape: &[b, h, w, ci] }, cw(&keff, &bias, co, Act::Elu), Some(&res), &mut got, cx);
         let px = h * w;
         let mut want = vec![0f32; got.len()];
         for bi in 0..b {
@@ -687,6 +672,6 @@ mod tests {
                 }
             }
         }
-        close(&got, &want, "time_conv");
+        close(&got, &want, &format!("{}: time_conv {b}x{h}x{w}x{ci} -> {co}", cx.kernels.name()));
     }
 }

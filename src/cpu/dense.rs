@@ -1,27 +1,29 @@
 //! Dense layers and layer norm (MODEL.md section 1).
 
 use super::act;
-use super::kernel::{self, Epilogue, Seg};
+use super::kernels::{self, Epilogue, Rhs, Seg};
 use super::matmul::{all_threads, matmul};
+use super::Cx;
 use crate::model::Act;
 use rayon::prelude::*;
 
-/// `y = act(x·W + b) (+ r)` over every leading row of `x [rows, k]`, into `y [rows, n]`; `W`
-/// has rows of `ldw` values (`n`, or a packed copy's row stride on the AVX-512 path).
-#[allow(clippy::too_many_arguments)]
-pub fn dense(
-    x: &[f32],
-    w: &[f32],
-    ldw: usize,
-    k: usize,
-    n: usize,
-    bias: Option<&[f32]>,
-    act: Act,
-    residual: Option<&[f32]>,
-    y: &mut [f32],
-) {
+/// A dense layer's weights as the kernels read them: `W [k, n]` in rows of `ld` values (`n`, or
+/// a packed copy's row stride on the own kernels), the bias, the activation after it.
+#[derive(Clone, Copy, Debug)]
+pub struct Linear<'a> {
+    pub w: &'a [f32],
+    pub ld: usize,
+    pub k: usize,
+    pub n: usize,
+    pub bias: Option<&'a [f32]>,
+    pub act: Act,
+}
+
+/// `y = act(x·W + b) (+ r)` over every leading row of `x [rows, k]`, into `y [rows, n]`.
+pub fn dense(x: &[f32], lin: Linear, residual: Option<&[f32]>, y: &mut [f32], cx: Cx) {
+    let Linear { w, ld, k, n, bias, act } = lin;
     let rows = x.len() / k;
-    if kernel::available() {
+    if let Some(own) = cx.own() {
         // Blocks of rows, at least 4 per thread where the rows allow (tiles of 8 rows).
         let per = rows.div_ceil(4 * rayon::current_num_threads()).next_multiple_of(8).clamp(8, 256);
         let seg = [Seg { a: 0, b: 0, k }];
@@ -32,14 +34,14 @@ pub fn dense(
             let m = yb.len() / n;
             let res = residual.map(|r| &r[blk * per * n..blk * per * n + m * n]);
             let epi = Epilogue { bias, elu: act == Act::Elu, residual: res.filter(|_| fused) };
-            kernel::gemm_rows(m, n, x, blk * per * k, k, &seg, w, ldw, epi, yb, |i| i * n);
+            own.gemm(kernels::strided(x, &seg, m, (blk * per * k, k)), Rhs { data: w, ld, n }, epi, yb, |i| i * n);
             if !fused {
                 act_residual(yb, act, res);
             }
         });
         return;
     }
-    assert_eq!(ldw, n, "the gemm-crate path reads unpacked weights");
+    assert_eq!(ld, n, "the gemm-crate path reads unpacked weights");
     matmul(rows, n, k, x, k, w, n, y, n, false, all_threads());
     epilogue(y, n, bias, act, residual);
 }

@@ -11,7 +11,7 @@ pub mod act;
 pub mod attention;
 pub mod conv;
 pub mod dense;
-pub mod kernel;
+pub mod kernels;
 pub mod layout;
 pub mod matmul;
 pub(crate) mod workspace;
@@ -21,6 +21,7 @@ use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
 use crate::model::{Act, Graph, Op, TensorId, TensorKind};
 use crate::tensors::Array;
+use kernels::{KernelSet, Own};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -39,15 +40,34 @@ impl<'a> From<&'a Array> for View<'a> {
     }
 }
 
+/// What an op needs besides its operands: the model's kernel set and the session's scratch.
+#[derive(Clone, Copy)]
+pub(crate) struct Cx<'a> {
+    pub kernels: KernelSet,
+    pub ws: &'a Workspace,
+}
+
+impl Cx<'_> {
+    /// The own kernels of the set (`None`: the fallback, the `gemm` crate).
+    pub fn own(&self) -> Option<Own> {
+        self.kernels.own()
+    }
+}
+
 /// Evaluate one op on its inputs (in the node's input order) into `out`, which holds exactly the
 /// node's output (`out_shape`); every element of `out` is written. `packed`: the weight operand
-/// (input 1) of a matrix-product op as a [`kernel::Packed`] copy, read instead of `inputs[1]`.
-pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernel::Packed>, out: &mut [f32], ws: &Workspace) {
+/// (input 1) of a matrix-product op as a [`kernels::Packed`] copy, read instead of `inputs[1]`.
+pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernels::Packed>, out: &mut [f32], cx: Cx) {
     let x = inputs[0];
     let xs = x.shape;
     let last = |a: View| *a.shape.last().unwrap();
     // The product ops' weight operand: (data, row stride).
     let wmat = || packed.map_or_else(|| (inputs[1].data, last(inputs[1])), |p| (p.data(), p.ld));
+    // A conv's weights, bias (input 2) and activation.
+    let conv_w = |act: Act| {
+        let (w, ld) = wmat();
+        conv::ConvW { w, ld, bias: inputs[2].data, co: last(inputs[1]), act }
+    };
     match op {
         Op::Dense { act, bias, residual } => {
             let w = inputs[1];
@@ -58,18 +78,19 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernel::Packed>,
                 inputs[2].data
             });
             let r = residual.then(|| inputs[i].data);
-            dense::dense(x.data, wd, ld, w.shape[0], w.shape[1], b, *act, r, out)
+            dense::dense(x.data, dense::Linear { w: wd, ld, k: w.shape[0], n: w.shape[1], bias: b, act: *act }, r, out, cx)
         }
         Op::LayerNorm { eps, act } => dense::layer_norm(x.data, last(x), inputs[1].data, inputs[2].data, *eps, *act, out),
         Op::Add { broadcast } => layout::add(x.data, xs, inputs[1].data, *broadcast, out),
         Op::Patchify { p } => layout::patchify(x.data, xs, *p, out),
         Op::Window { top, left, h, w } => layout::window(x.data, xs, *top, *left, *h, *w, out),
         Op::WindowAttention { heads, window, shift } => {
-            attention::window_attention(x.data, xs, inputs[1].data, *heads, *window, *shift, out, ws)
+            let windows = attention::Windows { heads: *heads, win: *window, shift: *shift };
+            attention::window_attention(x, inputs[1].data, windows, out, cx)
         }
         Op::MergeGather => layout::merge_gather(x.data, xs, out),
         Op::GroupedConv3x3 { groups } => {
-            conv::grouped_conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *groups, out, ws)
+            conv::grouped_conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *groups, out, cx.ws)
         }
         Op::GroupProject { groups, act } => {
             conv::group_project(x.data, xs, inputs[1].data, *groups, inputs[1].shape[1], *act, out)
@@ -94,28 +115,13 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernel::Packed>,
             let n = q.shape[q.shape.len() - 2];
             let m = k.shape[k.shape.len() - 2];
             let groups = q.data.len() / (n * heads * head_dim);
-            attention::masked_attention(q.data, k.data, v.data, qm, km.data, groups, n, m, *heads, *head_dim, out, ws)
+            let sz = attention::Heads { groups, n, m, heads: *heads, d: *head_dim };
+            attention::masked_attention([q.data, k.data, v.data], (qm, km.data), sz, out, cx)
         }
         Op::MaxPool { axis } => layout::max_pool(x.data, xs, *axis, out),
-        Op::UpConv3x3 { act } => {
-            let (wd, ld) = wmat();
-            conv::up_conv3x3(x.data, xs, wd, ld, inputs[2].data, last(inputs[1]), *act, out, ws)
-        }
-        Op::Conv3x3 { act } => {
-            let (wd, ld) = wmat();
-            conv::conv3x3(x.data, xs, wd, ld, inputs[2].data, last(inputs[1]), *act, out, ws)
-        }
-        Op::TimeConv { act, residual } => conv::time_conv(
-            x.data,
-            xs,
-            wmat().0,
-            wmat().1,
-            inputs[2].data,
-            last(inputs[1]),
-            *act,
-            residual.then(|| inputs[3].data),
-            out,
-        ),
+        Op::UpConv3x3 { act } => conv::up_conv3x3(x, conv_w(*act), out, cx),
+        Op::Conv3x3 { act } => conv::conv3x3(x, conv_w(*act), out, cx),
+        Op::TimeConv { act, residual } => conv::time_conv(x, conv_w(*act), residual.then(|| inputs[3].data), out, cx),
         Op::Logits => layout::logits(x.data, inputs[1].data, xs, out),
     }
 }
@@ -142,23 +148,27 @@ impl PreparedWeights {
     }
 }
 
-/// Packed copies of the weights the AVX-512 kernel multiplies with ([`kernel::Packed`]), by
+/// Packed copies of the weights the own kernels multiply with ([`kernels::Packed`]), by
 /// tensor name: made once per model, when the first plan that uses a weight is made, and shared
 /// by all its sessions (bounded by the model's weights).
-type PackCache = Arc<Mutex<HashMap<String, Arc<kernel::Packed>>>>;
+type PackCache = Arc<Mutex<HashMap<String, Arc<kernels::Packed>>>>;
 
-/// The CPU backend's shared part: prepared weights, their packed copies and, optionally, its own
-/// thread pool.
+/// The CPU backend's shared part: prepared weights, their packed copies, the kernel set and,
+/// optionally, its own thread pool.
 pub(crate) struct CpuModel {
     weights: Arc<PreparedWeights>,
     packs: PackCache,
     pool: Option<Arc<rayon::ThreadPool>>,
+    kernels: KernelSet,
 }
 
 impl CpuModel {
     /// `threads`: the size of the model's own thread pool (`None`: rayon's global pool, one
-    /// thread per core).
-    pub fn new(weights: Arc<PreparedWeights>, threads: Option<usize>) -> Result<CpuModel> {
+    /// thread per core); `kernels`: the kernel set (one this CPU runs: [`KernelSet::resolve`]).
+    pub fn new(weights: Arc<PreparedWeights>, threads: Option<usize>, kernels: KernelSet) -> Result<CpuModel> {
+        if !kernels.detected() {
+            return Err(Error::Config(format!("this CPU cannot run the `{}` kernels", kernels.name())));
+        }
         let pool = match threads {
             None => None,
             Some(0) => return Err(Error::Config("the CPU backend needs at least one thread".into())),
@@ -170,7 +180,7 @@ impl CpuModel {
                     .map_err(|e| Error::Config(format!("cannot start {n} CPU threads: {e}")))?,
             )),
         };
-        Ok(CpuModel { weights, packs: PackCache::default(), pool })
+        Ok(CpuModel { weights, packs: PackCache::default(), pool, kernels })
     }
 
     fn threads(&self) -> usize {
@@ -180,8 +190,11 @@ impl CpuModel {
 
 impl ExecModel for CpuModel {
     fn describe(&self) -> String {
-        let k = if kernel::available() { "AVX-512 kernels" } else { "gemm crate" };
-        format!("cpu ({} threads, {k})", self.threads())
+        format!("cpu ({} threads, {})", self.threads(), self.kernels.describe())
+    }
+
+    fn cpu_kernels(&self) -> Option<KernelSet> {
+        Some(self.kernels)
     }
 
     fn is_gpu(&self) -> bool {
@@ -195,6 +208,7 @@ impl ExecModel for CpuModel {
             pool: self.pool.clone(),
             plans: PlanCache::new(4),
             workspace: Workspace::new(),
+            kernels: self.kernels,
         }))
     }
 }
@@ -218,19 +232,17 @@ struct CpuPlan {
     homes: Vec<Home>,
     weights: Arc<PreparedWeights>,
     weight_names: Vec<String>,
-    packed: Vec<Option<Arc<kernel::Packed>>>,
+    packed: Vec<Option<Arc<kernels::Packed>>>,
     /// [`fusions`]: node `i` and `i+1` run as one step.
     fused: Vec<bool>,
     buffers: Vec<Vec<f32>>,
     capture: Vec<TensorId>,
 }
 
-/// The weight of `node` that the AVX-512 kernel reads as the right-hand matrix of its products
-/// (a graph weight, not a fed tensor), when the kernel runs here.
-fn packable(graph: &Graph, node: &crate::model::Node) -> Option<TensorId> {
-    if !kernel::available() {
-        return None;
-    }
+/// The weight of `node` that the own kernels read as the right-hand matrix of their products
+/// (a graph weight, not a fed tensor), where the kernel set has own kernels.
+fn packable(graph: &Graph, node: &crate::model::Node, kernels: KernelSet) -> Option<TensorId> {
+    kernels.own()?;
     let w = *node.inputs.get(1)?;
     let wide = graph.tensors[w].shape.last().is_some_and(|&n| n > 4);
     let product = match node.op {
@@ -245,10 +257,10 @@ fn packable(graph: &Graph, node: &crate::model::Node) -> Option<TensorId> {
 /// which is where an Up2 conv (ELU or none) feeds a 3x3 conv with at most 4 outputs (the heads)
 /// and nothing else reads the Up2 conv's output: not another node, not the caller (`keep`,
 /// the graph output). With every tensor kept (`Capture::All`) nothing is fused, so each node's
-/// output is computed and compared on its own.
-fn fusions(graph: &Graph, keep: &[TensorId]) -> Vec<bool> {
+/// output is computed and compared on its own. The fallback fuses nothing.
+fn fusions(graph: &Graph, keep: &[TensorId], kernels: KernelSet) -> Vec<bool> {
     let mut fused = vec![false; graph.nodes.len()];
-    if !kernel::available() {
+    if kernels.own().is_none() {
         return fused;
     }
     for i in 0..graph.nodes.len().saturating_sub(1) {
@@ -297,9 +309,15 @@ fn fused_away(graph: &Graph, fused: &[bool]) -> Vec<bool> {
 }
 
 impl CpuPlan {
-    fn new(graph: &Graph, weights: &Arc<PreparedWeights>, packs: &PackCache, capture: Capture) -> Result<CpuPlan> {
+    fn new(
+        graph: &Graph,
+        weights: &Arc<PreparedWeights>,
+        packs: &PackCache,
+        capture: Capture,
+        kernels: KernelSet,
+    ) -> Result<CpuPlan> {
         let keep = capture.tensors(graph);
-        let fused = fusions(graph, &keep);
+        let fused = fusions(graph, &keep, kernels);
         let live = live_with_fusions(graph, &keep, &fused);
         let away = fused_away(graph, &fused);
         let slots = plan_slots(graph, &live, &away);
@@ -322,7 +340,7 @@ impl CpuPlan {
         }
         let mut packed = Vec::with_capacity(graph.nodes.len());
         for node in &graph.nodes {
-            packed.push(match packable(graph, node) {
+            packed.push(match packable(graph, node, kernels) {
                 None => None,
                 Some(w) => {
                     let td = &graph.tensors[w];
@@ -331,7 +349,7 @@ impl CpuPlan {
                         Some(p) => p.clone(),
                         None => {
                             let n = *td.shape.last().expect("a weight matrix");
-                            let p = Arc::new(kernel::Packed::new(&weights.get(&td.name)?.data, td.numel() / n, n));
+                            let p = Arc::new(kernels::Packed::new(&weights.get(&td.name)?.data, td.numel() / n, n));
                             cache.insert(td.name.clone(), p.clone());
                             p
                         }
@@ -357,35 +375,38 @@ pub(crate) struct CpuSession {
     pool: Option<Arc<rayon::ThreadPool>>,
     plans: PlanCache<CpuPlan>,
     workspace: Workspace,
+    kernels: KernelSet,
 }
 
 impl ExecSession for CpuSession {
     fn run(&mut self, graph: &Arc<Graph>, feeds: &[&Array], capture: Capture, profile: bool) -> Result<RunOutput> {
         let weights = self.weights.clone();
         let packs = &self.packs;
-        let plan = self.plans.get_or_try_insert(graph, capture, || CpuPlan::new(graph, &weights, packs, capture))?;
-        let ws = &self.workspace;
+        let kernels = self.kernels;
+        let plan = self.plans.get_or_try_insert(graph, capture, || CpuPlan::new(graph, &weights, packs, capture, kernels))?;
+        let cx = Cx { kernels, ws: &self.workspace };
         match &self.pool {
-            Some(pool) => pool.install(|| run_plan(plan, graph, feeds, ws, profile)),
-            None => run_plan(plan, graph, feeds, ws, profile),
+            Some(pool) => pool.install(|| run_plan(plan, graph, feeds, cx, profile)),
+            None => run_plan(plan, graph, feeds, cx, profile),
         }
     }
 
     fn activation_bytes(&self, graph: &Graph, capture: Capture) -> Result<u64> {
-        Ok(activation_bytes(graph, capture))
+        Ok(activation_bytes(graph, capture, self.kernels))
     }
 }
 
-/// Bytes of CPU activation storage for `graph` with `capture` (what a session allocates).
-pub(crate) fn activation_bytes(graph: &Graph, capture: Capture) -> u64 {
+/// Bytes of CPU activation storage for `graph` with `capture` on `kernels` (what a session
+/// allocates; the fallback fuses nothing, so it needs more).
+pub(crate) fn activation_bytes(graph: &Graph, capture: Capture, kernels: KernelSet) -> u64 {
     let keep = capture.tensors(graph);
-    let fused = fusions(graph, &keep);
+    let fused = fusions(graph, &keep, kernels);
     let live = live_with_fusions(graph, &keep, &fused);
     let away = fused_away(graph, &fused);
     4 * plan_slots(graph, &live, &away).total()
 }
 
-fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace, profile: bool) -> Result<RunOutput> {
+fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], cx: Cx, profile: bool) -> Result<RunOutput> {
     let weights = plan.weights.clone();
     let weight_arrays: Vec<&Array> = plan.weight_names.iter().map(|n| weights.get(n)).collect::<Result<_>>()?;
     let mut node_seconds = vec![0f64; graph.nodes.len()];
@@ -422,11 +443,13 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], ws: &Workspace,
                 (Op::UpConv3x3 { act }, Op::Conv3x3 { act: hact }) if plan.fused[i] => {
                     let p = plan.packed[i].as_deref().expect("fused Up2 convs run on packed weights");
                     let (hw, hb) = (view(step_out.inputs[1]), view(step_out.inputs[2]));
-                    let up = (p.data(), p.ld, ins[2].data, *ins[1].shape.last().unwrap(), *act);
-                    let head = (hw.data, hb.data, *hw.shape.last().unwrap(), *hact);
-                    conv::up_conv3x3_head(ins[0].data, ins[0].shape, up, head, out, ws)
+                    let up =
+                        conv::ConvW { w: p.data(), ld: p.ld, bias: ins[2].data, co: *ins[1].shape.last().unwrap(), act: *act };
+                    let hco = *hw.shape.last().unwrap();
+                    let head = conv::ConvW { w: hw.data, ld: hco, bias: hb.data, co: hco, act: *hact };
+                    conv::up_conv3x3_head(ins[0], up, head, out, cx)
                 }
-                _ => eval_op(&node.op, &ins, plan.packed[i].as_deref(), out, ws),
+                _ => eval_op(&node.op, &ins, plan.packed[i].as_deref(), out, cx),
             }
         }
         plan.buffers[os] = out_buf;
@@ -484,14 +507,17 @@ mod tests {
     /// are returned, always without capture (where the fused intermediate needs no slot).
     #[test]
     fn fusion_follows_the_capture() {
-        if !kernel::available() {
-            return;
-        }
         let g = crate::model::build(Preset::Paper, 1);
-        let count = |c: Capture| fusions(&g, &c.tensors(&g)).iter().filter(|&&f| f).count();
-        assert_eq!(count(Capture::All), 0);
-        assert_eq!(count(Capture::Intermediates), 0, "level3 / flow_level3 are intermediates");
-        assert_eq!(count(Capture::None), 2, "occ_head and flow_head");
-        assert!(activation_bytes(&g, Capture::None) < activation_bytes(&g, Capture::Intermediates));
+        for k in KernelSet::supported() {
+            let count = |c: Capture| fusions(&g, &c.tensors(&g), k).iter().filter(|&&f| f).count();
+            assert_eq!(count(Capture::All), 0);
+            assert_eq!(count(Capture::Intermediates), 0, "level3 / flow_level3 are intermediates");
+            if k.own().is_none() {
+                assert_eq!(count(Capture::None), 0, "the fallback fuses nothing");
+                continue;
+            }
+            assert_eq!(count(Capture::None), 2, "{}: occ_head and flow_head", k.name());
+            assert!(activation_bytes(&g, Capture::None, k) < activation_bytes(&g, Capture::Intermediates, k));
+        }
     }
 }

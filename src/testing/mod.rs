@@ -3,14 +3,11 @@
 //! model's stages run on their own ([`StageRunner`]).
 
 pub mod compare;
-#[cfg(feature = "gpu")]
 pub mod ops;
-
-/// The CPU path's matrix-product kernel per shape class on this machine (`strajnet bench`).
-pub use crate::cpu::kernel::choices as cpu_kernel_choices;
 pub use compare::{compare_files, crop, error_stats, errors, golden_window, Comparison};
 
 use crate::config::{dims, Preset};
+use crate::cpu::kernels::KernelSet;
 use crate::cpu::{CpuModel, PreparedWeights};
 use crate::error::Result;
 use crate::exec::{Capture, ExecModel, ExecSession};
@@ -24,8 +21,15 @@ use std::sync::Arc;
 pub fn cpu_eval_op(op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Result<Array> {
     let shapes: Vec<&[usize]> = inputs.iter().map(|a| &a.shape[..]).collect();
     let graph = Arc::new(Graph::single_op(op, &shapes, out_shape));
-    let model = CpuModel::new(Arc::new(PreparedWeights::default()), Some(1))?;
+    let model = CpuModel::new(Arc::new(PreparedWeights::default()), Some(1), KernelSet::best())?;
     Ok(model.session()?.run(&graph, inputs, Capture::None, false)?.output)
+}
+
+/// Which kernel runs each shape class of the CPU path with the kernel set `kernels` on this
+/// machine, as `(shape class, kernel)` (printed by `strajnet bench`); an error where the CPU
+/// cannot run the set.
+pub fn cpu_kernel_choices(kernels: crate::CpuKernels) -> Result<Vec<(&'static str, String)>> {
+    Ok(KernelSet::resolve(kernels)?.choices())
 }
 
 /// One stage of the model ([`crate::model::Stage`]) with the inputs it reads from one full run,

@@ -1,6 +1,8 @@
 //! One table of op cases, shared by the CPU-vs-GPU kernel tests (`tests/gpu_kernels.rs`, every
 //! case on every available device and kernel variant, in the spirit of ggml's test-backend-ops
-//! and candle's `test_device!`) and the kernel benchmarks (`benches/ops.rs`).
+//! and candle's `test_device!`), the CPU kernel-set tests (`tests/cpu_kernels.rs`, every case on
+//! every CPU kernel set the machine runs, [`cpu_check`]) and the kernel benchmarks
+//! (`benches/ops.rs`).
 //!
 //! A case is a small graph: one op (odd sizes, batch > 1, masked rows, offsets leaving the grid,
 //! bindings split across dispatches) or a part of the model graph where the GPU planner fuses
@@ -23,11 +25,12 @@
 //! ```
 
 use crate::config::Preset;
+use crate::cpu::kernels::KernelSet;
 use crate::cpu::{CpuModel, PreparedWeights};
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession};
 use crate::model::{Act, Graph, Op};
-use crate::options::Precision;
+use crate::options::{CpuKernels, Precision};
 use crate::tensors::Array;
 use std::sync::{Arc, OnceLock};
 
@@ -269,7 +272,7 @@ fn model_part(preset: Preset, batch: usize, first: &str, last: &str) -> Arc<Mode
     let (sub, sources) = full.subgraph(range);
     let inputs = super::synthetic_inputs(preset, batch);
     let feeds_full: Vec<&Array> = full.inputs.iter().map(|(n, _)| inputs.by_name(n).unwrap()).collect();
-    let cpu = CpuModel::new(weights.clone(), None).expect("cpu model");
+    let cpu = CpuModel::new(weights.clone(), None, KernelSet::best()).expect("cpu model");
     let run = cpu.session().unwrap().run(&full, &feeds_full, Capture::All, false).expect("cpu run");
     let value = |t: usize| -> Array {
         if let Some(i) = full.inputs.iter().position(|(_, id)| *id == t) {
@@ -282,8 +285,14 @@ fn model_part(preset: Preset, batch: usize, first: &str, last: &str) -> Arc<Mode
     part
 }
 
-/// The CPU path's result for a case (node by node, the oracle).
+/// The CPU path's result for a case (node by node, one thread, the best kernel set: the oracle
+/// of the GPU checks).
 pub fn cpu_reference(case: &OpCase, inputs: &CaseInputs) -> Result<Array> {
+    cpu_run(case, inputs, KernelSet::best(), Some(1))
+}
+
+/// The case on the CPU path with `kernels` on `threads` threads (`None`: one per core).
+fn cpu_run(case: &OpCase, inputs: &CaseInputs, kernels: KernelSet, threads: Option<usize>) -> Result<Array> {
     let (graph, weights) = match &case.body {
         Body::Op { .. } => (case.graph(), Arc::new(PreparedWeights::default())),
         Body::Model { preset, batch, first, last } => {
@@ -291,9 +300,36 @@ pub fn cpu_reference(case: &OpCase, inputs: &CaseInputs) -> Result<Array> {
             (p.graph.clone(), p.weights.clone())
         }
     };
-    let model = CpuModel::new(weights, Some(1))?;
+    let model = CpuModel::new(weights, threads, kernels)?;
     let feeds: Vec<&Array> = inputs.0.iter().collect();
     Ok(model.session()?.run(&graph, &feeds, Capture::None, false)?.output)
+}
+
+/// Run a case on the CPU path with the kernel set `kernels` (on every core) and compare it with
+/// an independent implementation on the same CPU: the fallback (the `gemm` crate) for the own
+/// kernels, the best own set for the fallback (itself where the CPU has no own set). Planning
+/// error cases (GPU limits) pass without running.
+pub fn cpu_check(case: &OpCase, kernels: CpuKernels, seed: u64) -> Result<CaseResult> {
+    let set = KernelSet::resolve(kernels)?;
+    let tolerance = case.tolerance(Precision::F32);
+    if case.expect_error.is_some() {
+        return Ok(CaseResult { rel_l2: 0.0, max_abs: 0.0, dispatches: 0, tolerance, passed: true, problem: None });
+    }
+    let oracle = if set == KernelSet::Fallback { KernelSet::best() } else { KernelSet::Fallback };
+    let inputs = case.inputs(seed);
+    let want = cpu_run(case, &inputs, oracle, Some(1))?;
+    let got = cpu_run(case, &inputs, set, None)?;
+    let problem = if got.shape != want.shape {
+        Some(format!("shape {:?}, expected {:?}", got.shape, want.shape))
+    } else if !got.data.iter().all(|v| v.is_finite()) {
+        Some(format!("non-finite values with the {} kernels", set.name()))
+    } else {
+        None
+    };
+    let (rel_l2, max_abs, _) =
+        if problem.is_none() { super::error_stats(&got.data, &want.data) } else { (f64::NAN, f64::NAN, 0) };
+    let passed = problem.is_none() && rel_l2 < tolerance.rel_l2 && max_abs < tolerance.max_abs;
+    Ok(CaseResult { rel_l2, max_abs, dispatches: 0, tolerance, passed, problem })
 }
 
 /// Every op family that occurs in the model graph of `preset` (batch 1).
@@ -637,6 +673,7 @@ pub fn cases() -> Vec<OpCase> {
 
 /// One way of running the GPU kernels: GEMM variant, subgroup reductions, storage precision,
 /// wgpu's shader runtime checks.
+#[cfg(feature = "gpu")]
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub struct Variant {
     /// The register-only GEMM (else the workgroup-tiled one).
@@ -649,6 +686,7 @@ pub struct Variant {
     pub shader_checks: bool,
 }
 
+#[cfg(feature = "gpu")]
 impl std::fmt::Display for Variant {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(
@@ -666,6 +704,7 @@ impl std::fmt::Display for Variant {
 }
 
 /// One GPU adapter to run cases on.
+#[cfg(feature = "gpu")]
 pub struct OpDevice {
     name: String,
     describe: String,
@@ -708,6 +747,7 @@ impl std::fmt::Display for CaseResult {
     }
 }
 
+#[cfg(feature = "gpu")]
 fn gpu_opts(name: &str, variant: Variant) -> crate::gpu::execute::GpuOptions {
     crate::gpu::execute::GpuOptions {
         adapter: crate::options::AdapterOptions { backends: None, name: Some(name.to_string()) },
@@ -720,6 +760,7 @@ fn gpu_opts(name: &str, variant: Variant) -> crate::gpu::execute::GpuOptions {
     }
 }
 
+#[cfg(feature = "gpu")]
 impl OpDevice {
     /// Every adapter wgpu sees (hardware and software), or an error saying how to get one.
     pub fn all() -> Result<Vec<OpDevice>> {
