@@ -16,7 +16,7 @@ use crate::cpu::{CpuModel, PreparedWeights};
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, StageTime, StepError};
 use crate::io::{Inputs, Outputs};
-use crate::model::Graph;
+use crate::model::{Flops, Graph};
 use crate::options::{Backend, CpuKernels, ModelOptions, Precision, RunOptions};
 use crate::tensors::Array;
 use crate::weights::Weights;
@@ -204,6 +204,22 @@ impl Model {
         let graph = self.graph(checked_batch(inputs)?);
         let feeds = validate_inputs(&graph, self.inner.preset, inputs)?;
         Ok((graph, feeds))
+    }
+
+    /// FLOPs of one forward pass at batch size `batch`, both as the model defines them (MODEL.md
+    /// section 16) and as executed ([`Flops`]: the Up2 convs run as 2x2 phase convs, the TimeConvs
+    /// with pre-summed taps). Rates are executed FLOPs per second.
+    pub fn flops(&self, batch: usize) -> Result<Flops> {
+        check_batch(batch)?;
+        Ok(self.graph(batch).pass_flops())
+    }
+
+    /// [`Model::flops`] per stage, in execution order (the stages [`Session::stage_times`] reports,
+    /// before any fusion joins two of them).
+    pub fn stage_flops(&self, batch: usize) -> Result<Vec<(String, Flops)>> {
+        check_batch(batch)?;
+        let g = self.graph(batch);
+        Ok(g.stages().into_iter().map(|s| (s.name.clone(), g.nodes_flops(s.nodes))).collect())
     }
 
     /// Bytes of activation storage a session allocates for batch size `batch` on this model's

@@ -51,8 +51,12 @@ pub struct StageTime {
     pub nodes: usize,
     /// Seconds.
     pub seconds: f64,
-    /// FLOPs executed (2 per multiply-add).
+    /// FLOPs executed (2 per multiply-add; [`crate::model::Flops::executed`]): what rates are
+    /// computed from.
     pub flops: u64,
+    /// FLOPs as the model defines the stage's ops (MODEL.md section 16;
+    /// [`crate::model::Flops::model`]).
+    pub model_flops: u64,
 }
 
 /// What a backend session returns from one run.

@@ -166,4 +166,8 @@ fn cpu_activation_memory_is_known_before_the_first_run() {
     assert!(stages.iter().any(|st| st.stage == "decoder.up3"), "{stages:?}");
     let flops: u64 = stages.iter().map(|s| s.flops).sum();
     assert_eq!(flops, strajnet::model::build(Preset::Paper, 1).total_flops());
+    let model_flops: u64 = stages.iter().map(|s| s.model_flops).sum();
+    assert_eq!(strajnet::model::Flops { model: model_flops, executed: flops }, model.flops(1).unwrap());
+    let per_stage: u64 = model.stage_flops(1).unwrap().iter().map(|(_, f)| f.model).sum();
+    assert_eq!(per_stage, model_flops);
 }

@@ -44,6 +44,14 @@ fn dispatch_counts() {
     // The FLOPs executed do not depend on fusion: MODEL.md's 90.70 / 115.63 GFLOP as executed.
     assert_eq!(format!("{:.2}", paper.flops as f64 / 1e9), "90.70");
     assert_eq!(format!("{:.2}", summary(Preset::Challenge, 1, |_| {}).flops as f64 / 1e9), "115.63");
+    // The model's FLOPs as MODEL.md section 16 counts them (its rows add up to 200.71 / 225.49),
+    // per stage and in total.
+    assert_eq!(format!("{:.2}", paper.model_flops as f64 / 1e9), "200.75");
+    assert_eq!(format!("{:.2}", summary(Preset::Challenge, 1, |_| {}).model_flops as f64 / 1e9), "225.51");
+    assert_eq!(paper.stages.iter().map(|s| s.model_flops).sum::<u64>(), paper.model_flops);
+    assert_eq!(paper.stages.iter().map(|s| s.flops).sum::<u64>(), paper.flops);
+    let up2 = paper.stages.iter().find(|s| s.name == "decoder.up2").unwrap();
+    assert_eq!(up2.model_flops, up2.flops / 4 * 9, "an Up2 conv executes 4/9 of the model's FLOPs");
     // Stages are compute passes: fusion never merges two.
     assert_eq!(paper.stages.len(), summary(Preset::Paper, 1, |r| r.fuse = false).stages.len());
 }

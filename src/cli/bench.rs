@@ -1,5 +1,7 @@
 //! `strajnet bench`: time the CPU and GPU paths side by side on synthetic inputs, with the GPU's
-//! one-time costs, per-stage GPU times (timestamp queries) and achieved GFLOP/s per stage.
+//! one-time costs, per-stage times (wall time on the CPU, timestamp queries on the GPU), both FLOP
+//! counts (as the model defines them and as executed) and the executed GFLOP/s per stage; with
+//! `--json FILE`, every run (CPU and GPU) as a JSON object.
 
 use super::common::EngineArgs;
 use anyhow::Context;
@@ -34,7 +36,7 @@ pub struct Args {
     pub gpu: GpuBenchArgs,
 }
 
-/// The GPU-specific options of `bench` (adapter listing, roofline fractions, JSON report).
+/// The report options of `bench` (GPU adapter listing, roofline fractions, the JSON report of every run).
 #[derive(clap::Args)]
 pub struct GpuBenchArgs {
     /// List the GPU adapters with their features (f16, subgroups, cooperative matrices) and exit.
@@ -44,7 +46,10 @@ pub struct GpuBenchArgs {
     /// (see `strajnet graph --roofline list`) [default: guessed from the adapter's name]
     #[arg(long, value_name = "DEVICE")]
     pub roofline: Option<String>,
-    /// Also write the results as JSON to this file.
+    /// Also write the runs (CPU and GPU) as a JSON array to this file: per run `backend`,
+    /// `kernels` (the CPU kernel set or the GPU adapter), `preset`, `batch`, `latency_s`
+    /// {median, min, max}, `model_flops` and `executed_flops` per pass, and its `stages` with both
+    /// counts (on the GPU also the roofline fields).
     #[arg(long, value_name = "FILE")]
     pub json: Option<std::path::PathBuf>,
 }
@@ -81,53 +86,68 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     anyhow::ensure!(args.repeat >= 1, "--repeat must be at least 1");
     anyhow::ensure!(args.batch >= 1, "--batch must be at least 1");
     let inputs = strajnet::testing::synthetic_inputs(args.preset, args.batch);
-    let gflop = strajnet::plan_summary(&strajnet::PlanRequest::new(args.preset, args.batch))?.flops as f64 / 1e9;
-    println!("preset {}, batch {}, {gflop:.1} GFLOP per forward pass as executed", args.preset, args.batch);
-
-    let profile = RunOptions { profile: true, ..Default::default() };
+    let flops = strajnet::model::build(args.preset, args.batch).pass_flops();
+    println!(
+        "preset {}, batch {}, {:.1} GFLOP per forward pass as executed ({:.1} GFLOP as the model counts them, MODEL.md section 16; \
+         rates below are executed FLOPs per second)",
+        args.preset,
+        args.batch,
+        flops.executed as f64 / 1e9,
+        flops.model as f64 / 1e9
+    );
     let mut report = gpu_report::Report::new(&args);
     for (path, backend) in [("cpu", Backend::Cpu), ("gpu", Backend::Gpu)] {
         if args.backend != "both" && args.backend != path {
             continue;
         }
-        let w = Weights::deterministic(args.preset, args.seed);
-        let model = Model::load(w, &args.engine.options(backend)?).with_context(|| format!("{path} path"))?;
-        let mut session = model.session()?;
-        println!("{path}  [{}]", model.describe());
-        for note in model.load_notes() {
-            println!("  note: {note}");
-        }
-        if let Some(lt) = model.load_times() {
-            println!(
-                "  one-time: plan {:.3} s, device {:.3} s, pipelines {:.3} s, weight upload {:.3} s",
-                lt.plan_s, lt.device_s, lt.pipelines_s, lt.weight_upload_s
-            );
-        }
-        println!("  activation memory: {:.1} MiB", model.activation_bytes(args.batch, false)? as f64 / (1u64 << 20) as f64);
-        // --- CPU kernel choice per shape class (src/cpu/kernel.rs, measurements in docs/cpu.md) ---
-        if path == "cpu" {
-            println!("  CPU matrix-product kernels:");
-            for (class, kernel) in strajnet::testing::cpu_kernel_choices(args.engine.cpu_kernels)? {
-                println!("    {class:<32} {kernel}");
-            }
-        }
-        // --- end of the CPU kernel block ---
-        let mut times = time_runs(args.warmup, args.repeat, || {
-            session.run_with(&inputs, &profile)?;
-            Ok(())
-        })
-        .with_context(|| format!("{path} path"))?;
-        let (med, min, max) = summary(&mut times);
-        println!("  latency: median {med:.3} s, min {min:.3} s, max {max:.3} s ({:.1} GFLOP/s)", gflop / med);
-        print_stages(&session, gflop);
-        if backend == Backend::Gpu {
-            report.gpu(&model, &session, (med, min, max))?;
-        }
+        bench_path(&args, backend, &inputs, &mut report).with_context(|| format!("{path} path"))?;
     }
     report.finish()
 }
 
-/// The last profiled run's time per stage, with achieved GFLOP/s.
+/// Load the model on `backend`, print what was chosen, time the runs, print the latency,
+/// throughput and stages, and add the run to the report.
+fn bench_path(args: &Args, backend: Backend, inputs: &strajnet::Inputs, report: &mut gpu_report::Report) -> anyhow::Result<()> {
+    let w = Weights::deterministic(args.preset, args.seed);
+    let model = Model::load(w, &args.engine.options(backend)?)?;
+    let mut session = model.session()?;
+    println!("{}  [{}]", if backend == Backend::Cpu { "cpu" } else { "gpu" }, model.describe());
+    for note in model.load_notes() {
+        println!("  note: {note}");
+    }
+    if let Some(lt) = model.load_times() {
+        println!(
+            "  one-time: plan {:.3} s, device {:.3} s, pipelines {:.3} s, weight upload {:.3} s",
+            lt.plan_s, lt.device_s, lt.pipelines_s, lt.weight_upload_s
+        );
+    }
+    println!("  activation memory: {:.1} MiB", model.activation_bytes(args.batch, false)? as f64 / (1u64 << 20) as f64);
+    // The CPU kernel per shape class (src/cpu/kernels/, measurements in docs/cpu.md).
+    if let Some(kernels) = model.cpu_kernels() {
+        println!("  CPU kernel set `{kernels}` (asked for: {}); matrix-product kernels:", args.engine.cpu_kernels);
+        for (class, kernel) in strajnet::testing::cpu_kernel_choices(kernels)? {
+            println!("    {class:<32} {kernel}");
+        }
+    }
+    let profile = RunOptions { profile: true, ..Default::default() };
+    let mut times = time_runs(args.warmup, args.repeat, || {
+        session.run_with(inputs, &profile)?;
+        Ok(())
+    })?;
+    let (med, min, max) = summary(&mut times);
+    let flops = model.flops(args.batch)?;
+    let gflop = flops.executed as f64 / 1e9;
+    println!(
+        "  latency: median {med:.3} s, min {min:.3} s, max {max:.3} s ({:.1} GFLOP/s executed; {:.2} scenes/s, {:.1} ms per scene)",
+        gflop / med,
+        args.batch as f64 / med,
+        1e3 * med / args.batch as f64
+    );
+    print_stages(&session, gflop);
+    report.add(&model, &session, (med, min, max), flops)
+}
+
+/// The last profiled run's time per stage, with both FLOP counts and the executed GFLOP/s.
 fn print_stages(session: &Session, gflop: f64) {
     let st = session.stage_times();
     if st.is_empty() {
@@ -135,26 +155,32 @@ fn print_stages(session: &Session, gflop: f64) {
         return;
     }
     println!("  per-stage time of the last run:");
-    println!("    {:<22} {:>7} {:>6} {:>10} {:>10} {:>10}", "stage", "section", "nodes", "ms", "GFLOP", "GFLOP/s");
+    println!(
+        "    {:<26} {:>7} {:>6} {:>10} {:>11} {:>10} {:>10}",
+        "stage", "section", "nodes", "ms", "model GFLOP", "exec GFLOP", "GFLOP/s"
+    );
     for s in st {
         println!(
-            "    {:<22} {:>7} {:>6} {:>10.2} {:>10.3} {:>10.2}",
+            "    {:<26} {:>7} {:>6} {:>10.2} {:>11.3} {:>10.3} {:>10.2}",
             s.stage,
             s.section,
             s.nodes,
             s.seconds * 1e3,
+            s.model_flops as f64 / 1e9,
             s.flops as f64 / 1e9,
             s.flops as f64 / 1e9 / s.seconds.max(1e-12)
         );
     }
     let total: f64 = st.iter().map(|s| s.seconds).sum();
     let nodes: usize = st.iter().map(|s| s.nodes).sum();
+    let model: u64 = st.iter().map(|s| s.model_flops).sum();
     println!(
-        "    {:<22} {:>7} {:>6} {:>10.2} {:>10.3} {:>10.2}",
+        "    {:<26} {:>7} {:>6} {:>10.2} {:>11.3} {:>10.3} {:>10.2}",
         "total",
         "",
         nodes,
         total * 1e3,
+        model as f64 / 1e9,
         gflop,
         gflop / total.max(1e-12)
     );
@@ -228,13 +254,54 @@ mod gpu_report {
         runs: Vec<serde_json::Value>,
     }
 
+    /// A stage of a run as the JSON report has it (both FLOP counts, executed GFLOP/s).
+    fn stage_json(st: &strajnet::StageTime) -> serde_json::Value {
+        serde_json::json!({
+            "stage": st.stage, "section": st.section, "nodes": st.nodes, "seconds": st.seconds,
+            "model_flops": st.model_flops, "executed_flops": st.flops,
+            "gflops_per_s": st.flops as f64 / 1e9 / st.seconds.max(1e-12),
+        })
+    }
+
     impl<'a> Report<'a> {
         pub fn new(args: &'a Args) -> Self {
             Report { args, runs: vec![] }
         }
 
-        /// Stage times beside their roofline bounds, and the run for the JSON report.
-        pub fn gpu(&mut self, model: &Model, session: &Session, (med, min, max): (f64, f64, f64)) -> anyhow::Result<()> {
+        /// The run for the JSON report: what every run has (backend, kernels, preset, batch,
+        /// latency, both FLOP counts per pass, stages), and on the GPU the adapter's settings and
+        /// the stages beside their roofline bounds (printed too).
+        pub fn add(
+            &mut self,
+            model: &Model,
+            session: &Session,
+            lat: (f64, f64, f64),
+            flops: strajnet::model::Flops,
+        ) -> anyhow::Result<()> {
+            let a = self.args;
+            let (med, min, max) = lat;
+            let mut run = serde_json::json!({
+                "backend": if model.is_gpu() { "gpu" } else { "cpu" },
+                "kernels": model.cpu_kernels().map_or_else(|| model.describe(), |k| k.name().to_string()),
+                "describe": model.describe(),
+                "preset": a.preset.name(), "batch": a.batch,
+                "latency_s": { "median": med, "min": min, "max": max },
+                "scenes_per_s": a.batch as f64 / med,
+                "model_flops": flops.model, "executed_flops": flops.executed,
+                "executed_gflops_per_s": flops.executed as f64 / 1e9 / med,
+                "stages": session.stage_times().iter().map(stage_json).collect::<Vec<_>>(),
+            });
+            if model.is_gpu() {
+                self.gpu(model, session, &mut run)?;
+            } else {
+                run["threads"] = model.options().threads.map_or(serde_json::Value::Null, |t| t.into());
+            }
+            self.runs.push(run);
+            Ok(())
+        }
+
+        /// Stage times beside their roofline bounds, and the GPU fields of the run.
+        fn gpu(&mut self, model: &Model, session: &Session, run: &mut serde_json::Value) -> anyhow::Result<()> {
             let a = self.args;
             let precision = model.options().precision;
             let device = match &a.gpu.roofline {
@@ -243,12 +310,11 @@ mod gpu_report {
             };
             let plan = strajnet::plan_summary(&PlanRequest { precision, ..PlanRequest::new(a.preset, a.batch) })?;
             let peak = if precision == Precision::F16 { Peak::F16 } else { Peak::F32 };
-            let mut stages = vec![];
             if let Some(d) = device {
-                println!("  roofline on {} (stage bound = max(FLOPs / peak, bytes / bandwidth)):", d.name);
+                println!("  roofline on {} (stage bound = max(executed FLOPs / peak, bytes / bandwidth)):", d.name);
                 println!("    {:<22} {:>10} {:>10} {:>9}", "stage", "ms", "bound ms", "of bound");
             }
-            for st in session.stage_times() {
+            for (st, js) in session.stage_times().iter().zip(run["stages"].as_array_mut().into_iter().flatten()) {
                 let ps = plan.stages.iter().find(|p| p.name == st.stage);
                 let bytes = ps.map_or(0, |p| p.bytes_moved);
                 let bound = device.map(|d| d.bound_s(st.flops, bytes, peak));
@@ -261,24 +327,24 @@ mod gpu_report {
                         100.0 * b / st.seconds.max(1e-12)
                     );
                 }
-                stages.push(serde_json::json!({
-                    "stage": st.stage, "seconds": st.seconds, "flops": st.flops, "bytes": bytes,
-                    "bound_seconds": bound, "fraction_of_bound": bound.map(|b| b / st.seconds.max(1e-12)),
-                }));
+                js["flops"] = st.flops.into();
+                js["bytes"] = bytes.into();
+                js["bound_seconds"] = serde_json::json!(bound);
+                js["fraction_of_bound"] = serde_json::json!(bound.map(|b| b / st.seconds.max(1e-12)));
             }
-            self.runs.push(serde_json::json!({
+            let gpu = serde_json::json!({
                 "adapter": model.describe(),
-                "preset": a.preset.name(), "batch": a.batch,
                 "precision": if precision == Precision::F16 { "f16" } else { "f32" },
                 "gemm": format!("{:?}", model.options().gemm).to_lowercase(),
                 "subgroups": model.options().subgroups,
                 "shader_checks": model.options().shader_checks,
                 "notes": model.load_notes(),
-                "latency_s": { "median": med, "min": min, "max": max },
                 "dispatches": plan.dispatches,
                 "roofline_device": device.map(|d| d.key),
-                "stages": stages,
-            }));
+            });
+            for (k, v) in gpu.as_object().into_iter().flatten() {
+                run[k] = v.clone();
+            }
             Ok(())
         }
 

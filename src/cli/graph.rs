@@ -96,8 +96,8 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             d.mem_gbps
         );
         println!(
-            "{:<22} {:>7} {:>5} {:>10} {:>10} {:>11} {:>11} {:>6}",
-            "stage", "section", "disp", "GFLOP", "MB moved", "bound ms", "tensor ms", "bound"
+            "{:<22} {:>7} {:>5} {:>11} {:>10} {:>10} {:>11} {:>11} {:>6}",
+            "stage", "section", "disp", "model GFLOP", "exec GFLOP", "MB moved", "bound ms", "tensor ms", "bound"
         );
         let (mut tb, mut tt) = (0.0, 0.0);
         for s in &p.stages {
@@ -106,10 +106,11 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             tb += b;
             tt += t;
             println!(
-                "{:<22} {:>7} {:>5} {:>10.3} {:>10.1} {:>11.4} {:>11.4} {:>6}",
+                "{:<22} {:>7} {:>5} {:>11.3} {:>10.3} {:>10.1} {:>11.4} {:>11.4} {:>6}",
                 s.name,
                 s.section,
                 s.dispatches,
+                s.model_flops as f64 / 1e9,
                 s.flops as f64 / 1e9,
                 s.bytes_moved as f64 / 1e6,
                 b * 1e3,
@@ -118,24 +119,38 @@ pub fn run(args: Args) -> anyhow::Result<()> {
             );
         }
         println!(
-            "{:<22} {:>7} {:>5} {:>10.3} {:>10.1} {:>11.4} {:>11.4}",
+            "{:<22} {:>7} {:>5} {:>11.3} {:>10.3} {:>10.1} {:>11.4} {:>11.4}",
             "total",
             "",
             p.dispatches,
+            p.model_flops as f64 / 1e9,
             p.flops as f64 / 1e9,
             p.stages.iter().map(|s| s.bytes_moved).sum::<u64>() as f64 / 1e6,
             tb * 1e3,
             tt * 1e3
         );
-        println!("(bound: max(FLOPs / peak, bytes / bandwidth) per stage; `tensor ms` with the f16 tensor-core peak)");
+        println!(
+            "(bound: max(executed FLOPs / peak, bytes / bandwidth) per stage; `tensor ms` with the f16 tensor-core peak; \
+             model GFLOP as MODEL.md section 16 counts them, exec GFLOP as the kernels run them)"
+        );
         if args.summary {
             return print(out);
         }
     }
     if !args.summary {
         println!(
-            "\n{:>4} {:<7} {:<46} {:<22} {:<17} {:>5} {:<22} {:>6} {:>12} {:>10}",
-            "step", "section", "label", "op", "pipeline", "disp", "workgroups", "buffer", "out bytes", "MFLOP"
+            "\n{:>4} {:<7} {:<46} {:<22} {:<17} {:>5} {:<22} {:>6} {:>12} {:>11} {:>10}",
+            "step",
+            "section",
+            "label",
+            "op",
+            "pipeline",
+            "disp",
+            "workgroups",
+            "buffer",
+            "out bytes",
+            "model MFLOP",
+            "exec MFLOP"
         );
         for (i, s) in p.steps.iter().enumerate() {
             let (pipeline, wg) = match (&s.kernel, s.workgroups) {
@@ -145,7 +160,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 _ => ("(alias)".to_string(), "-".to_string()),
             };
             println!(
-                "{:>4} {:<7} {:<46} {:<22} {:<17} {:>5} {:<22} {:>6} {:>12} {:>10.2}",
+                "{:>4} {:<7} {:<46} {:<22} {:<17} {:>5} {:<22} {:>6} {:>12} {:>11.2} {:>10.2}",
                 i,
                 s.section,
                 s.label,
@@ -155,6 +170,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
                 wg,
                 s.buffer.map(|b| b.to_string()).unwrap_or_else(|| "-".into()),
                 s.out_bytes,
+                s.model_flops as f64 / 1e6,
                 s.flops as f64 / 1e6
             );
         }
@@ -185,7 +201,12 @@ pub fn run(args: Args) -> anyhow::Result<()> {
         p.stages.len(),
         p.pipelines.len()
     );
-    println!("  {:.2} GFLOP per forward pass as executed", p.flops as f64 / 1e9);
+    println!(
+        "  {:.2} GFLOP per forward pass as executed ({:.2} GFLOP as the model counts them, MODEL.md section 16: the Up2 convs \
+         run as 2x2 phase convs, 4/9 of a 3x3 conv on the upsampled map; the TimeConvs with pre-summed taps, 1/8)",
+        p.flops as f64 / 1e9,
+        p.model_flops as f64 / 1e9
+    );
     println!("  weights {}, inputs {}, output {}", mib(m.weights), mib(m.inputs), mib(m.output));
     println!(
         "  activations: {} as planned ({} pool buffers), {} if every activation had its own buffer",

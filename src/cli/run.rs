@@ -110,11 +110,13 @@ pub fn run(a: Args) -> Result<()> {
         println!("latency over {repeat} runs: median {med:.1} ms, min {min:.1} ms, max {max:.1} ms ({})", model.describe());
         let stages = session.stage_times();
         if !stages.is_empty() {
-            println!("{:28} {:>10} {:>10} {:>9}", "stage (last run)", "ms", "GFLOP", "GFLOP/s");
+            println!("{:28} {:>10} {:>11} {:>10} {:>9}", "stage (last run)", "ms", "model GFLOP", "exec GFLOP", "GFLOP/s");
             for s in stages {
                 let ms = s.seconds * 1e3;
-                println!("{:28} {ms:10.1} {:10.2} {:9.1}", s.stage, s.flops as f64 / 1e9, s.flops as f64 / 1e6 / ms.max(1e-9));
+                let (model, exec) = (s.model_flops as f64 / 1e9, s.flops as f64 / 1e9);
+                println!("{:28} {ms:10.1} {model:11.2} {exec:10.2} {:9.1}", s.stage, s.flops as f64 / 1e6 / ms.max(1e-9));
             }
+            println!("(GFLOP/s: executed FLOPs per second; model GFLOP as MODEL.md section 16 counts them)");
         }
     } else {
         println!("forward pass: {med:.1} ms ({})", model.describe());

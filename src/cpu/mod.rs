@@ -470,11 +470,13 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], cx: Cx, profile
     let stages = if profile {
         let mut out: Vec<StageTime> = Vec::new();
         for s in graph.stages() {
+            let f = graph.nodes_flops(s.nodes.clone());
             let t = StageTime {
                 section: s.section,
                 nodes: s.nodes.len(),
                 seconds: node_seconds[s.nodes.clone()].iter().sum(),
-                flops: graph.nodes[s.nodes.clone()].iter().map(|n| graph.flops(n)).sum(),
+                flops: f.executed,
+                model_flops: f.model,
                 stage: s.name,
             };
             let inside_previous = s.nodes.clone().all(|i| i > 0 && plan.fused[i - 1]);
@@ -485,6 +487,7 @@ fn run_plan(plan: &mut CpuPlan, graph: &Graph, feeds: &[&Array], cx: Cx, profile
                     prev.nodes += t.nodes;
                     prev.seconds += t.seconds;
                     prev.flops += t.flops;
+                    prev.model_flops += t.model_flops;
                 }
                 _ => out.push(t),
             }

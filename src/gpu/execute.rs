@@ -477,6 +477,7 @@ impl ExecSession for GpuSession {
                         nodes: st.nodes,
                         seconds: raw[2 * i + 1].saturating_sub(raw[2 * i]) as f64 * ts.period_ns * 1e-9,
                         flops: p.plan.steps[st.steps.clone()].iter().map(|s| s.flops).sum(),
+                        model_flops: p.plan.steps[st.steps.clone()].iter().map(|s| s.model_flops).sum(),
                     })
                     .collect()
             }

@@ -77,7 +77,10 @@ pub struct Step {
     pub op: String,
     /// Empty for aliasing reshapes and in-place views.
     pub dispatches: Vec<Dispatch>,
+    /// FLOPs of its nodes as executed ([`crate::model::Flops::executed`]).
     pub flops: u64,
+    /// FLOPs of its nodes as the model defines them ([`crate::model::Flops::model`]).
+    pub model_flops: u64,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, PartialOrd, Ord)]
@@ -257,7 +260,8 @@ impl Plan {
                     stage: time_node.stage.clone(),
                     op,
                     dispatches,
-                    flops: unit.nodes.iter().map(|&n| g.flops(&g.nodes[n])).sum(),
+                    flops: g.nodes_flops(unit.nodes.iter().copied()).executed,
+                    model_flops: g.nodes_flops(unit.nodes.iter().copied()).model,
                 });
             }
         }

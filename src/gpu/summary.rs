@@ -89,8 +89,11 @@ pub struct PlanStep {
     pub out_bytes: u64,
     /// Bytes its dispatches bind (read and written), weights included.
     pub bytes_moved: u64,
-    /// FLOPs of the nodes it executes (2 per multiply-add).
+    /// FLOPs of the nodes it executes (2 per multiply-add), as executed
+    /// ([`crate::model::Flops::executed`]).
     pub flops: u64,
+    /// FLOPs of the same nodes as the model defines them (MODEL.md section 16).
+    pub model_flops: u64,
 }
 
 /// One stage (one compute pass).
@@ -106,8 +109,10 @@ pub struct PlanStage {
     pub nodes: usize,
     /// Number of dispatches in it.
     pub dispatches: usize,
-    /// FLOPs of its steps.
+    /// FLOPs of its steps, as executed.
     pub flops: u64,
+    /// FLOPs of its steps as the model defines them (MODEL.md section 16).
+    pub model_flops: u64,
     /// Bytes its dispatches bind, summed over its steps.
     pub bytes_moved: u64,
 }
@@ -163,6 +168,8 @@ pub struct PlanSummary {
     pub pipelines: Vec<String>,
     /// FLOPs per forward pass as executed.
     pub flops: u64,
+    /// FLOPs per forward pass as the model defines them (MODEL.md section 16).
+    pub model_flops: u64,
     /// The largest binding, in bytes, and the name of the tensor it binds.
     pub largest_binding: (u64, String),
     /// The size of the largest device buffer, in bytes.
@@ -208,6 +215,7 @@ pub(crate) fn summarise(plan: &Plan, request: PlanRequest) -> PlanSummary {
                 out_bytes: g.tensor(out).numel() as u64 * plan.options.dtype.bytes(),
                 bytes_moved: plan.step_bytes(s),
                 flops: s.flops,
+                model_flops: s.model_flops,
             }
         })
         .collect();
@@ -221,6 +229,7 @@ pub(crate) fn summarise(plan: &Plan, request: PlanRequest) -> PlanSummary {
             nodes: st.nodes,
             dispatches: steps[st.steps.clone()].iter().map(|s| s.dispatches).sum(),
             flops: steps[st.steps.clone()].iter().map(|s| s.flops).sum(),
+            model_flops: steps[st.steps.clone()].iter().map(|s| s.model_flops).sum(),
             bytes_moved: steps[st.steps.clone()].iter().map(|s| s.bytes_moved).sum(),
         })
         .collect();
@@ -264,6 +273,7 @@ pub(crate) fn summarise(plan: &Plan, request: PlanRequest) -> PlanSummary {
         dispatches: plan.dispatch_count(),
         pipelines: plan.kernels().iter().map(|k| k.entry().to_string()).collect(),
         flops: g.total_flops(),
+        model_flops: g.pass_flops().model,
         largest_binding: plan.largest_binding(),
         largest_buffer: plan.largest_buffer().0,
         nodes: g.nodes.len(),

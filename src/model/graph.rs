@@ -287,6 +287,41 @@ pub struct Graph {
     pub output: TensorId,
 }
 
+/// FLOPs (2 per multiply-add) counted two ways. `model`: as MODEL.md section 16 counts the
+/// model (the matrix products and convolutions as the authors' code defines them: an Up2 + 3x3
+/// conv as a 3x3 conv on the upsampled map, a TimeConv as its 8-tap Conv3D; element-wise work
+/// not counted), the figure to compare models and implementations by. `executed`: the arithmetic
+/// both executors actually do (the Up2 convs as four 2x2 phase convs on the low-resolution map,
+/// 4/9 of the model's count; a TimeConv on a repeated input as one product with pre-summed taps,
+/// 1/8; plus a rough count of the element-wise work), the figure rates (GFLOP/s) and roofline
+/// bounds are computed from.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub struct Flops {
+    /// As MODEL.md section 16 counts the model.
+    pub model: u64,
+    /// As the executors run it.
+    pub executed: u64,
+}
+
+impl std::ops::Add for Flops {
+    type Output = Flops;
+    fn add(self, o: Flops) -> Flops {
+        Flops { model: self.model + o.model, executed: self.executed + o.executed }
+    }
+}
+
+impl std::ops::AddAssign for Flops {
+    fn add_assign(&mut self, o: Flops) {
+        *self = *self + o;
+    }
+}
+
+impl std::iter::Sum for Flops {
+    fn sum<I: Iterator<Item = Flops>>(it: I) -> Flops {
+        it.fold(Flops::default(), |a, b| a + b)
+    }
+}
+
 /// A run of consecutive nodes of one stage (see [`Node::stage`]).
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub struct Stage {
@@ -327,42 +362,68 @@ impl Graph {
         self.tensors.iter().enumerate().filter(|(_, t)| matches!(t.kind, TensorKind::Weight { .. }))
     }
 
-    /// Multiply-add FLOPs (2 per MAC) of node `n`, as actually executed (phase convs, pre-summed
-    /// taps), plus a rough count for the non-matmul ops.
-    pub fn flops(&self, n: &Node) -> u64 {
+    /// The FLOPs of node `n`, as the model defines the op and as both executors run it: the one
+    /// definition of both counts (see [`Flops`]).
+    pub fn op_flops(&self, n: &Node) -> Flops {
         let sh = |i: usize| &self.tensors[n.inputs[i]].shape;
         let out = &self.tensors[n.output].shape;
         let numel = |s: &Vec<usize>| s.iter().product::<usize>() as u64;
         let last = |s: &Vec<usize>| *s.last().unwrap() as u64;
+        let same = |f: u64| Flops { model: f, executed: f };
         match &n.op {
-            Op::Dense { .. } => 2 * numel(out) * last(sh(0)),
-            Op::UpConv3x3 { .. } => 2 * numel(out) * 4 * last(sh(0)),
-            Op::Conv3x3 { .. } => 2 * numel(out) * 9 * last(sh(0)),
-            Op::GroupedConv3x3 { groups } => 2 * numel(out) * 9 * last(sh(0)) / *groups as u64,
-            Op::TimeConv { .. } => 2 * numel(out) * last(sh(0)),
-            Op::GroupProject { .. } => 2 * numel(out) * sh(1)[0] as u64,
+            Op::Dense { .. } => same(2 * numel(out) * last(sh(0))),
+            // MODEL.md: a 3x3 conv on the upsampled map (9 taps per output); run as four 2x2
+            // phase convs on the low-resolution map (4 taps per output).
+            Op::UpConv3x3 { .. } => Flops { model: 2 * numel(out) * 9 * last(sh(0)), executed: 2 * numel(out) * 4 * last(sh(0)) },
+            Op::Conv3x3 { .. } => same(2 * numel(out) * 9 * last(sh(0))),
+            Op::GroupedConv3x3 { groups } => same(2 * numel(out) * 9 * last(sh(0)) / *groups as u64),
+            // MODEL.md: the Conv3D's 8 taps per output step; run with the taps pre-summed (the
+            // input is one tensor repeated 8 times), one product per step.
+            Op::TimeConv { .. } => Flops { model: 2 * numel(out) * last(sh(0)) * 8, executed: 2 * numel(out) * last(sh(0)) },
+            Op::GroupProject { .. } => same(2 * numel(out) * sh(1)[0] as u64),
             Op::WindowAttention { window, .. } => {
                 // q·k and a·v: per token, 2 * (window^2) * C MACs.
                 let c = last(out);
-                4 * numel(out) / c * (window * window) as u64 * c
+                same(4 * numel(out) / c * (window * window) as u64 * c)
             }
             Op::DeformAttention { .. } => {
                 // Every token of an image attends to every token of the same image.
                 let per_image = (out[1] * out[2]) as u64;
-                4 * numel(out) * per_image
+                same(4 * numel(out) * per_image)
             }
             Op::Attention { .. } => {
                 let m = self.tensors[n.inputs[1]].shape[self.tensors[n.inputs[1]].shape.len() - 2] as u64;
-                4 * numel(out) * m
+                same(4 * numel(out) * m)
             }
-            Op::LayerNorm { .. } => 8 * numel(out),
-            _ => numel(out),
+            // Element-wise work: section 16 counts none of it; the executed count a rough figure.
+            Op::LayerNorm { .. } => Flops { model: 0, executed: 8 * numel(out) },
+            _ => Flops { model: 0, executed: numel(out) },
         }
     }
 
-    /// Sum of [`Graph::flops`] over all nodes: the FLOPs of one forward pass of the batch.
+    /// FLOPs of node `n` as executed ([`Flops::executed`] of [`Graph::op_flops`]).
+    pub fn flops(&self, n: &Node) -> u64 {
+        self.op_flops(n).executed
+    }
+
+    /// FLOPs of node `n` as the model defines its op ([`Flops::model`] of [`Graph::op_flops`]).
+    pub fn model_flops(&self, n: &Node) -> u64 {
+        self.op_flops(n).model
+    }
+
+    /// [`Graph::op_flops`] summed over `nodes` (a stage's, a step's).
+    pub fn nodes_flops(&self, nodes: impl IntoIterator<Item = usize>) -> Flops {
+        nodes.into_iter().map(|i| self.op_flops(&self.nodes[i])).sum()
+    }
+
+    /// Both counts for one forward pass of the batch (all nodes).
+    pub fn pass_flops(&self) -> Flops {
+        self.nodes_flops(0..self.nodes.len())
+    }
+
+    /// FLOPs of one forward pass of the batch as executed (the sum of [`Graph::flops`]).
     pub fn total_flops(&self) -> u64 {
-        self.nodes.iter().map(|n| self.flops(n)).sum()
+        self.pass_flops().executed
     }
 
     /// The stages in execution order (maximal runs of consecutive nodes with one stage name).

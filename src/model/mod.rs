@@ -14,7 +14,7 @@ pub mod queries;
 pub mod swin;
 pub mod traj;
 
-pub use graph::{Act, Graph, Node, Op, Stage, TensorDef, TensorId, TensorKind, Transform};
+pub use graph::{Act, Flops, Graph, Node, Op, Stage, TensorDef, TensorId, TensorKind, Transform};
 
 use crate::config::{dims, Preset};
 use builder::Builder;
@@ -80,10 +80,11 @@ mod tests {
         }
     }
 
-    /// The graph's FLOPs against MODEL.md section 16, row by row: each stage's matrix-product
-    /// FLOPs with the exact rewrites undone (an Up2 + 3x3 conv runs as 2x2 phase convs, 4/9 of
-    /// the work; a TimeConv on a repeated input as one pre-summed tap, 1/8) equal the table to its
-    /// two decimals; the executed totals are the figures the docs give (90.70 / 115.63 GFLOP).
+    /// The graph's FLOPs against MODEL.md section 16, row by row: each stage's model FLOPs
+    /// (`Flops::model`) equal the table to its two decimals; the executed counts are those rows
+    /// with the exact rewrites (an Up2 + 3x3 conv run as 2x2 phase convs, 4/9 of the work; a
+    /// TimeConv on a repeated input as one pre-summed tap, 1/8) plus the element-wise work, and
+    /// their totals the figures the docs give (90.70 / 115.63 GFLOP).
     #[test]
     fn flops_match_model_md() {
         let table: [(&[&str], f64, f64); 12] = [
@@ -103,29 +104,21 @@ mod tests {
         for (preset, executed) in [(Preset::Paper, 90_697_624_128u64), (Preset::Challenge, 115_634_592_320)] {
             let g = build(preset, 1);
             assert_eq!(g.total_flops(), executed, "{preset}: executed FLOPs");
-            assert_eq!(build(preset, 2).total_flops(), 2 * executed, "{preset}: FLOPs scale with the batch");
+            assert_eq!(build(preset, 2).pass_flops(), Flops { model: 2 * g.pass_flops().model, executed: 2 * executed });
+            for n in &g.nodes {
+                let f = g.op_flops(n);
+                let want_executed = match n.op {
+                    Op::UpConv3x3 { .. } => f.model / 9 * 4,
+                    Op::TimeConv { .. } => f.model / 8,
+                    // Element-wise work, which section 16 does not count.
+                    _ if f.model == 0 => f.executed,
+                    _ => f.model,
+                };
+                assert_eq!(f.executed, want_executed, "{preset} {}: executed against model FLOPs", n.label);
+            }
             let nominal_exact = |stages: &[&str]| -> f64 {
-                let f: f64 = g
-                    .nodes
-                    .iter()
-                    .filter(|n| stages.contains(&n.stage.as_str()))
-                    .map(|n| {
-                        let f = g.flops(n) as f64;
-                        match n.op {
-                            Op::UpConv3x3 { .. } => f * 9.0 / 4.0,
-                            Op::TimeConv { .. } => f * 8.0,
-                            Op::Dense { .. }
-                            | Op::Conv3x3 { .. }
-                            | Op::GroupedConv3x3 { .. }
-                            | Op::GroupProject { .. }
-                            | Op::WindowAttention { .. }
-                            | Op::DeformAttention { .. }
-                            | Op::Attention { .. } => f,
-                            _ => 0.0,
-                        }
-                    })
-                    .sum();
-                f / 1e9
+                let idx = (0..g.nodes.len()).filter(|&i| stages.contains(&g.nodes[i].stage.as_str()));
+                g.nodes_flops(idx).model as f64 / 1e9
             };
             let (mut total, mut rows) = (0.0, 0.0);
             for (stages, paper, challenge) in table {
@@ -138,6 +131,8 @@ mod tests {
             // MODEL.md's paper rows add up to 200.71 while its total line says 200.8 (225.49 and
             // 225.5 for challenge): the rows are what is checked, the total against their sum.
             assert!((total - rows).abs() < 0.06, "{preset}: total {total} against the rows' sum {rows}");
+            let model_total = g.pass_flops().model as f64 / 1e9;
+            assert!((model_total - total).abs() < 1e-9, "{preset}: every model FLOP is in a row of the table");
         }
     }
 }

@@ -36,7 +36,7 @@ pub fn cpu_kernel_choices(kernels: crate::CpuKernels) -> Result<Vec<(&'static st
 /// ready to be run on its own on the model's backend (for per-stage benchmarks).
 pub struct StageRunner {
     name: String,
-    flops: u64,
+    flops: crate::model::Flops,
     graph: Arc<Graph>,
     feeds: Vec<Array>,
     session: Box<dyn ExecSession>,
@@ -58,7 +58,7 @@ impl StageRunner {
         for stage in graph.stages() {
             let (sub, sources) = graph.subgraph(stage.nodes.clone());
             out.push(StageRunner {
-                flops: graph.nodes[stage.nodes.clone()].iter().map(|n| graph.flops(n)).sum(),
+                flops: graph.nodes_flops(stage.nodes.clone()),
                 name: stage.name,
                 graph: Arc::new(sub),
                 feeds: sources.into_iter().map(value).collect(),
@@ -75,7 +75,12 @@ impl StageRunner {
 
     /// FLOPs the stage executes.
     pub fn flops(&self) -> u64 {
-        self.flops
+        self.flops.executed
+    }
+
+    /// FLOPs of the stage as the model defines it (MODEL.md section 16).
+    pub fn model_flops(&self) -> u64 {
+        self.flops.model
     }
 
     /// Run the stage once; returns its last node's output.
