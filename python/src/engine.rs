@@ -13,7 +13,7 @@ use std::sync::Mutex;
 use strajnet::config::resolve_preset;
 use strajnet::io::{Inputs, Outputs, ACTORS, MAP_IMAGE, OCCL_ACTORS, OGM, VEC_FLOW};
 use strajnet::weights::Weights;
-use strajnet::{Backend, Model, ModelOptions, Precision, Preset, Session};
+use strajnet::{Backend, CpuKernels, Model, ModelOptions, Precision, Preset, Session};
 
 /// The `input.*` names the model reads.
 pub const INPUT_NAMES: [&str; 5] = [OGM, MAP_IMAGE, VEC_FLOW, ACTORS, OCCL_ACTORS];
@@ -44,24 +44,26 @@ pub struct PyEngine {
 
 #[pymethods]
 impl PyEngine {
+    /// `options`: `(backend, precision, cpu_kernels)` as the Python `Engine` takes them.
     #[new]
-    #[pyo3(signature = (weights=None, preset=None, seed=1, backend="auto", precision="f32"))]
+    #[pyo3(signature = (weights=None, preset=None, seed=1, options=("auto".to_string(), "f32".to_string(), "auto".to_string())))]
     fn new(
         py: Python<'_>,
         weights: Option<PathBuf>,
         preset: Option<&str>,
         seed: u64,
-        backend: &str,
-        precision: &str,
+        options: (String, String, String),
     ) -> PyResult<Self> {
+        let (backend, precision, cpu_kernels) = options;
         let preset: Option<Preset> = preset.map(str::parse).transpose().map_err(to_py)?;
         let backend: Backend = backend.parse().map_err(to_py)?;
         let precision: Precision = precision.parse().map_err(to_py)?;
+        let cpu_kernels: CpuKernels = cpu_kernels.parse().map_err(to_py)?;
         let (model, unused, origin, parameters) = py.detach(|| {
             lib(|| {
                 let w = load_weights(weights, preset, seed)?;
                 let (unused, origin, parameters) = (w.unused.clone(), w.origin.clone(), w.parameter_count());
-                let opts = ModelOptions { backend, precision, ..Default::default() };
+                let opts = ModelOptions { backend, precision, cpu_kernels, ..Default::default() };
                 Ok((Model::load(w, &opts)?, unused, origin, parameters))
             })
         })?;

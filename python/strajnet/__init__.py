@@ -127,6 +127,9 @@ class Engine:
             ``"auto"`` (a hardware GPU if there is one, else the CPU).
         precision: ``"f32"``. (The f16 GPU mode is not available in this build: anything else
             raises ``ValueError``.)
+        cpu_kernels: the CPU path's kernel set: ``"auto"`` (the best this CPU runs),
+            ``"avx512"`` or ``"avx2"`` (the engine's own kernels on that instruction set;
+            ``ValueError`` where the CPU lacks it) or ``"fallback"`` (the ``gemm`` crate).
 
     Calls from several threads are serialised; the GIL is released while the model runs.
     """
@@ -138,11 +141,12 @@ class Engine:
         seed: int = 1,
         backend: str = "auto",
         precision: str = "f32",
+        cpu_kernels: str = "auto",
     ) -> None:
         if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
             raise ValueError(f"seed must be a non-negative integer, not {seed!r}")
         self._native = _native.Engine(
-            None if weights is None else _path(weights), preset, int(seed), backend, precision
+            None if weights is None else _path(weights), preset, int(seed), (backend, precision, cpu_kernels)
         )
 
     def run(self, inputs: Arrays) -> Dict[str, np.ndarray]:

@@ -161,3 +161,22 @@ def test_weights_from_files(tmp_path):
     assert np.isfinite(out["output.logits"]).all()
     with pytest.raises(ValueError, match="challenge"):
         strajnet.Engine(weights=tmp_path / "paper.tf", preset="challenge", backend="cpu")
+
+
+def test_cpu_kernel_sets():
+    """Every CPU kernel set the machine runs gives the golden logits; an unknown or unsupported
+    set is a ValueError naming it."""
+    c = case_inputs(2)
+    base = strajnet.Engine(seed=1, backend="cpu", cpu_kernels="fallback")
+    assert "gemm crate" in base.device
+    ref = base.run(c)["output.logits"]
+    for k in ("avx2", "avx512"):
+        try:
+            e = strajnet.Engine(seed=1, backend="cpu", cpu_kernels=k)
+        except ValueError as err:
+            assert k in str(err)
+            continue
+        got = e.run(c)["output.logits"]
+        assert np.linalg.norm(got - ref) <= 1e-5 * np.linalg.norm(ref)
+    with pytest.raises(ValueError, match="sse9"):
+        strajnet.Engine(backend="cpu", cpu_kernels="sse9")
