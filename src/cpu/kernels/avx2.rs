@@ -117,6 +117,8 @@ impl Simd for Avx2 {
 }
 
 impl IsaKernels for Avx2 {
+    const BALANCED_TILES: bool = true;
+
     /// Columns per panel (a multiple of 8) for an output `n` columns wide: one panel when `n` fits
     /// three vectors, else panels of 16 columns (6 x 16 tiles), or 24 (4 x 24) where that leaves no
     /// ragged tail and 16 does.

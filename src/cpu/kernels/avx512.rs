@@ -120,6 +120,8 @@ impl Simd for Avx512 {
 }
 
 impl IsaKernels for Avx512 {
+    const BALANCED_TILES: bool = false;
+
     /// Columns per panel (a multiple of 16) for an output `n` columns wide: one panel when `n`
     /// fits four vectors, else panels of 48 or 64 columns, whichever leaves no ragged tail (64 when
     /// neither does).

@@ -170,6 +170,9 @@ impl KernelSet {
 /// What an instruction-set module gives the common code besides its vector operations: the
 /// tile shapes for its register file and its `#[target_feature]` entry points.
 pub(crate) trait IsaKernels: Simd {
+    /// Whether the rows of a product are split into tiles of nearly equal height (else tiles of
+    /// the full height and one shorter tile at the end).
+    const BALANCED_TILES: bool;
     /// Columns per panel (a multiple of `LANES`) for an output `n` columns wide.
     fn panel_width(n: usize) -> usize;
     /// Rows of the register tile for a panel of `nv` vectors.
@@ -416,7 +419,9 @@ unsafe fn drive<S: IsaKernels>(
         let mask = if tail { S::tail(w % l) } else { S::full() };
         let mut i0 = 0;
         while i0 < m {
-            let mut mr = mr_max.min(m - i0);
+            // Where the set balances its tiles, the rows left are split into tiles of nearly
+            // equal height (15 rows: 5 + 5 + 5, not 6 + 6 + 3), so no short tile runs alone.
+            let mut mr = if S::BALANCED_TILES { (m - i0).div_ceil((m - i0).div_ceil(mr_max)) } else { mr_max.min(m - i0) };
             // A tile's rows of A must be evenly spaced; cut it where they are not.
             ar[0] = (a.row)(i0);
             let lda = if mr > 1 { (a.row)(i0 + 1).wrapping_sub(ar[0]) } else { 0 };

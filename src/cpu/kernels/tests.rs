@@ -366,4 +366,28 @@ fn kernel_rates() {
         row += &format!(" {:>9.1}", flops / best.fold(f64::INFINITY, f64::min) / 1e9);
         println!("{row}");
     }
+    // The 2-channel heads: one output row of 256 pixels from 48 channels, per call.
+    let (w, ci, co, calls) = (256, 48, 2, 256);
+    let x = rnds(&mut seed, 3 * w * ci);
+    let wt = rnds(&mut seed, 9 * ci * co);
+    let bias = rnds(&mut seed, co);
+    let mut out = vec![0f32; w * co];
+    let mut row = format!("{:<30}", "head row 256x2 (9x48)");
+    for set in [KernelSet::Avx512, KernelSet::Avx2] {
+        let Some(own) = set.own() else {
+            row += &format!(" {:>9}", "-");
+            continue;
+        };
+        let rows = [Some(&x[..w * ci]), Some(&x[w * ci..2 * w * ci]), Some(&x[2 * w * ci..])];
+        let head = Narrow { w: &wt, bias: &bias, co };
+        let best = (0..5).map(|_| {
+            let t = thread_cpu_seconds();
+            for _ in 0..calls {
+                own.conv3x3_narrow_rows(rows, (w, ci), head, &mut out);
+            }
+            thread_cpu_seconds() - t
+        });
+        row += &format!(" {:>9.1}", 2.0 * (w * co * 9 * ci * calls) as f64 / best.fold(f64::INFINITY, f64::min) / 1e9);
+    }
+    println!("{row}");
 }
