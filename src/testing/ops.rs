@@ -27,8 +27,12 @@
 use crate::config::Preset;
 use crate::cpu::kernels::KernelSet;
 use crate::cpu::{CpuModel, PreparedWeights};
-use crate::error::{Error, Result};
-use crate::exec::{Capture, ExecModel, ExecSession};
+#[cfg(feature = "gpu")]
+use crate::error::Error;
+use crate::error::Result;
+#[cfg(feature = "gpu")]
+use crate::exec::ExecSession;
+use crate::exec::{Capture, ExecModel};
 use crate::model::{Act, Graph, Op};
 use crate::options::{CpuKernels, Precision};
 use crate::tensors::Array;
