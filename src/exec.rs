@@ -51,8 +51,12 @@ pub struct StageTime {
     pub nodes: usize,
     /// Seconds.
     pub seconds: f64,
-    /// FLOPs executed (2 per multiply-add).
+    /// FLOPs executed (2 per multiply-add; [`crate::model::Flops::executed`]): what rates are
+    /// computed from.
     pub flops: u64,
+    /// FLOPs as the model defines the stage's ops (MODEL.md section 16;
+    /// [`crate::model::Flops::model`]).
+    pub model_flops: u64,
 }
 
 /// What a backend session returns from one run.
@@ -71,6 +75,10 @@ pub(crate) trait ExecModel: Send + Sync {
     fn describe(&self) -> String;
     /// Whether this backend runs on a GPU.
     fn is_gpu(&self) -> bool;
+    /// The CPU kernel set a CPU backend runs (`None` on a GPU).
+    fn cpu_kernels(&self) -> Option<crate::cpu::kernels::KernelSet> {
+        None
+    }
     /// A new session: its own activation storage and plan cache.
     fn session(&self) -> Result<Box<dyn ExecSession>>;
 }
@@ -196,7 +204,7 @@ mod tests {
 
     fn cpu_session(g: &Graph, seed: u64) -> Box<dyn ExecSession> {
         let prepared = Arc::new(PreparedWeights::new(g, &Weights::deterministic(Preset::Paper, seed)));
-        CpuModel::new(prepared, None).unwrap().session().unwrap()
+        CpuModel::new(prepared, None, crate::cpu::kernels::KernelSet::best()).unwrap().session().unwrap()
     }
 
     /// Two executors that differ only in their weights diverge first at the first step that

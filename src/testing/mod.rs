@@ -4,14 +4,11 @@
 
 pub mod compare;
 pub mod fuzz;
-#[cfg(feature = "gpu")]
 pub mod ops;
-
-/// The CPU path's matrix-product kernel per shape class on this machine (`strajnet bench`).
-pub use crate::cpu::kernel::choices as cpu_kernel_choices;
 pub use compare::{compare_files, crop, error_stats, errors, golden_window, Comparison};
 
 use crate::config::{dims, Preset};
+use crate::cpu::kernels::KernelSet;
 use crate::cpu::{CpuModel, PreparedWeights};
 use crate::error::Result;
 use crate::exec::{Capture, ExecModel, ExecSession};
@@ -25,15 +22,22 @@ use std::sync::Arc;
 pub fn cpu_eval_op(op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Result<Array> {
     let shapes: Vec<&[usize]> = inputs.iter().map(|a| &a.shape[..]).collect();
     let graph = Arc::new(Graph::single_op(op, &shapes, out_shape));
-    let model = CpuModel::new(Arc::new(PreparedWeights::default()), Some(1))?;
+    let model = CpuModel::new(Arc::new(PreparedWeights::default()), Some(1), KernelSet::best())?;
     Ok(model.session()?.run(&graph, inputs, Capture::None, false)?.output)
+}
+
+/// Which kernel runs each shape class of the CPU path with the kernel set `kernels` on this
+/// machine, as `(shape class, kernel)` (printed by `strajnet bench`); an error where the CPU
+/// cannot run the set.
+pub fn cpu_kernel_choices(kernels: crate::CpuKernels) -> Result<Vec<(&'static str, String)>> {
+    Ok(KernelSet::resolve(kernels)?.choices())
 }
 
 /// One stage of the model ([`crate::model::Stage`]) with the inputs it reads from one full run,
 /// ready to be run on its own on the model's backend (for per-stage benchmarks).
 pub struct StageRunner {
     name: String,
-    flops: u64,
+    flops: crate::model::Flops,
     graph: Arc<Graph>,
     feeds: Vec<Array>,
     session: Box<dyn ExecSession>,
@@ -55,7 +59,7 @@ impl StageRunner {
         for stage in graph.stages() {
             let (sub, sources) = graph.subgraph(stage.nodes.clone());
             out.push(StageRunner {
-                flops: graph.nodes[stage.nodes.clone()].iter().map(|n| graph.flops(n)).sum(),
+                flops: graph.nodes_flops(stage.nodes.clone()),
                 name: stage.name,
                 graph: Arc::new(sub),
                 feeds: sources.into_iter().map(value).collect(),
@@ -72,7 +76,12 @@ impl StageRunner {
 
     /// FLOPs the stage executes.
     pub fn flops(&self) -> u64 {
-        self.flops
+        self.flops.executed
+    }
+
+    /// FLOPs of the stage as the model defines it (MODEL.md section 16).
+    pub fn model_flops(&self) -> u64 {
+        self.flops.model
     }
 
     /// Run the stage once; returns its last node's output.
