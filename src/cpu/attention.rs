@@ -3,7 +3,7 @@
 //! [`attend`]: logits by a matrix product, an op-specific bias, softmax, then the value product.
 
 use super::act::exp;
-use super::kernels::{self, Epilogue, Lhs, Rhs, Seg, SharedOut};
+use super::kernels::{self, Epilogue, Lhs, ProductClass, Rhs, Seg, SharedOut};
 use super::matmul::{matmul_strided, Parallelism};
 use super::Cx;
 use super::View;
@@ -136,7 +136,7 @@ pub fn window_attention(qkv: View, rpe: &[f32], windows: Windows, y: &mut [f32],
         let col = (wc * win + i % win + shift) % s;
         (bi * s + r) * s + col
     };
-    if let Some(own) = cx.own() {
+    if let Some(own) = cx.own(ProductClass::Attention) {
         let out = SharedOut::new(&mut y[..b * s * s * c]);
         (0..b * nw * nw).into_par_iter().for_each(|w_id| {
             let (bi, wr, wc) = (w_id / (nw * nw), (w_id / nw) % nw, w_id % nw);
@@ -250,7 +250,7 @@ pub fn masked_attention([q, k, v]: [&[f32]; 3], (qmask, kmask): (Option<&[f32]>,
     let ws = cx.ws;
     let hd = heads * d;
     let scale = 1.0 / (d as f32).sqrt();
-    if let Some(own) = cx.own() {
+    if let Some(own) = cx.own(ProductClass::Attention) {
         // Tasks of (group, head, block of up to 64 queries).
         let qb = 64.min(n);
         let blocks = n.div_ceil(qb);

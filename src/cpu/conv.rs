@@ -12,7 +12,7 @@
 
 use super::act;
 use super::dense::{act_residual, epilogue};
-use super::kernels::{self, Epilogue, Lhs, Narrow, Own, Rhs, Seg, SharedOut};
+use super::kernels::{self, Epilogue, Lhs, Narrow, Own, ProductClass, Rhs, Seg, SharedOut};
 use super::matmul::{matmul, matmul_strided, Parallelism};
 use super::workspace::{Scratch, Workspace};
 use super::{Cx, View};
@@ -214,7 +214,7 @@ pub fn up_conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
     let (n, h, w, ci) = images(x.shape);
     let (ho, wo, co) = (2 * h, 2 * w, wt.co);
     let per = ci * co;
-    if let Some(own) = cx.own() {
+    if let Some(own) = cx.own(ProductClass::Conv) {
         let dst = PhaseOut {
             out,
             per_img: ho * wo * co,
@@ -254,7 +254,7 @@ pub fn up_conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
 /// (in cache) and each head row as soon as its three input rows are there; a band recomputes the
 /// one output row above and below it that its head rows need. `out [N,2H,2W,head.co]`.
 pub fn up_conv3x3_head(x: View, up: ConvW, head: ConvW, out: &mut [f32], cx: Cx) {
-    let own = cx.own().expect("the fused Up2 conv + head runs on the own kernels");
+    let own = cx.own(ProductClass::Conv).expect("the fused Up2 conv + head runs on the own kernels");
     assert!(matches!(up.act, Act::None | Act::Elu) && narrow(head.co));
     let (n, h, w, ci) = images(x.shape);
     let (ho, wo, co, hco) = (2 * h, 2 * w, up.co, head.co);
@@ -364,7 +364,7 @@ pub fn conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
     let co = wt.co;
     let per = ci * co;
     let out = &mut out[..n * h * w * co];
-    match cx.own() {
+    match cx.own(if narrow(co) { ProductClass::Head } else { ProductClass::Conv }) {
         Some(own) if narrow(co) => {
             assert_eq!(wt.ld, co, "narrow convs read unpacked weights");
             let head = Narrow { w: wt.w, bias: wt.bias, co };
@@ -410,7 +410,7 @@ pub fn time_conv(x: View, keff: ConvW, residual: Option<&[f32]>, out: &mut [f32]
     let (co, a, bias) = (keff.co, keff.act, keff.bias);
     let px = h * w;
     let steps = keff.w.len() / (ci * keff.ld);
-    if let Some(own) = cx.own() {
+    if let Some(own) = cx.own(ProductClass::Dense) {
         // Tasks of up to 256 pixels of one (batch, step) image.
         let per_task = 256.min(px);
         let tasks_per_img = px.div_ceil(per_task);
@@ -613,7 +613,7 @@ mod tests {
     #[test]
     fn fused_up_conv_and_head_equal_the_two_ops() {
         let ws = Workspace::new();
-        for cx in contexts(&ws).into_iter().filter(|cx| cx.own().is_some()) {
+        for cx in contexts(&ws).into_iter().filter(|cx| cx.own(ProductClass::Conv).is_some()) {
             fused_up_conv_and_head_on(cx);
         }
     }

@@ -1,7 +1,7 @@
 //! Dense layers and layer norm (MODEL.md section 1).
 
 use super::act;
-use super::kernels::{self, Epilogue, Rhs, Seg};
+use super::kernels::{self, Epilogue, ProductClass, Rhs, Seg};
 use super::matmul::{all_threads, matmul};
 use super::Cx;
 use crate::model::Act;
@@ -23,7 +23,7 @@ pub struct Linear<'a> {
 pub fn dense(x: &[f32], lin: Linear, residual: Option<&[f32]>, y: &mut [f32], cx: Cx) {
     let Linear { w, ld, k, n, bias, act } = lin;
     let rows = x.len() / k;
-    if let Some(own) = cx.own() {
+    if let Some(own) = cx.own(ProductClass::Dense) {
         // Blocks of rows, at least 4 per thread where the rows allow (tiles of 8 rows).
         let per = rows.div_ceil(4 * rayon::current_num_threads()).next_multiple_of(8).clamp(8, 256);
         let seg = [Seg { a: 0, b: 0, k }];

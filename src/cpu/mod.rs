@@ -21,7 +21,7 @@ use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
 use crate::model::{Act, Graph, Op, TensorId, TensorKind};
 use crate::tensors::Array;
-use kernels::{KernelSet, Own};
+use kernels::{KernelSet, Own, ProductClass};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
@@ -48,9 +48,9 @@ pub(crate) struct Cx<'a> {
 }
 
 impl Cx<'_> {
-    /// The own kernels of the set (`None`: the fallback, the `gemm` crate).
-    pub fn own(&self) -> Option<Own> {
-        self.kernels.own()
+    /// The own kernels that run products of `class` (`None`: the `gemm` crate runs them).
+    pub fn own(&self, class: ProductClass) -> Option<Own> {
+        self.kernels.own_for(class)
     }
 }
 
@@ -242,15 +242,16 @@ struct CpuPlan {
 /// The weight of `node` that the own kernels read as the right-hand matrix of their products
 /// (a graph weight, not a fed tensor), where the kernel set has own kernels.
 fn packable(graph: &Graph, node: &crate::model::Node, kernels: KernelSet) -> Option<TensorId> {
-    kernels.own()?;
     let w = *node.inputs.get(1)?;
     let wide = graph.tensors[w].shape.last().is_some_and(|&n| n > 4);
-    let product = match node.op {
-        Op::Dense { .. } | Op::TimeConv { .. } | Op::UpConv3x3 { .. } => true,
-        Op::Conv3x3 { .. } => wide,
-        _ => false,
+    let class = match node.op {
+        Op::Dense { .. } | Op::TimeConv { .. } => ProductClass::Dense,
+        Op::UpConv3x3 { .. } => ProductClass::Conv,
+        Op::Conv3x3 { .. } if wide => ProductClass::Conv,
+        _ => return None,
     };
-    (product && matches!(graph.tensors[w].kind, TensorKind::Weight { .. })).then_some(w)
+    kernels.own_for(class)?;
+    matches!(graph.tensors[w].kind, TensorKind::Weight { .. }).then_some(w)
 }
 
 /// The CPU plan's fusions: `fused[i]` is true where node `i` and node `i+1` run as one step,
@@ -260,7 +261,7 @@ fn packable(graph: &Graph, node: &crate::model::Node, kernels: KernelSet) -> Opt
 /// output is computed and compared on its own. The fallback fuses nothing.
 fn fusions(graph: &Graph, keep: &[TensorId], kernels: KernelSet) -> Vec<bool> {
     let mut fused = vec![false; graph.nodes.len()];
-    if kernels.own().is_none() {
+    if kernels.own_for(ProductClass::Conv).is_none() || kernels.own_for(ProductClass::Head).is_none() {
         return fused;
     }
     for i in 0..graph.nodes.len().saturating_sub(1) {

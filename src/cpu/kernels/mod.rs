@@ -144,27 +144,68 @@ impl KernelSet {
         }
     }
 
+    /// The own kernels that run products of `class` with this set (`None`: the `gemm` crate
+    /// runs them). The AVX2 set leaves the plain products (dense layers, TimeConvs) to the
+    /// `gemm` crate: on the Zen 3 it ran the paper pass 7 % faster that way (docs/cpu.md); the
+    /// own kernel stays for the convolutions, heads and attention, where reading the image in
+    /// place and the fusions win.
+    pub fn own_for(self, class: ProductClass) -> Option<Own> {
+        match (self, class) {
+            (KernelSet::Avx2, ProductClass::Dense) => None,
+            _ => self.own(),
+        }
+    }
+
     /// Which kernel runs each shape class with this set, as `(shape class, kernel)` (printed by
     /// `strajnet bench`; the measurements behind the choices are in docs/cpu.md).
     pub fn choices(self) -> Vec<(&'static str, String)> {
-        let (own, tiles) = match self {
-            KernelSet::Avx512 => (true, "AVX-512 kernel, 8x48 / 8x32 / 6x64 register tiles"),
-            KernelSet::Avx2 => (true, "AVX2+FMA kernel, 8x8 / 6x16 / 4x24 register tiles"),
-            KernelSet::Fallback => (false, ""),
+        let tiles = match self {
+            KernelSet::Avx512 => "AVX-512 kernel, 8x48 / 8x32 / 6x64 register tiles",
+            _ => "AVX2+FMA kernel, 8x8 / 6x16 / 4x24 register tiles",
         };
         let isa = if self == KernelSet::Avx512 { "AVX-512" } else { "AVX2+FMA" };
-        let pick = |yes: String, no: &str| if own { yes } else { no.to_string() };
+        let pick = |class: ProductClass, own: String, no: &str| match self.own_for(class) {
+            Some(_) => own,
+            None => no.to_string(),
+        };
         vec![
-            ("dense, TimeConv (any K, N > 4)", pick(format!("strajnet {tiles}, weights packed at load"), "gemm crate")),
+            (
+                "dense, TimeConv (any K, N > 4)",
+                pick(ProductClass::Dense, format!("strajnet {tiles}, weights packed at load"), "gemm crate"),
+            ),
             (
                 "3x3 and Up2+3x3 convs (N > 4)",
-                pick(format!("strajnet {isa} implicit GEMM, image read in place, bias+ELU fused"), "gemm crate on a padded copy"),
+                pick(
+                    ProductClass::Conv,
+                    format!("strajnet {isa} implicit GEMM, image read in place, bias+ELU fused"),
+                    "gemm crate on a padded copy",
+                ),
             ),
-            ("3x3 convs with N <= 4 (heads)", pick(format!("strajnet {isa} dot-product kernel"), "gemm crate, 9*N columns")),
-            ("window / masked attention", pick(format!("strajnet {isa} kernel per window or head"), "gemm crate")),
+            (
+                "3x3 convs with N <= 4 (heads)",
+                pick(ProductClass::Head, format!("strajnet {isa} dot-product kernel"), "gemm crate, 9*N columns"),
+            ),
+            (
+                "window / masked attention",
+                pick(ProductClass::Attention, format!("strajnet {isa} kernel per window or head"), "gemm crate"),
+            ),
             ("FG-MSA attention, grouped conv", "gemm crate".to_string()),
         ]
     }
+}
+
+/// The shape classes of the model's products, for which a kernel set may choose the `gemm`
+/// crate over its own kernels ([`KernelSet::own_for`]).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ProductClass {
+    /// Dense layers and TimeConvs: a plain product of rows.
+    Dense,
+    /// 3x3 and Up2 + 3x3 convolutions with more than 4 outputs (implicit GEMM).
+    Conv,
+    /// 3x3 convolutions with at most 4 outputs (the heads), alone or fused into the Up2 conv.
+    Head,
+    /// Window and masked attention.
+    Attention,
 }
 
 /// What an instruction-set module gives the common code besides its vector operations: the
