@@ -16,7 +16,7 @@ fn forward(c: &mut Criterion) {
         Ok("challenge") => Preset::Challenge,
         _ => Preset::Paper,
     };
-    let x = strajnet::testing::synthetic_inputs(preset, 1);
+    let x = strajnet::Inputs::synthetic(preset, 1);
     let mut group = c.benchmark_group(format!("forward/{preset}"));
     let mut cpu = model(preset, Backend::Cpu).and_then(|m| m.session()).unwrap();
     group.bench_function("cpu", |b| b.iter(|| cpu.run(&x).unwrap()));

@@ -12,14 +12,14 @@
 
 use crate::config::Preset;
 use crate::cpu::kernels::KernelSet;
-use crate::cpu::{CpuModel, PreparedWeights};
+use crate::cpu::CpuModel;
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, StageTime, StepError};
 use crate::io::{Inputs, Outputs};
 use crate::model::{Flops, Graph};
 use crate::options::{Backend, CpuKernels, ModelOptions, Precision, RunOptions};
 use crate::tensors::Array;
-use crate::weights::Weights;
+use crate::weights::{PreparedWeights, Weights};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
 

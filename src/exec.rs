@@ -181,7 +181,7 @@ pub(crate) fn compare_steps(
         let (Some(a), Some(b)) = (find(&got, node.output), find(&want, node.output)) else {
             continue;
         };
-        let (rel_l2, max_abs, _) = crate::testing::error_stats(&a.data, &b.data);
+        let (rel_l2, max_abs, _) = crate::stats::error_stats(&a.data, &b.data);
         let td = graph.tensor(node.output);
         report.push(StepError {
             step: i,
@@ -199,8 +199,8 @@ pub(crate) fn compare_steps(
 mod tests {
     use super::*;
     use crate::config::Preset;
-    use crate::cpu::{CpuModel, PreparedWeights};
-    use crate::weights::Weights;
+    use crate::cpu::CpuModel;
+    use crate::weights::{PreparedWeights, Weights};
 
     fn cpu_session(g: &Graph, seed: u64) -> Box<dyn ExecSession> {
         let prepared = Arc::new(PreparedWeights::new(g, &Weights::deterministic(Preset::Paper, seed)));
@@ -212,7 +212,7 @@ mod tests {
     #[test]
     fn a_planted_divergence_is_found_at_its_first_step() {
         let g = Arc::new(crate::model::build(Preset::Paper, 1));
-        let inputs = crate::testing::synthetic_inputs(Preset::Paper, 1);
+        let inputs = crate::io::Inputs::synthetic(Preset::Paper, 1);
         let feeds: Vec<&Array> = g.inputs.iter().map(|(n, _)| inputs.by_name(n).unwrap()).collect();
         let steps = compare_steps(cpu_session(&g, 1).as_mut(), cpu_session(&g, 2).as_mut(), &g, &feeds).unwrap();
         assert_eq!(steps.len(), g.nodes.len());

@@ -158,6 +158,43 @@ impl Inputs {
         w.array(ACTORS, &self.actors);
         w.array(OCCL_ACTORS, &self.occl_actors);
     }
+
+    /// Deterministic synthetic inputs of the right shapes (a few occupied cells, small flows, a map
+    /// pattern and some valid actors), so that every branch of the model does real work: what
+    /// `strajnet bench`, the benchmarks and the tests run on.
+    pub fn synthetic(preset: Preset, batch: usize) -> Inputs {
+        let mut state = 0x9E37_79B9_7F4A_7C15u64;
+        let mut next = move || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let g = preset.grid();
+        let mut arr = |shape: &[usize], f: &mut dyn FnMut(f64) -> f32| {
+            let n = shape.iter().product();
+            Array::new(shape, (0..n).map(|_| f(next())).collect())
+        };
+        Inputs {
+            ogm: arr(&[batch, g, g, dims::STEPS], &mut |u| (u < 0.05) as u8 as f32),
+            map_image: arr(&[batch, dims::MAP, dims::MAP, 3], &mut |u| ((u * 256.0).floor() as f32 - 128.0) / 256.0),
+            vec_flow: arr(&[batch, g, g, 2], &mut |u| ((u * 64.0).floor() as f32 - 32.0) / 16.0),
+            actors: arr(&[batch, dims::ACTORS, dims::STEPS, dims::FEATURES], &mut |u| {
+                if u < 0.3 {
+                    0.0
+                } else {
+                    (u as f32 - 0.5) * 4.0
+                }
+            }),
+            occl_actors: arr(&[batch, dims::OCCL_ACTORS, dims::STEPS, dims::FEATURES], &mut |u| {
+                if u < 0.5 {
+                    0.0
+                } else {
+                    (u as f32 - 0.5) * 4.0
+                }
+            }),
+        }
+    }
 }
 
 /// The model's outputs.

@@ -35,6 +35,7 @@ pub mod options;
 pub mod render;
 #[cfg(feature = "scene")]
 pub mod scene;
+pub(crate) mod stats;
 #[cfg(feature = "submit")]
 pub mod submit;
 pub mod tensors;
@@ -42,6 +43,7 @@ pub mod testing;
 pub mod weights;
 
 pub use config::Preset;
+pub use cpu::kernels::cpu_kernel_choices;
 pub use engine::{cpu_activation_bytes, Model, Session};
 pub use error::{Error, Result};
 pub use exec::{StageTime, StepError};

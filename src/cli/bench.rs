@@ -85,7 +85,7 @@ pub fn run(args: Args) -> anyhow::Result<()> {
     }
     anyhow::ensure!(args.repeat >= 1, "--repeat must be at least 1");
     anyhow::ensure!(args.batch >= 1, "--batch must be at least 1");
-    let inputs = strajnet::testing::synthetic_inputs(args.preset, args.batch);
+    let inputs = strajnet::Inputs::synthetic(args.preset, args.batch);
     let flops = strajnet::model::build(args.preset, args.batch).pass_flops();
     println!(
         "preset {}, batch {}, {:.1} GFLOP per forward pass as executed ({:.1} GFLOP as the model counts them, MODEL.md section 16; \
@@ -125,7 +125,7 @@ fn bench_path(args: &Args, backend: Backend, inputs: &strajnet::Inputs, report: 
     // The CPU kernel per shape class (src/cpu/kernels/, measurements in docs/cpu.md).
     if let Some(kernels) = model.cpu_kernels() {
         println!("  CPU kernel set `{kernels}` (asked for: {}); matrix-product kernels:", args.engine.cpu_kernels);
-        for (class, kernel) in strajnet::testing::cpu_kernel_choices(kernels)? {
+        for (class, kernel) in strajnet::cpu_kernel_choices(kernels)? {
             println!("    {class:<32} {kernel}");
         }
     }

@@ -21,6 +21,7 @@ use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
 use crate::model::{Act, Graph, Op, TensorId, TensorKind};
 use crate::tensors::Array;
+use crate::weights::PreparedWeights;
 use kernels::{KernelSet, Own};
 use std::collections::HashMap;
 use std::sync::{Arc, Mutex};
@@ -123,28 +124,6 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernels::Packed>
         Op::Conv3x3 { act } => conv::conv3x3(x, conv_w(*act), out, cx),
         Op::TimeConv { act, residual } => conv::time_conv(x, conv_w(*act), residual.then(|| inputs[3].data), out, cx),
         Op::Logits => layout::logits(x.data, inputs[1].data, xs, out),
-    }
-}
-
-/// Weights after their transforms (MODEL.md section 13 layouts turned into the ops' layouts),
-/// by graph tensor name; prepared once per model and shared by both backends.
-#[derive(Debug, Default)]
-pub(crate) struct PreparedWeights {
-    pub by_name: HashMap<String, Array>,
-}
-
-impl PreparedWeights {
-    /// The transformed weights of `graph` (any batch size: weights do not depend on it).
-    pub fn new(graph: &Graph, weights: &crate::weights::Weights) -> Self {
-        let by_name = crate::model::prepare::weights(graph, weights)
-            .into_iter()
-            .map(|(id, a)| (graph.tensor(id).name.clone(), a))
-            .collect();
-        PreparedWeights { by_name }
-    }
-
-    pub fn get(&self, name: &str) -> Result<&Array> {
-        self.by_name.get(name).ok_or_else(|| Error::weight(name, "is not among the model's prepared weights"))
     }
 }
 

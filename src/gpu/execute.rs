@@ -7,12 +7,12 @@
 use super::device::{AdapterChoice, GpuContext, Needs};
 use super::kernels::{choose_coop, CoopCaps, Dtype, Kernel, PipelineCache};
 use super::plan::{Plan, PlanLimits, PlanOptions, Role, WeightLayout};
-use crate::cpu::PreparedWeights;
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, PlanCache, RunOutput, StageTime};
 use crate::model::{Graph, TensorId};
 use crate::options::{AdapterOptions, GemmVariant};
 use crate::tensors::Array;
+use crate::weights::PreparedWeights;
 use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
@@ -320,7 +320,7 @@ fn coop_self_check(shared: &Arc<GpuShared>) -> std::result::Result<f64, String> 
     s.plan.limits.coop = None;
     s.plan.limits.direct_gemm = false;
     let tiled = s.run(&graph, &feeds, Capture::None, false).map_err(|e| format!("the tiled GEMM failed ({e})"))?;
-    let (rel, _, _) = crate::testing::error_stats(&coop.output.data, &tiled.output.data);
+    let (rel, _, _) = crate::stats::error_stats(&coop.output.data, &tiled.output.data);
     let limit = match shared.plan.dtype {
         Dtype::F32 => 1e-5,
         Dtype::F16 => 1e-2,

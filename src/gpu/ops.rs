@@ -7,11 +7,11 @@ use super::kernels::{Dtype, Kernel};
 use super::lower::elementwise::FlowWarpParams;
 use super::lower::grid_1d;
 use super::plan::{Plan, PlanOptions};
-use crate::cpu::PreparedWeights;
 use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecSession};
 use crate::model::Graph;
 use crate::tensors::Array;
+use crate::weights::PreparedWeights;
 use std::sync::Arc;
 
 pub struct GpuOps {

@@ -5,6 +5,7 @@
 //! the full tensor `NAME` in the other file.
 
 use crate::error::{Error, Result};
+use crate::stats::error_stats;
 use crate::tensors::{Array, TensorFile};
 
 /// How one tensor of a file compares with its reference (see [`errors`] and
@@ -15,7 +16,7 @@ pub struct Comparison {
     pub name: String,
     /// Which window of the full tensor was compared, if cropped.
     pub window: Option<String>,
-    /// Relative L2 error `||a-b|| / ||b||`, `b` the reference (see [`error_stats`]).
+    /// Relative L2 error `||a-b|| / ||b||`, `b` the reference (see [`crate::testing::error_stats`]).
     pub rel_l2: f64,
     /// The largest absolute difference `max |a-b|`.
     pub max_abs: f64,
@@ -33,32 +34,6 @@ impl Comparison {
         let below = |err: f64, tol: f64| err < tol || err == 0.0;
         below(self.rel_l2, rel) && below(self.max_abs, abs)
     }
-}
-
-/// `(relative L2 ||a-b|| / ||b||, max |a-b|, flat index of the worst element)` with `b` the
-/// reference; 0 when both are zero, infinite for any NaN or a non-zero `a` against a zero `b`.
-pub fn error_stats(a: &[f32], reference: &[f32]) -> (f64, f64, usize) {
-    let (mut num, mut den, mut max_abs, mut worst) = (0f64, 0f64, 0f64, 0usize);
-    for (i, (&x, &y)) in a.iter().zip(reference).enumerate() {
-        let d = (x as f64 - y as f64).abs();
-        if d.is_nan() {
-            return (f64::INFINITY, f64::INFINITY, i);
-        }
-        num += d * d;
-        den += (y as f64) * (y as f64);
-        if d > max_abs {
-            max_abs = d;
-            worst = i;
-        }
-    }
-    let rel_l2 = if num == 0.0 {
-        0.0
-    } else if den > 0.0 {
-        (num / den).sqrt()
-    } else {
-        f64::INFINITY
-    };
-    (rel_l2, max_abs, worst)
 }
 
 /// Relative L2 `||a-b|| / ||b||` (b is the reference), max abs, worst index, as a

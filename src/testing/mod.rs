@@ -5,15 +5,16 @@
 pub mod compare;
 pub mod fuzz;
 pub mod ops;
-pub use compare::{compare_files, crop, error_stats, errors, golden_window, Comparison};
+pub use crate::stats::error_stats;
+pub use compare::{compare_files, crop, errors, golden_window, Comparison};
 
-use crate::config::{dims, Preset};
 use crate::cpu::kernels::KernelSet;
-use crate::cpu::{CpuModel, PreparedWeights};
+use crate::cpu::CpuModel;
 use crate::error::Result;
 use crate::exec::{Capture, ExecModel, ExecSession};
 use crate::model::{Graph, Op};
 use crate::tensors::Array;
+use crate::weights::PreparedWeights;
 use crate::{Inputs, Model};
 use std::sync::Arc;
 
@@ -24,13 +25,6 @@ pub fn cpu_eval_op(op: &Op, inputs: &[&Array], out_shape: &[usize]) -> Result<Ar
     let graph = Arc::new(Graph::single_op(op, &shapes, out_shape));
     let model = CpuModel::new(Arc::new(PreparedWeights::default()), Some(1), KernelSet::best())?;
     Ok(model.session()?.run(&graph, inputs, Capture::None, false)?.output)
-}
-
-/// Which kernel runs each shape class of the CPU path with the kernel set `kernels` on this
-/// machine, as `(shape class, kernel)` (printed by `strajnet bench`); an error where the CPU
-/// cannot run the set.
-pub fn cpu_kernel_choices(kernels: crate::CpuKernels) -> Result<Vec<(&'static str, String)>> {
-    Ok(KernelSet::resolve(kernels)?.choices())
 }
 
 /// One stage of the model ([`crate::model::Stage`]) with the inputs it reads from one full run,
@@ -88,41 +82,5 @@ impl StageRunner {
     pub fn run(&mut self) -> Result<Array> {
         let feeds: Vec<&Array> = self.feeds.iter().collect();
         Ok(self.session.run(&self.graph, &feeds, Capture::None, false)?.output)
-    }
-}
-
-/// Deterministic synthetic inputs of the right shapes (a few occupied cells, small flows, a map
-/// pattern and some valid actors), so that every branch of the model does real work.
-pub fn synthetic_inputs(preset: Preset, batch: usize) -> Inputs {
-    let mut state = 0x9E37_79B9_7F4A_7C15u64;
-    let mut next = move || {
-        state ^= state << 13;
-        state ^= state >> 7;
-        state ^= state << 17;
-        (state >> 11) as f64 / (1u64 << 53) as f64
-    };
-    let g = preset.grid();
-    let mut arr = |shape: &[usize], f: &mut dyn FnMut(f64) -> f32| {
-        let n = shape.iter().product();
-        Array::new(shape, (0..n).map(|_| f(next())).collect())
-    };
-    Inputs {
-        ogm: arr(&[batch, g, g, dims::STEPS], &mut |u| (u < 0.05) as u8 as f32),
-        map_image: arr(&[batch, dims::MAP, dims::MAP, 3], &mut |u| ((u * 256.0).floor() as f32 - 128.0) / 256.0),
-        vec_flow: arr(&[batch, g, g, 2], &mut |u| ((u * 64.0).floor() as f32 - 32.0) / 16.0),
-        actors: arr(&[batch, dims::ACTORS, dims::STEPS, dims::FEATURES], &mut |u| {
-            if u < 0.3 {
-                0.0
-            } else {
-                (u as f32 - 0.5) * 4.0
-            }
-        }),
-        occl_actors: arr(&[batch, dims::OCCL_ACTORS, dims::STEPS, dims::FEATURES], &mut |u| {
-            if u < 0.5 {
-                0.0
-            } else {
-                (u as f32 - 0.5) * 4.0
-            }
-        }),
     }
 }

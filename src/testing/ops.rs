@@ -26,7 +26,7 @@
 
 use crate::config::Preset;
 use crate::cpu::kernels::KernelSet;
-use crate::cpu::{CpuModel, PreparedWeights};
+use crate::cpu::CpuModel;
 #[cfg(feature = "gpu")]
 use crate::error::Error;
 use crate::error::Result;
@@ -36,6 +36,7 @@ use crate::exec::{Capture, ExecModel};
 use crate::model::{Act, Graph, Op};
 use crate::options::{CpuKernels, Precision};
 use crate::tensors::Array;
+use crate::weights::PreparedWeights;
 use std::sync::{Arc, OnceLock};
 
 /// The seed of the inputs when none is asked for.
@@ -274,7 +275,7 @@ fn model_part(preset: Preset, batch: usize, first: &str, last: &str) -> Arc<Mode
     let pos = |label: &str| full.nodes.iter().position(|n| n.label == label).unwrap_or_else(|| panic!("no node `{label}`"));
     let range = pos(first)..pos(last) + 1;
     let (sub, sources) = full.subgraph(range);
-    let inputs = super::synthetic_inputs(preset, batch);
+    let inputs = crate::Inputs::synthetic(preset, batch);
     let feeds_full: Vec<&Array> = full.inputs.iter().map(|(n, _)| inputs.by_name(n).unwrap()).collect();
     let cpu = CpuModel::new(weights.clone(), None, KernelSet::best()).expect("cpu model");
     let run = cpu.session().unwrap().run(&full, &feeds_full, Capture::All, false).expect("cpu run");

@@ -1,8 +1,10 @@
-//! Weights: the schema ([`manifest`]), loading and validation, deterministic init ([`detinit`])
-//! and TensorFlow checkpoint import ([`tf_import`]).
+//! Weights: the schema ([`manifest`]), loading and validation, deterministic init ([`detinit`]),
+//! TensorFlow checkpoint import ([`tf_import`]) and the weights prepared for the ops, which both
+//! backends read (`prepared`).
 
 pub mod detinit;
 pub mod manifest;
+mod prepared;
 #[cfg(feature = "tf-import")]
 pub mod tf_import;
 
@@ -11,6 +13,8 @@ use crate::error::{Error, Result, WeightProblems};
 use crate::tensors::{Array, DType, TensorFile, TensorWriter};
 use std::collections::BTreeMap;
 use std::path::Path;
+
+pub(crate) use prepared::PreparedWeights;
 
 /// The metadata key that records a weights file's preset (`paper` or `challenge`).
 pub const PRESET_KEY: &str = "strajnet.preset";

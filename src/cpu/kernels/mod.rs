@@ -167,6 +167,13 @@ impl KernelSet {
     }
 }
 
+/// Which kernel runs each shape class of the CPU path with the kernel set `want` on this machine,
+/// as `(shape class, kernel)` (printed by `strajnet bench`); an error where this CPU cannot run
+/// the set.
+pub fn cpu_kernel_choices(want: CpuKernels) -> Result<Vec<(&'static str, String)>> {
+    Ok(KernelSet::resolve(want)?.choices())
+}
+
 /// What an instruction-set module gives the common code besides its vector operations: the
 /// tile shapes for its register file and its `#[target_feature]` entry points.
 pub(crate) trait IsaKernels: Simd {
