@@ -339,7 +339,8 @@ typedef struct StrajnetPlanMemory {
 // The call needs a state the handle is not in (reading outputs before any run).
 #define STRAJNET_ERROR_STATE 12
 
-// A bug in the library (a panic, caught at the boundary); the message has its text.
+// A bug in the library (a panic caught at the boundary, or an invariant of the engine that
+// failed); the message has its text.
 #define STRAJNET_ERROR_INTERNAL 13
 
 // Any other failure of the library's pipelines, with its context.

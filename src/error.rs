@@ -8,8 +8,8 @@ use std::fmt;
 /// The variants are the kinds of failure a caller may want to handle differently: a file that
 /// cannot be read ([`Error::Io`]) or is not what it claims to be ([`Error::Format`]), bad model
 /// inputs ([`Error::Input`]) or weights ([`Error::Weight`], [`Error::Weights`]), an inconsistent
-/// configuration, and the GPU failures (no adapter, limits, out of memory, device loss, shader
-/// or validation errors).
+/// configuration, the GPU failures (no adapter, limits, out of memory, device loss, shader or
+/// validation errors), and [`Error::Internal`]: a bug in the engine, not in what it was given.
 ///
 /// ```
 /// use strajnet::{Error, Inputs};
@@ -107,6 +107,10 @@ pub enum Error {
     /// A shader failed to compile or a GPU command failed validation (a bug, not bad input).
     #[error("gpu: {0}")]
     Validation(String),
+    /// A bug in the engine: one of its own invariants failed (a lowering, plan or fusion that
+    /// does not fit the graph the engine built itself), whatever the caller passed.
+    #[error("internal error (a bug in strajnet; please report it): {0}")]
+    Internal(String),
     /// Any other failure of the scene, metrics, import or submission pipelines, with its context.
     #[error("{context}: {message}")]
     Other {
@@ -129,13 +133,14 @@ impl Error {
     pub fn format(origin: impl fmt::Display, detail: impl fmt::Display) -> Self {
         Error::Format { origin: origin.to_string(), record: None, detail: detail.to_string() }
     }
-    /// Record `record` of `origin` is malformed (`origin` may be empty, to be filled in by
-    /// [`Error::with_origin`] where the file is known).
-    pub fn record(origin: impl fmt::Display, record: u64, detail: impl fmt::Display) -> Self {
+    /// Record `record` of `origin` is malformed: a [`Error::Format`] naming the record (`origin`
+    /// may be empty, to be filled in by [`Error::with_origin`] where the file is known).
+    pub fn format_record(origin: impl fmt::Display, record: u64, detail: impl fmt::Display) -> Self {
         Error::Format { origin: origin.to_string(), record: Some(record), detail: format!("record {record}: {detail}") }
     }
-    /// Record `record` of `origin` decodes but its content is wrong (`origin` may be empty).
-    pub fn bad_record(origin: impl fmt::Display, record: u64, problem: impl fmt::Display) -> Self {
+    /// Record `record` of `origin` decodes but its content is wrong: a [`Error::Record`]
+    /// (`origin` may be empty).
+    pub fn record(origin: impl fmt::Display, record: u64, problem: impl fmt::Display) -> Self {
         Error::Record { origin: origin.to_string(), record, problem: problem.to_string() }
     }
     /// A named tensor of a file is wrong.

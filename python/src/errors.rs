@@ -13,8 +13,8 @@ use std::panic::{catch_unwind, AssertUnwindSafe};
 ///   the error kind (`FileNotFoundError`, `PermissionError`, `IsADirectoryError`);
 /// - a file that is not what it claims to be (not safetensors, corrupt gzip, a TFRecord whose
 ///   framing or checksums fail): `OSError`;
-/// - a GPU failure (no adapter, device limits, out of memory, device lost, validation):
-///   `RuntimeError`;
+/// - a GPU failure (no adapter, device limits, out of memory, device lost, validation) or a bug
+///   in the engine (`Error::Internal`): `RuntimeError`;
 /// - everything else (a tensor's name, dtype, shape or values, the configuration, weights that
 ///   do not fit, a record's content, the metrics' inputs): `ValueError`.
 ///
@@ -46,7 +46,12 @@ fn exception(e: &strajnet::Error, msg: String) -> PyErr {
         PyOSError::new_err(msg)
     } else if matches!(
         e,
-        Error::NoAdapter(_) | Error::DeviceLimits(_) | Error::OutOfMemory(_) | Error::DeviceLost(_) | Error::Validation(_)
+        Error::NoAdapter(_)
+            | Error::DeviceLimits(_)
+            | Error::OutOfMemory(_)
+            | Error::DeviceLost(_)
+            | Error::Validation(_)
+            | Error::Internal(_)
     ) {
         PyRuntimeError::new_err(msg)
     } else {

@@ -39,7 +39,8 @@ pub const STRAJNET_ERROR_GPU: StrajnetStatus = 10;
 pub const STRAJNET_ERROR_BUSY: StrajnetStatus = 11;
 /// The call needs a state the handle is not in (reading outputs before any run).
 pub const STRAJNET_ERROR_STATE: StrajnetStatus = 12;
-/// A bug in the library (a panic, caught at the boundary); the message has its text.
+/// A bug in the library (a panic caught at the boundary, or an invariant of the engine that
+/// failed); the message has its text.
 pub const STRAJNET_ERROR_INTERNAL: StrajnetStatus = 13;
 /// Any other failure of the library's pipelines, with its context.
 pub const STRAJNET_ERROR_OTHER: StrajnetStatus = 14;
@@ -73,6 +74,7 @@ fn lib_status(e: &crate::Error) -> StrajnetStatus {
         E::Weight { .. } | E::Weights(_) => STRAJNET_ERROR_WEIGHTS,
         E::Tensor { .. } => STRAJNET_ERROR_TENSOR,
         E::Config(_) => STRAJNET_ERROR_CONFIG,
+        E::Internal(_) => STRAJNET_ERROR_INTERNAL,
         E::NoAdapter(_) | E::DeviceLimits(_) | E::OutOfMemory(_) | E::DeviceLost(_) | E::Validation(_) => STRAJNET_ERROR_GPU,
         _ => STRAJNET_ERROR_OTHER,
     }

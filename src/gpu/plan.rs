@@ -299,7 +299,7 @@ impl Plan {
         for s in &self.steps {
             for d in &s.dispatches {
                 if d.inputs.len() != d.kernel.inputs() {
-                    return Err(Error::Config(format!(
+                    return Err(Error::Internal(format!(
                         "step `{}`: kernel `{}` reads {} tensors, the lowering bound {}",
                         s.label,
                         d.kernel.entry(),

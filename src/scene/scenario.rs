@@ -292,7 +292,7 @@ const _: () = assert!(HISTORY == 11 && CURRENT == 10 && FUTURE == 80);
 /// Decode a serialized `Scenario` into a scene; `index` names the record in errors.
 pub fn decode(payload: &[u8], index: usize) -> Result<Scene> {
     let scenario = Scenario::decode(payload)
-        .map_err(|e| Error::record("", index as u64, format!("not a valid WOMD `Scenario` proto: {e}")))?;
+        .map_err(|e| Error::format_record("", index as u64, format!("not a valid WOMD `Scenario` proto: {e}")))?;
     to_scene(&scenario, index)
 }
 
@@ -333,7 +333,7 @@ struct RecordIndex(usize);
 
 impl RecordIndex {
     fn err(&self, problem: impl std::fmt::Display) -> Error {
-        Error::bad_record("", self.0 as u64, format!("Scenario: {problem}"))
+        Error::record("", self.0 as u64, format!("Scenario: {problem}"))
     }
 }
 

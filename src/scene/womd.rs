@@ -90,7 +90,7 @@ struct Checked<'a> {
 
 impl Checked<'_> {
     fn err(&self, name: &str, problem: impl std::fmt::Display) -> Error {
-        Error::bad_record("", self.index as u64, format!("feature `{name}`: {problem}"))
+        Error::record("", self.index as u64, format!("feature `{name}`: {problem}"))
     }
     fn kind(&self, name: &str) -> Result<&Kind> {
         self.ex
@@ -311,7 +311,7 @@ pub fn scenario_record_id(payload: &[u8]) -> Option<String> {
 fn decode_example(payload: &[u8], index: usize) -> Result<Example> {
     if let Some(id) = scenario_record_id(payload) {
         let id = if id.is_empty() { String::new() } else { format!(" (scenario `{id}`)") };
-        return Err(Error::record(
+        return Err(Error::format_record(
             "",
             index as u64,
             format!(
@@ -321,7 +321,7 @@ fn decode_example(payload: &[u8], index: usize) -> Result<Example> {
             ),
         ));
     }
-    Example::decode(payload).map_err(|e| Error::record("", index as u64, format!("not a valid tf.Example: {e}")))
+    Example::decode(payload).map_err(|e| Error::format_record("", index as u64, format!("not a valid tf.Example: {e}")))
 }
 
 /// Decode a serialized `tf.Example` into a [`Scene`]; `index` (the record's position) names it
@@ -351,7 +351,7 @@ pub fn decode(payload: &[u8], index: usize) -> Result<Scene> {
 /// A frame problem of record `index` as a record error.
 pub(crate) fn frame_error(e: Error, index: usize) -> Error {
     match e {
-        Error::Frame { field, problem } => Error::bad_record("", index as u64, format!("{field}: {problem}")),
+        Error::Frame { field, problem } => Error::record("", index as u64, format!("{field}: {problem}")),
         e => e,
     }
 }

@@ -62,7 +62,7 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let i0 = unit.members[0].node;
     let node = &g.nodes[i0];
     let Op::Attention { heads, head_dim, query_mask } = node.op else {
-        return Err(Error::Config(format!("attention: cannot lower {:?}", node.op)));
+        return Err(Error::Internal(format!("attention: cannot lower {:?}", node.op)));
     };
     let qs = cx.shape(node.inputs[0]);
     let ks = cx.shape(node.inputs[1]);
@@ -74,7 +74,7 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let groups = numel(qs) / (nq * heads * head_dim);
     let per_z = groups * heads * nq;
     let z = unit.members.len();
-    let bad = || Error::Config(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
+    let bad = || Error::Internal(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
     let col = |i: usize| -> Vec<usize> { unit.members.iter().map(|mm| g.nodes[mm.node].inputs[i]).collect() };
     let outs: Vec<usize> = unit.members.iter().map(|mm| g.nodes[mm.node].output).collect();
     let q = cx.view(&col(0)).ok_or_else(bad)?;

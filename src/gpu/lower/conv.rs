@@ -28,7 +28,7 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let (act, groups) = match &node.op {
         Op::Conv3x3 { act } => (*act, 1),
         Op::GroupedConv3x3 { groups } => (model::Act::None, *groups),
-        other => return Err(Error::Config(format!("conv: cannot lower {other:?}"))),
+        other => return Err(Error::Internal(format!("conv: cannot lower {other:?}"))),
     };
     let xs = cx.shape(node.inputs[0]);
     let nd = xs.len();

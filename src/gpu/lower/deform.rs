@@ -30,7 +30,7 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let i = unit.members[0].node;
     let node = &cx.g.nodes[i];
     let Op::DeformAttention { heads } = node.op else {
-        return Err(Error::Config(format!("deform attention: cannot lower {:?}", node.op)));
+        return Err(Error::Internal(format!("deform attention: cannot lower {:?}", node.op)));
     };
     let s = cx.shape(node.inputs[0]);
     let (b, h, w, c) = (s[0], s[1], s[2], s[3]);

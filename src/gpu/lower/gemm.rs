@@ -107,7 +107,7 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
         Op::Dense { act, bias, residual } => dense(cx, unit, *act, *bias, *residual),
         Op::TimeConv { act, residual } => time_conv(cx, node0, *act, *residual),
         Op::UpConv3x3 { act } => up_conv(cx, node0, *act),
-        other => Err(Error::Config(format!("gemm: cannot lower {other:?}"))),
+        other => Err(Error::Internal(format!("gemm: cannot lower {other:?}"))),
     }
 }
 
@@ -160,7 +160,7 @@ fn dense(cx: &Cx, unit: &Unit, act: Act, bias: bool, residual: bool) -> Result<V
         }
         return Ok(v);
     }
-    let not_batchable = || Error::Config(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
+    let not_batchable = || Error::Internal(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
     let col = |i: usize| -> Vec<usize> { unit.members.iter().map(|m| g.nodes[m.node].inputs[i]).collect() };
     let x = cx.view(&col(0)).ok_or_else(not_batchable)?;
     let w = cx.view(&col(1)).ok_or_else(not_batchable)?;

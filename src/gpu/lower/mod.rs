@@ -122,8 +122,10 @@ impl<'a> Cx<'a> {
     pub fn part(&self, t: TensorId, r: &Range<usize>, per_item: u64) -> Binding {
         Binding { tensor: Some(t), offset: r.start as u64 * per_item, size: r.len() as u64 * per_item }
     }
+    /// Node `node` cannot be lowered: the engine built a graph its kernels do not support (a bug,
+    /// [`Error::Internal`]).
     pub fn err<T>(&self, node: usize, m: impl std::fmt::Display) -> Result<T> {
-        Err(Error::Config(format!("step `{}`: {m}", self.g.nodes[node].label)))
+        Err(Error::Internal(format!("step `{}`: {m}", self.g.nodes[node].label)))
     }
 
     /// Split `units` leading items into chunks whose bindings (`per_unit` bytes each) fit the

@@ -46,12 +46,12 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let g = cx.g;
     let node = &g.nodes[unit.members[0].node];
     let Op::LayerNorm { eps, act } = node.op else {
-        return Err(Error::Config(format!("layer norm: cannot lower {:?}", node.op)));
+        return Err(Error::Internal(format!("layer norm: cannot lower {:?}", node.op)));
     };
     let c = *cx.shape(node.output).last().unwrap();
     let rows_per_z = super::numel(cx.shape(node.output)) / c;
     let z = unit.members.len();
-    let bad = || Error::Config(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
+    let bad = || Error::Internal(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
     let col = |i: usize| -> Vec<usize> { unit.members.iter().map(|m| g.nodes[m.node].inputs[i]).collect() };
     let outs: Vec<usize> =
         unit.members.iter().map(|m| m.add.map_or(g.nodes[m.node].output, |a| g.nodes[a.node].output)).collect();

@@ -26,7 +26,7 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let i = unit.members[0].node;
     let node = &cx.g.nodes[i];
     let Op::WindowAttention { heads, window, shift } = node.op else {
-        return Err(Error::Config(format!("window attention: cannot lower {:?}", node.op)));
+        return Err(Error::Internal(format!("window attention: cannot lower {:?}", node.op)));
     };
     let s = cx.shape(node.inputs[0]);
     let (b, side, c) = (s[0], s[1], cx.shape(node.output)[3]);
