@@ -54,8 +54,9 @@ pub(crate) struct Slots {
     pub slot_of: Vec<Option<usize>>,
     /// Size of each slot, in the unit of the size function (bytes or elements).
     pub size: Vec<u64>,
-    /// What the same tensors would need with one slot each.
-    #[cfg_attr(not(feature = "gpu"), allow(dead_code))]
+    /// What the same tensors would need with one slot each (the GPU plan reports it beside the
+    /// pool's size; the CPU path has no use for it).
+    #[cfg(any(feature = "gpu", test))]
     pub size_without_reuse: u64,
 }
 
@@ -84,7 +85,6 @@ pub(crate) fn assign(
     let n = g.tensors.len();
     let mut roots: Vec<TensorId> =
         (0..n).filter(|&t| live.root[t] == t && matches!(g.tensors[t].kind, TensorKind::Activation) && pooled(t)).collect();
-    let size_without_reuse = roots.iter().map(|&t| size(t)).sum();
     roots.sort_by_key(|&t| (std::cmp::Reverse(size(t)), live.first[t]));
     let mut sizes: Vec<u64> = Vec::new();
     let mut tenants: Vec<Vec<(usize, usize)>> = Vec::new();
@@ -105,7 +105,12 @@ pub(crate) fn assign(
         slot_of_root[t] = Some(s);
     }
     let slot_of = (0..n).map(|t| slot_of_root[live.root[t]]).collect();
-    Slots { slot_of, size: sizes, size_without_reuse }
+    Slots {
+        slot_of,
+        size: sizes,
+        #[cfg(any(feature = "gpu", test))]
+        size_without_reuse: roots.iter().map(|&t| size(t)).sum(),
+    }
 }
 
 #[cfg(test)]

@@ -187,9 +187,6 @@ pub struct Needs {
 
 /// A device with its queue and the error slots its callbacks fill.
 pub struct GpuContext {
-    /// The adapter the device came from (held with it; nothing queries it after load).
-    #[allow(dead_code)]
-    pub adapter: wgpu::Adapter,
     pub info: wgpu::AdapterInfo,
     pub device: wgpu::Device,
     pub queue: wgpu::Queue,
@@ -289,7 +286,7 @@ impl GpuContext {
                 *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("device lost ({reason:?}): {msg}"));
             });
         }
-        Ok(GpuContext { adapter, info, device, queue, limits, timestamps, uncaptured, lost })
+        Ok(GpuContext { info, device, queue, limits, timestamps, uncaptured, lost })
     }
 
     pub fn describe(&self) -> String {

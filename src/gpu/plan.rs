@@ -114,8 +114,9 @@ pub struct Stage {
 /// Where every tensor lives.
 #[derive(Clone, Debug)]
 pub struct Storage {
-    /// Storage root (the tensor whose allocation holds it). Read by the plan's tests only.
-    #[cfg_attr(not(test), allow(dead_code))]
+    /// Storage root (the tensor whose allocation holds it): what the plan's tests check the
+    /// buffers' tenants by; a run needs only the buffers and offsets.
+    #[cfg(test)]
     pub root: Vec<TensorId>,
     /// Buffer of each materialised tensor.
     pub buffer_of: Vec<Option<usize>>,
@@ -535,7 +536,13 @@ fn assign_storage(
             buffers[b].tensors.push(t);
         }
     }
-    Ok((Storage { root, buffer_of, offset }, buffers, slots.size_without_reuse))
+    let storage = Storage {
+        #[cfg(test)]
+        root,
+        buffer_of,
+        offset,
+    };
+    Ok((storage, buffers, slots.size_without_reuse))
 }
 
 #[cfg(test)]
