@@ -88,10 +88,7 @@ impl Model {
                     subgroups: options.subgroups,
                     shader_checks: options.shader_checks,
                     hardware_only,
-                    dtype: match options.precision {
-                        Precision::F32 => crate::gpu::kernels::Dtype::F32,
-                        Precision::F16 => crate::gpu::kernels::Dtype::F16,
-                    },
+                    dtype: options.precision.into(),
                     ..Default::default()
                 };
                 let m = crate::gpu::execute::GpuModel::new(&prepared, Some(graph1.clone()), &opts)?;

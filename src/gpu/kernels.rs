@@ -41,6 +41,16 @@ impl Dtype {
     }
 }
 
+impl From<crate::options::Precision> for Dtype {
+    /// The storage precision an option asks for.
+    fn from(p: crate::options::Precision) -> Dtype {
+        match p {
+            crate::options::Precision::F32 => Dtype::F32,
+            crate::options::Precision::F16 => Dtype::F16,
+        }
+    }
+}
+
 /// A kernel's parameter block: a `Pod` struct of 4-byte scalars whose WGSL mirror is generated
 /// from the same definition (see [`kernel_params!`]).
 pub trait KernelParams: bytemuck::Pod {
@@ -118,6 +128,10 @@ pub struct CoopConfig {
 }
 
 impl CoopConfig {
+    /// The configuration assumed where no adapter reports one (a plan summary without a device,
+    /// shader validation): 16x16 f16 fragments on subgroups of 32.
+    pub const DEFAULT: CoopConfig = CoopConfig { size: 16, ab: Dtype::F16, subgroup: 32 };
+
     /// Output rows and columns per workgroup.
     pub fn tile(self) -> u32 {
         2 * self.size
@@ -272,9 +286,9 @@ impl Family {
     }
 
     /// The complete WGSL source for storage precision `dtype` and, for
-    /// [`Family::MatmulCoop`], the cooperative-matrix configuration (default: 16x16 f16).
+    /// [`Family::MatmulCoop`], the cooperative-matrix configuration (default: [`CoopConfig::DEFAULT`]).
     pub fn source_with(self, dtype: Dtype, coop: Option<CoopConfig>) -> String {
-        let coop = (self == Family::MatmulCoop).then(|| coop.unwrap_or(CoopConfig { size: 16, ab: Dtype::F16, subgroup: 32 }));
+        let coop = (self == Family::MatmulCoop).then(|| coop.unwrap_or(CoopConfig::DEFAULT));
         let mut enables = String::new();
         if dtype == Dtype::F16 || coop.is_some_and(|c| c.ab == Dtype::F16) {
             enables.push_str("enable f16;\n");

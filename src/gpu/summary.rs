@@ -3,7 +3,7 @@
 //! kernels, workgroups, buffers, bytes and FLOPs), stages, buffers and memory by role. Planning
 //! needs no device.
 
-use super::kernels::Dtype;
+use super::kernels::CoopConfig;
 use super::plan::{Plan, PlanLimits, PlanOptions, Role};
 use crate::config::Preset;
 use crate::error::Result;
@@ -180,17 +180,10 @@ pub struct PlanSummary {
 
 /// Plan `req` (no device needed) and summarise it.
 pub fn plan_summary(req: &PlanRequest) -> Result<PlanSummary> {
-    let coop = (req.cooperative_matrix && req.precision == Precision::F16).then_some(super::kernels::CoopConfig {
-        size: 16,
-        ab: Dtype::F16,
-        subgroup: 32,
-    });
+    let coop = (req.cooperative_matrix && req.precision == Precision::F16).then_some(CoopConfig::DEFAULT);
     let limits =
         PlanLimits { max_binding: req.max_binding, offset_align: 256, direct_gemm: req.software, subgroups: req.subgroups, coop };
-    let dtype = match req.precision {
-        Precision::F32 => Dtype::F32,
-        Precision::F16 => Dtype::F16,
-    };
+    let dtype = req.precision.into();
     let plan = Plan::build(req.preset, req.batch, PlanOptions { limits, reuse: req.buffer_reuse, dtype, fuse: req.fuse })?;
     Ok(summarise(&plan, *req))
 }

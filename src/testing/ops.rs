@@ -756,10 +756,7 @@ impl std::fmt::Display for CaseResult {
 fn gpu_opts(name: &str, variant: Variant) -> crate::gpu::execute::GpuOptions {
     crate::gpu::execute::GpuOptions {
         adapter: crate::options::AdapterOptions { backends: None, name: Some(name.to_string()) },
-        dtype: match variant.precision {
-            Precision::F32 => crate::gpu::kernels::Dtype::F32,
-            Precision::F16 => crate::gpu::kernels::Dtype::F16,
-        },
+        dtype: variant.precision.into(),
         shader_checks: variant.shader_checks,
         ..Default::default()
     }
