@@ -14,7 +14,7 @@
 //!   shards decompresses the whole file.
 
 use crate::error::{Error, Result};
-use crate::scene::tfrecord::{self, masked_crc, Record, TfRecordError};
+use crate::scene::tfrecord::{self, Record, TfRecordError};
 use serde::{Deserialize, Serialize};
 use std::io::{BufReader, Read, Seek, SeekFrom};
 use std::path::{Path, PathBuf};
@@ -138,23 +138,13 @@ impl<R: Seek> Seek for CountingReader<R> {
     }
 }
 
-/// Is the file a gzip stream (rather than a plain TFRecord file)? The rule of
-/// [`tfrecord::maybe_gunzip`]: the gzip magic and deflate's method byte, unless the first
-/// 12 bytes are a valid TFRecord length header.
+/// Is the file a gzip stream (rather than a plain TFRecord file)? [`tfrecord::is_gzip`] of its
+/// first 12 bytes, the rule [`tfrecord::maybe_gunzip`] decompresses by.
 fn is_gzip(path: &Path) -> Result<bool> {
-    let mut head = [0u8; 12];
-    let mut f = std::fs::File::open(path).map_err(|e| Error::io(path.display(), e))?;
-    let mut got = 0;
-    while got < head.len() {
-        match f.read(&mut head[got..]) {
-            Ok(0) => break,
-            Ok(n) => got += n,
-            Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
-            Err(e) => return Err(Error::io(path.display(), e)),
-        }
-    }
-    let plain_header = got == 12 && masked_crc(&head[..8]).to_le_bytes() == head[8..12];
-    Ok(!plain_header && got >= 3 && head[..3] == [0x1f, 0x8b, 8])
+    let f = std::fs::File::open(path).map_err(|e| Error::io(path.display(), e))?;
+    let mut head = Vec::with_capacity(12);
+    f.take(12).read_to_end(&mut head).map_err(|e| Error::io(path.display(), e))?;
+    Ok(tfrecord::is_gzip(&head))
 }
 
 enum Kind {

@@ -282,13 +282,18 @@ impl<R: Read> Iterator for RecordReader<R> {
 
 const GZIP_MAGIC: [u8; 2] = [0x1f, 0x8b];
 
-/// Wrap a buffered stream, gunzipping it when it starts with the gzip magic (and deflate's
-/// method byte). A plain TFRecord whose first length happens to begin with those bytes is still
-/// recognised by its valid length checksum.
-pub fn maybe_gunzip<R: BufRead + 'static>(mut inner: R) -> std::io::Result<Box<dyn Read>> {
-    let head = inner.fill_buf()?;
+/// Whether a stream that starts with `head` (its first 12 bytes or more, or all of a shorter
+/// stream) is gzip-compressed: it starts with the gzip magic and deflate's method byte, and is
+/// not a plain TFRecord whose first length happens to begin with those bytes (which its valid
+/// length checksum tells).
+pub fn is_gzip(head: &[u8]) -> bool {
     let plain_header = head.len() >= 12 && masked_crc(&head[..8]).to_le_bytes() == head[8..12];
-    if !plain_header && head.starts_with(&GZIP_MAGIC) && head.get(2) == Some(&8) {
+    !plain_header && head.starts_with(&GZIP_MAGIC) && head.get(2) == Some(&8)
+}
+
+/// Wrap a buffered stream, gunzipping it when it is gzip ([`is_gzip`]).
+pub fn maybe_gunzip<R: BufRead + 'static>(mut inner: R) -> std::io::Result<Box<dyn Read>> {
+    if is_gzip(inner.fill_buf()?) {
         Ok(Box::new(flate2::bufread::MultiGzDecoder::new(inner)))
     } else {
         Ok(Box::new(inner))
