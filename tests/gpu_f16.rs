@@ -4,15 +4,11 @@
 //! printed per case; and the seven occupancy-flow metrics of f16 and f32 predictions on the
 //! golden scene records (printed; `--ignored`, it runs six forward passes).
 
+mod common;
+
 use strajnet::io::sigmoid;
 use strajnet::metrics::{self, Metric};
-use strajnet::tensors::{Array, TensorFile};
-use strajnet::{Backend, Inputs, Model, ModelOptions, Precision, Preset};
-
-fn golden(case: usize) -> TensorFile {
-    let p = format!("{}/tests/golden/case-{case}.safetensors.gz", env!("CARGO_MANIFEST_DIR"));
-    TensorFile::open(&p).unwrap_or_else(|e| panic!("{p}: {e}"))
-}
+use strajnet::{Backend, Model, ModelOptions, Precision, Preset};
 
 fn model(preset: Preset, seed: u64, precision: Precision) -> Model {
     let w = strajnet::weights::Weights::deterministic(preset, seed);
@@ -22,12 +18,6 @@ fn model(preset: Preset, seed: u64, precision: Precision) -> Model {
              Install Mesa's Vulkan driver (apt-get install mesa-vulkan-drivers) and run with WGPU_BACKEND=vulkan."
         )
     })
-}
-
-/// The golden logits and the same window of `logits` (full, or the `crop` of the metadata).
-fn expected_and_got(f: &TensorFile, logits: &Array) -> (Vec<f32>, Vec<f32>) {
-    let (want, got) = strajnet::testing::golden_window(f, "output.logits", logits).unwrap();
-    (want.data, got.data)
 }
 
 /// The sigmoid of the occupancy channels (4k + 0, 4k + 1) of logits laid out `[.., 32]`.
@@ -54,15 +44,13 @@ fn f16_table(cases: &[usize]) {
     println!("|---|---|---|---|---|---|");
     let mut bad = vec![];
     for &case in cases {
-        let f = golden(case);
-        let preset = Preset::ALL.into_iter().find(|p| p.name() == f.meta("preset").unwrap()).unwrap();
-        let seed: u64 = f.meta("weights_seed").unwrap().parse().unwrap();
+        let common::Case { file, preset, seed, inputs, .. } = common::case(case);
         if !models.iter().any(|(k, _)| *k == (preset, seed)) {
             models.push(((preset, seed), model(preset, seed, Precision::F16)));
         }
         let m = &models.iter().find(|(k, _)| *k == (preset, seed)).unwrap().1;
-        let out = m.session().unwrap().run(&Inputs::from_file(&f).unwrap()).unwrap();
-        let (want, got) = expected_and_got(&f, &out.logits);
+        let out = m.session().unwrap().run(&inputs).unwrap();
+        let (want, got) = common::golden_logits(&file, &out.logits);
         assert!(got.iter().all(|v| v.is_finite()), "case-{case}: non-finite logits");
         let (rel, mx, _) = strajnet::testing::error_stats(&got, &want);
         let (orel, omx, _) = strajnet::testing::error_stats(&occupancies(&got), &occupancies(&want));
@@ -80,7 +68,7 @@ fn f16_table(cases: &[usize]) {
 #[test]
 #[ignore = "six forward passes on the GPU; run with --ignored"]
 fn f16_metrics_beside_f32_on_the_golden_scenes() {
-    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden/scenes/womd-synth.tfrecord.gz");
+    let path = common::golden("scenes/womd-synth.tfrecord.gz");
     let models = [model(Preset::Paper, 1, Precision::F32), model(Preset::Paper, 1, Precision::F16)];
     println!("| record | metric | f32 | f16 | f16 - f32 |");
     println!("|---|---|---|---|---|");

@@ -3,23 +3,13 @@
 //! inputs. Runs on any wgpu adapter; in CI that is Mesa's lavapipe (WGPU_BACKEND=vulkan).
 //! Without an adapter these tests fail with a message saying how to get one.
 
+mod common;
+
 use strajnet::tensors::{Array, TensorFile};
 use strajnet::{Backend, Inputs, Model, ModelOptions, Preset, RunOptions, Session};
 
 const REL_L2: f64 = 1e-5;
 const MAX_ABS: f64 = 1e-3;
-
-fn golden(case: usize) -> TensorFile {
-    let p = format!("{}/tests/golden/case-{case}.safetensors.gz", env!("CARGO_MANIFEST_DIR"));
-    TensorFile::open(&p).unwrap_or_else(|e| panic!("{p}: {e}"))
-}
-
-fn preset_and_seed(f: &TensorFile) -> (Preset, u64) {
-    let name = f.meta("preset").expect("golden case has a `preset`");
-    let preset = Preset::ALL.into_iter().find(|p| p.name() == name).expect("known preset");
-    let seed = f.meta("weights_seed").expect("golden case has a `weights_seed`").parse().unwrap();
-    (preset, seed)
-}
 
 fn executor(preset: Preset, seed: u64) -> Session {
     gpu_model(preset, seed).session().unwrap()
@@ -42,24 +32,17 @@ fn errors(got: &[f32], want: &[f32]) -> (f64, f64) {
     (rel, max_abs)
 }
 
-/// The golden logits and the same window of `logits` (full, or the `crop` of the metadata).
-fn expected_and_got(f: &TensorFile, logits: &Array) -> (Vec<f32>, Vec<f32>) {
-    let (want, got) = strajnet::testing::golden_window(f, "output.logits", logits).unwrap();
-    (want.data, got.data)
-}
-
 /// Run `case` on `exec`, check it against the golden logits and return the full logits.
 fn check_case(exec: &mut Session, case: usize) -> Array {
-    let f = golden(case);
-    let inputs = Inputs::from_file(&f).unwrap();
+    let c = common::case(case);
     let t = std::time::Instant::now();
-    let out = exec.run(&inputs).unwrap();
-    assert_golden(&f, case, &out.logits, t.elapsed().as_secs_f64(), &exec.model().describe());
+    let out = exec.run(&c.inputs).unwrap();
+    assert_golden(&c.file, case, &out.logits, t.elapsed().as_secs_f64(), &exec.model().describe());
     out.logits
 }
 
 fn assert_golden(f: &TensorFile, case: usize, logits: &Array, secs: f64, device: &str) {
-    let (want, got) = expected_and_got(f, logits);
+    let (want, got) = common::golden_logits(f, logits);
     let (rel, mx) = errors(&got, &want);
     println!("case-{case} ({}): relative L2 {rel:.3e}, max abs {mx:.3e}, {secs:.1} s on {device}", f.meta("preset").unwrap());
     assert!(got.iter().all(|v| v.is_finite()), "case-{case}: non-finite logits");
@@ -72,16 +55,12 @@ fn assert_golden(f: &TensorFile, case: usize, logits: &Array, secs: f64, device:
 /// Case 1 with `RunOptions { intermediates: true }`: the logits and all 27 MODEL.md section 14
 /// intermediates against the golden ones (full or cropped, compared by `strajnet::compare`).
 fn check_case_1_with_intermediates(exec: &mut Session) -> Array {
-    let f = golden(1);
-    let inputs = Inputs::from_file(&f).unwrap();
+    let c = common::case(1);
     let t = std::time::Instant::now();
-    let out = exec.run_with(&inputs, &RunOptions { intermediates: true, ..Default::default() }).unwrap();
-    assert_golden(&f, 1, &out.logits, t.elapsed().as_secs_f64(), &exec.model().describe());
-    let p = format!("{}/tests/golden/inter/case-1-inter.safetensors.gz", env!("CARGO_MANIFEST_DIR"));
-    let inter = TensorFile::open(&p).unwrap();
-    let mut w = strajnet::tensors::TensorWriter::new();
-    out.write_into(&mut w);
-    let ours = TensorFile::from_bytes(&w.to_bytes().unwrap(), "gpu outputs").unwrap();
+    let out = exec.run_with(&c.inputs, &RunOptions { intermediates: true, ..Default::default() }).unwrap();
+    assert_golden(&c.file, 1, &out.logits, t.elapsed().as_secs_f64(), &exec.model().describe());
+    let inter = TensorFile::open(common::golden("inter/case-1-inter.safetensors.gz")).unwrap();
+    let ours = common::outputs_file(&out);
     let cmp = strajnet::testing::compare_files(&ours, &inter).unwrap();
     assert_eq!(cmp.len(), inter.tensors.len(), "every golden intermediate has a GPU counterpart");
     for x in &cmp {
@@ -109,7 +88,7 @@ fn paper_cases_replay_threads_and_batch2() {
     let two = check_case(&mut exec, 2);
     assert_ne!(one.data, two.data, "two different scenes gave identical logits");
 
-    let inputs = std::sync::Arc::new(Inputs::from_file(&golden(2)).unwrap());
+    let inputs = std::sync::Arc::new(common::case(2).inputs);
     let threads: Vec<_> = (0..4)
         .map(|_| {
             let (model, inputs) = (model.clone(), inputs.clone());
@@ -121,8 +100,7 @@ fn paper_cases_replay_threads_and_batch2() {
         assert!(got == two.data, "thread {t}: not bitwise equal to the single-threaded run");
     }
 
-    let (f1, f2) = (golden(1), golden(2));
-    let both = Inputs::concat(&[Inputs::from_file(&f1).unwrap(), Inputs::from_file(&f2).unwrap()]).unwrap();
+    let both = Inputs::concat(&[common::case(1).inputs, common::case(2).inputs]).unwrap();
     let t = std::time::Instant::now();
     let out = exec.run(&both).unwrap();
     let secs = t.elapsed().as_secs_f64();
@@ -139,8 +117,8 @@ fn paper_cases_replay_threads_and_batch2() {
 #[test]
 fn other_golden_cases() {
     for case in [3, 4, 5] {
-        let (preset, seed) = preset_and_seed(&golden(case));
-        let mut exec = executor(preset, seed);
+        let c = common::case(case);
+        let mut exec = executor(c.preset, c.seed);
         check_case(&mut exec, case);
     }
 }

@@ -1,7 +1,7 @@
 //! Shared helpers of the integration tests: golden fixtures, deterministic weights, comparisons.
 #![allow(dead_code)]
 
-use strajnet::tensors::{TensorFile, TensorWriter};
+use strajnet::tensors::{Array, TensorFile, TensorWriter};
 use strajnet::testing::{compare_files, Comparison};
 use strajnet::weights::Weights;
 use strajnet::{Inputs, Outputs, Preset};
@@ -34,6 +34,14 @@ pub fn outputs_file(o: &Outputs) -> TensorFile {
     let mut w = TensorWriter::new();
     o.write_into(&mut w);
     TensorFile::from_bytes(&w.to_bytes().unwrap(), "outputs").unwrap()
+}
+
+/// The golden logits of `file` and the same cells of `logits`, a run's full logits: both whole
+/// where the file stores the whole tensor, else the file's `output.logits.crop` and that window
+/// of `logits` (see `strajnet::testing::golden_window`).
+pub fn golden_logits(file: &TensorFile, logits: &Array) -> (Vec<f32>, Vec<f32>) {
+    let (want, got) = strajnet::testing::golden_window(file, "output.logits", logits).unwrap();
+    (want.data, got.data)
 }
 
 /// The logits comparison of `o` against the case's golden logits (full or crop).
