@@ -4,7 +4,8 @@
 
 use super::act::exp;
 use super::kernels::{self, Epilogue, Lhs, Rhs, Seg, SharedOut};
-use super::matmul::{matmul_strided, Parallelism};
+use super::matmul::{matmul, Dims, Mat, MatMut, Parallelism};
+use super::workspace::Workspace;
 use super::Cx;
 use super::View;
 use rayon::prelude::*;
@@ -61,33 +62,29 @@ fn per_key(mut f: impl FnMut(usize, usize, f32) -> f32) -> impl FnMut(usize, &mu
     }
 }
 
-/// One head of attention: `logits[i,j] = q_i · k_j`, turned into the softmax's inputs a row at
-/// a time by `row_logits(i, row)` (the scale, biases and masks; see [`per_key`] for a per-key
-/// rule), softmax over `j`, `out_i = sum_j a_ij v_j`. Rows of `q`, `k`, `v`, `out` are `d` wide
-/// with the given row strides. `logits` is scratch of `n*m`.
-#[allow(clippy::too_many_arguments)]
-fn attend(
-    q: &[f32],
-    q_rs: usize,
-    k: &[f32],
-    k_rs: usize,
-    v: &[f32],
-    v_rs: usize,
+/// One head's operands for [`attend`]: `q [n, d]`, `k [m, d]`, `v [m, d]`.
+struct Head<'a> {
+    q: Mat<'a>,
+    k: Mat<'a>,
+    v: Mat<'a>,
     n: usize,
     m: usize,
     d: usize,
-    logits: &mut [f32],
-    out: &mut [f32],
-    out_rs: usize,
-    mut row_logits: impl FnMut(usize, &mut [f32]),
-) {
-    matmul_strided(n, m, d, q, (q_rs, 1), k, (1, k_rs), logits, (m, 1), false, Parallelism::None);
+}
+
+/// One head of attention: `logits[i,j] = q_i · k_j`, turned into the softmax's inputs a row at
+/// a time by `row_logits(i, row)` (the scale, biases and masks; see [`per_key`] for a per-key
+/// rule), softmax over `j`, `out_i = sum_j a_ij v_j` into `out [n, d]`. `logits` is scratch of
+/// `n*m`.
+fn attend(head: &Head, logits: &mut [f32], out: MatMut, mut row_logits: impl FnMut(usize, &mut [f32])) {
+    let Head { q, k, v, n, m, d } = *head;
+    matmul(Dims { m: n, n: m, k: d }, q, k.t(), MatMut::rows(&mut *logits, m), false, Parallelism::None);
     for i in 0..n {
         let row = &mut logits[i * m..(i + 1) * m];
         row_logits(i, row);
         softmax(row);
     }
-    matmul_strided(n, d, m, logits, (m, 1), v, (v_rs, 1), out, (out_rs, 1), false, Parallelism::None);
+    matmul(Dims { m: n, n: d, k: m }, Mat::rows(logits, m), v, out, false, Parallelism::None);
 }
 
 /// The Swin shift-mask region of a coordinate of the shifted map (section 5).
@@ -109,17 +106,61 @@ pub struct Windows {
     pub shift: usize,
 }
 
-/// Window attention on `qkv [B,S,S,3C]` with `rpe [225,heads]`; output `[B,S,S,C]`, unshifted.
-pub fn window_attention(qkv: View, rpe: &[f32], windows: Windows, y: &mut [f32], cx: Cx) {
-    let Windows { heads, win, shift } = windows;
-    let (shape, qkv, ws) = (qkv.shape, qkv.data, cx.ws);
-    let (b, s, c3) = (shape[0], shape[1], shape[3]);
-    let c = c3 / 3;
-    let d = c / heads;
-    let nw = s / win;
+/// The geometry of a Swin window attention on `qkv [B,S,S,3C]`: `nw x nw` windows of `n = win²`
+/// tokens per image, `heads` heads of `d` channels, the logit scale `d^-1/2`.
+#[derive(Clone, Copy, Debug)]
+struct WindowGrid {
+    b: usize,
+    s: usize,
+    c: usize,
+    heads: usize,
+    win: usize,
+    shift: usize,
+    nw: usize,
+    n: usize,
+    d: usize,
+    scale: f32,
+}
+
+impl WindowGrid {
+    fn new(shape: &[usize], windows: Windows) -> WindowGrid {
+        let Windows { heads, win, shift } = windows;
+        let (b, s, c3) = (shape[0], shape[1], shape[3]);
+        let c = c3 / 3;
+        let d = c / heads;
+        WindowGrid { b, s, c, heads, win, shift, nw: s / win, n: win * win, d, scale: (d as f32).powf(-0.5) }
+    }
+
+    /// The (image, window row, window column) of window `w_id`.
+    fn window(&self, w_id: usize) -> (usize, usize, usize) {
+        let nw = self.nw;
+        (w_id / (nw * nw), (w_id / nw) % nw, w_id % nw)
+    }
+
+    /// Token i of window (wr, wc) of the shifted map is original token ((8wr+y+s)%S, (8wc+x+s)%S).
+    fn orig(&self, bi: usize, wr: usize, wc: usize, i: usize) -> usize {
+        let WindowGrid { s, win, shift, .. } = *self;
+        let r = (wr * win + i / win + shift) % s;
+        let col = (wc * win + i % win + shift) % s;
+        (bi * s + r) * s + col
+    }
+
+    /// The shift-mask region label of each token of window (wr, wc), and whether the labels
+    /// differ (the window needs the mask).
+    fn labels(&self, wr: usize, wc: usize) -> (Vec<usize>, bool) {
+        let WindowGrid { s, win, shift, n, .. } = *self;
+        let labels: Vec<usize> =
+            (0..n).map(|i| 3 * region(wr * win + i / win, s, win, shift) + region(wc * win + i % win, s, win, shift)).collect();
+        let masked = shift > 0 && labels.iter().any(|&l| l != labels[0]);
+        (labels, masked)
+    }
+}
+
+/// The relative-position bias `[heads, n, n]` of every (head, i, j) of a `win x win` window,
+/// from `rpe [(2win-1)², heads]`; shared by all windows.
+fn relative_bias(rpe: &[f32], win: usize, heads: usize) -> Vec<f32> {
     let n = win * win;
     let span = 2 * win - 1;
-    // The relative-position bias of every (head, i, j), shared by all windows.
     let mut bias = vec![0.0f32; heads * n * n];
     for i in 0..n {
         for j in 0..n {
@@ -129,58 +170,69 @@ pub fn window_attention(qkv: View, rpe: &[f32], windows: Windows, y: &mut [f32],
             }
         }
     }
-    let scale = (d as f32).powf(-0.5);
-    // Token i of window (wr, wc) of the shifted map is original token ((8wr+y+s)%S, (8wc+x+s)%S).
-    let orig = |bi: usize, wr: usize, wc: usize, i: usize| {
-        let r = (wr * win + i / win + shift) % s;
-        let col = (wc * win + i % win + shift) % s;
-        (bi * s + r) * s + col
-    };
-    if let Some(own) = cx.own() {
-        let out = SharedOut::new(&mut y[..b * s * s * c]);
-        (0..b * nw * nw).into_par_iter().for_each(|w_id| {
-            let (bi, wr, wc) = (w_id / (nw * nw), (w_id / nw) % nw, w_id % nw);
-            let toks: Vec<usize> = (0..n).map(|i| orig(bi, wr, wc, i)).collect();
-            // The window's q (scaled, as the reference), k transposed ([C, n]: B of q·kᵀ) and v.
-            let mut q = ws.take(n * c);
-            let mut kt = ws.take(c * n);
-            let mut v = ws.take(n * c);
-            for (i, &t) in toks.iter().enumerate() {
-                let row = &qkv[t * c3..(t + 1) * c3];
-                for e in 0..c {
-                    q[i * c + e] = row[e] * scale;
-                    kt[e * n + i] = row[c + e];
-                }
-                v[i * c..(i + 1) * c].copy_from_slice(&row[2 * c..]);
-            }
-            let labels: Vec<usize> = (0..n)
-                .map(|i| 3 * region(wr * win + i / win, s, win, shift) + region(wc * win + i % win, s, win, shift))
-                .collect();
-            let masked = shift > 0 && labels.iter().any(|&l| l != labels[0]);
-            let mut logits = ws.take(n * n);
-            for h in 0..heads {
-                let seg = [Seg { a: 0, b: 0, k: d }];
-                let kth = Rhs { data: &kt[h * d * n..], ld: n, n };
-                own.gemm(kernels::strided(&q, &seg, n, (h * d, c)), kth, Epilogue::default(), &mut logits, |i| i * n);
-                let hb = &bias[h * n * n..(h + 1) * n * n];
-                for i in 0..n {
-                    let mask = masked.then(|| (&labels[..], labels[i]));
-                    bias_softmax(&mut logits[i * n..(i + 1) * n], Some(&hb[i * n..(i + 1) * n]), mask);
-                }
-                let seg = [Seg { a: 0, b: 0, k: n }];
-                let (lhs, vh) =
-                    (Lhs { data: &logits, rows: n, row: |i| i * n, segs: &seg }, Rhs { data: &v[h * d..], ld: c, n: d });
-                // SAFETY: each window writes its own tokens' rows, each head its own columns.
-                unsafe { own.gemm_shared(lhs, vh, Epilogue::default(), out, |i| toks[i] * c + h * d) };
-            }
-        });
-        return;
+    bias
+}
+
+/// Window attention on `qkv [B,S,S,3C]` with `rpe [225,heads]`; output `[B,S,S,C]`, unshifted.
+pub fn window_attention(qkv: View, rpe: &[f32], windows: Windows, y: &mut [f32], cx: Cx) {
+    let grid = WindowGrid::new(qkv.shape, windows);
+    let bias = relative_bias(rpe, windows.win, windows.heads);
+    match cx.own() {
+        Some(own) => window_attention_own(own, &grid, qkv.data, &bias, y, cx.ws),
+        None => window_attention_gemm(&grid, qkv.data, &bias, y),
     }
+}
+
+/// [`window_attention`] on the own kernels: one task per window, writing its tokens' rows of
+/// `y` in place.
+fn window_attention_own(own: kernels::Own, grid: &WindowGrid, qkv: &[f32], bias: &[f32], y: &mut [f32], ws: &Workspace) {
+    let WindowGrid { b, s, c, heads, nw, n, d, scale, .. } = *grid;
+    let c3 = 3 * c;
+    let out = SharedOut::new(&mut y[..b * s * s * c]);
+    (0..b * nw * nw).into_par_iter().for_each(|w_id| {
+        let (bi, wr, wc) = grid.window(w_id);
+        let toks: Vec<usize> = (0..n).map(|i| grid.orig(bi, wr, wc, i)).collect();
+        // The window's q (scaled, as the reference), k transposed ([C, n]: B of q·kᵀ) and v.
+        let mut q = ws.take(n * c);
+        let mut kt = ws.take(c * n);
+        let mut v = ws.take(n * c);
+        for (i, &t) in toks.iter().enumerate() {
+            let row = &qkv[t * c3..(t + 1) * c3];
+            for e in 0..c {
+                q[i * c + e] = row[e] * scale;
+                kt[e * n + i] = row[c + e];
+            }
+            v[i * c..(i + 1) * c].copy_from_slice(&row[2 * c..]);
+        }
+        let (labels, masked) = grid.labels(wr, wc);
+        let mut logits = ws.take(n * n);
+        for h in 0..heads {
+            let seg = [Seg { a: 0, b: 0, k: d }];
+            let kth = Rhs { data: &kt[h * d * n..], ld: n, n };
+            own.gemm(kernels::strided(&q, &seg, n, (h * d, c)), kth, Epilogue::default(), &mut logits, |i| i * n);
+            let hb = &bias[h * n * n..(h + 1) * n * n];
+            for i in 0..n {
+                let mask = masked.then(|| (&labels[..], labels[i]));
+                bias_softmax(&mut logits[i * n..(i + 1) * n], Some(&hb[i * n..(i + 1) * n]), mask);
+            }
+            let seg = [Seg { a: 0, b: 0, k: n }];
+            let (lhs, vh) = (Lhs { data: &logits, rows: n, row: |i| i * n, segs: &seg }, Rhs { data: &v[h * d..], ld: c, n: d });
+            // SAFETY: each window writes its own tokens' rows, each head its own columns.
+            unsafe { own.gemm_shared(lhs, vh, Epilogue::default(), out, |i| toks[i] * c + h * d) };
+        }
+    });
+}
+
+/// [`window_attention`] on the gemm crate (the reference form): each window into its own
+/// buffer, then scattered to its tokens' rows of `y`.
+fn window_attention_gemm(grid: &WindowGrid, qkv: &[f32], bias: &[f32], y: &mut [f32]) {
+    let WindowGrid { b, c, heads, nw, n, d, scale, .. } = *grid;
+    let c3 = 3 * c;
     let results: Vec<(usize, Vec<f32>)> = (0..b * nw * nw)
         .into_par_iter()
         .map(|w_id| {
-            let (bi, wr, wc) = (w_id / (nw * nw), (w_id / nw) % nw, w_id % nw);
-            let toks: Vec<usize> = (0..n).map(|i| orig(bi, wr, wc, i)).collect();
+            let (bi, wr, wc) = grid.window(w_id);
+            let toks: Vec<usize> = (0..n).map(|i| grid.orig(bi, wr, wc, i)).collect();
             // gather the window's q (scaled), k, v rows
             let mut qkv_w = vec![0.0f32; n * c3];
             for (i, &t) in toks.iter().enumerate() {
@@ -189,27 +241,17 @@ pub fn window_attention(qkv: View, rpe: &[f32], windows: Windows, y: &mut [f32],
                     qkv_w[i * c3 + e] *= scale;
                 }
             }
-            let labels: Vec<usize> = (0..n)
-                .map(|i| 3 * region(wr * win + i / win, s, win, shift) + region(wc * win + i % win, s, win, shift))
-                .collect();
-            let masked = shift > 0 && labels.iter().any(|&l| l != labels[0]);
+            let (labels, masked) = grid.labels(wr, wc);
             let mut out = vec![0.0f32; n * c];
             let mut logits = vec![0.0f32; n * n];
             for h in 0..heads {
                 let hb = &bias[h * n * n..(h + 1) * n * n];
+                let (q, k, v) =
+                    (Mat::rows(&qkv_w[h * d..], c3), Mat::rows(&qkv_w[c + h * d..], c3), Mat::rows(&qkv_w[2 * c + h * d..], c3));
                 attend(
-                    &qkv_w[h * d..],
-                    c3,
-                    &qkv_w[c + h * d..],
-                    c3,
-                    &qkv_w[2 * c + h * d..],
-                    c3,
-                    n,
-                    n,
-                    d,
+                    &Head { q, k, v, n, m: n, d },
                     &mut logits,
-                    &mut out[h * d..],
-                    c,
+                    MatMut::rows(&mut out[h * d..], c),
                     per_key(|i, j, l| {
                         let l = l + hb[i * n + j];
                         if masked && labels[i] != labels[j] {
@@ -224,9 +266,9 @@ pub fn window_attention(qkv: View, rpe: &[f32], windows: Windows, y: &mut [f32],
         })
         .collect();
     for (w_id, out) in results {
-        let (bi, wr, wc) = (w_id / (nw * nw), (w_id / nw) % nw, w_id % nw);
+        let (bi, wr, wc) = grid.window(w_id);
         for i in 0..n {
-            let t = orig(bi, wr, wc, i);
+            let t = grid.orig(bi, wr, wc, i);
             y[t * c..(t + 1) * c].copy_from_slice(&out[i * c..(i + 1) * c]);
         }
     }
@@ -306,19 +348,12 @@ pub fn masked_attention([q, k, v]: [&[f32]; 3], (qmask, kmask): (Option<&[f32]>,
         let qm: Vec<f32> = qmask.map_or(vec![1.0; n], |qm| qm[g * n..(g + 1) * n].to_vec());
         let mut logits = vec![0.0f32; n * m];
         for h in 0..heads {
+            let (qh, kh, vh) = (Mat::rows(&qg[h * d..], hd), Mat::rows(&kg[h * d..], hd), Mat::rows(&vg[h * d..], hd));
+            let head = Head { q: qh, k: kh, v: vh, n, m, d };
             attend(
-                &qg[h * d..],
-                hd,
-                &kg[h * d..],
-                hd,
-                &vg[h * d..],
-                hd,
-                n,
-                m,
-                d,
+                &head,
                 &mut logits,
-                &mut og[h * d..],
-                hd,
+                MatMut::rows(&mut og[h * d..], hd),
                 per_key(|i, j, l| l + (-1e10f32) * (1.0 - qm[i] * km[j])),
             );
         }
@@ -354,8 +389,7 @@ fn deform_bias_row(row: &mut [f32], scale: f32, padded: &[f32], ri: f32, ci: f32
 }
 
 /// FG-MSA attention: `q, k, v [B,H,W,C]`, `pos [B,g,H,W,2]`, `rpe [31*31, g]`.
-#[allow(clippy::too_many_arguments)]
-pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32], shape: &[usize], heads: usize, y: &mut [f32]) {
+pub fn deform_attention([q, k, v]: [&[f32]; 3], (pos, rpe): (&[f32], &[f32]), shape: &[usize], heads: usize, y: &mut [f32]) {
     let (b, h, w, c) = (shape[0], shape[1], shape[2], shape[3]);
     let d = c / heads;
     let t = h * w;
@@ -376,7 +410,9 @@ pub fn deform_attention(q: &[f32], k: &[f32], v: &[f32], pos: &[f32], rpe: &[f32
             let base = bi * t * c + g * d;
             let mut logits = vec![0.0f32; t * t];
             let mut out = vec![0.0f32; t * d];
-            attend(&q[base..], c, &k[base..], c, &v[base..], c, t, t, d, &mut logits, &mut out, d, |i, row| {
+            let head =
+                Head { q: Mat::rows(&q[base..], c), k: Mat::rows(&k[base..], c), v: Mat::rows(&v[base..], c), n: t, m: t, d };
+            attend(&head, &mut logits, MatMut::rows(&mut out, d), |i, row| {
                 // column x = ri - pos[j].1, row y = ci - pos[j].0 (no centring, section 7.6);
                 // the scale applies to the product, after it (section 7.6)
                 deform_bias_row(row, scale, &padded, (i / w) as f32, (i % w) as f32, p);

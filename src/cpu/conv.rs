@@ -13,7 +13,7 @@
 use super::act;
 use super::dense::{act_residual, epilogue};
 use super::kernels::{self, Epilogue, Lhs, Narrow, Own, Rhs, Seg, SharedOut};
-use super::matmul::{matmul, matmul_strided, Parallelism};
+use super::matmul::{matmul, Dims, Mat, MatMut, Parallelism};
 use super::workspace::{Scratch, Workspace};
 use super::{Cx, View};
 use crate::model::Act;
@@ -30,6 +30,16 @@ fn pad_image<'w>(x: &[f32], h: usize, w: usize, c: usize, ws: &'w Workspace) -> 
     p
 }
 
+/// The sizes of one image of a conv on the gemm-crate path: `h x w` pixels, `ci` input and `co`
+/// output channels.
+#[derive(Clone, Copy, Debug)]
+struct ConvShape {
+    h: usize,
+    w: usize,
+    ci: usize,
+    co: usize,
+}
+
 /// One kernel row of a conv: the products of `taps` horizontally adjacent pixels starting at
 /// offset `(dr, dc)`, with kernel rows `w [taps*cin, co]` (row stride `ldw`).
 struct KernelRow<'a> {
@@ -42,14 +52,16 @@ struct KernelRow<'a> {
 
 /// `acc = sum over kernel rows of shifted(xp) · w`: `acc [H*(W+2), co]`, row-major, or
 /// column-major when `co` is too narrow for the product's vector kernel to fill.
-#[allow(clippy::too_many_arguments)]
-fn conv_products(xp: &[f32], h: usize, w: usize, cin: usize, co: usize, rows: &[KernelRow], acc: &mut [f32], col_major: bool) {
+fn conv_products(xp: &[f32], shape: &ConvShape, rows: &[KernelRow], acc: &mut [f32]) {
+    let ConvShape { h, w, ci: cin, co } = *shape;
     let wp = w + 2;
     let m = h * wp;
-    let dst = if col_major { (1, m) } else { (co, 1) };
+    let (rs, cs) = if narrow(co) { (1, m) } else { (co, 1) };
     for (t, kr) in rows.iter().enumerate() {
         let off = ((1 + kr.dr) as usize * wp + (1 + kr.dc) as usize) * cin;
-        matmul_strided(m, co, kr.taps * cin, &xp[off..], (cin, 1), kr.w, (kr.ldw, 1), acc, dst, t > 0, Parallelism::None);
+        let dims = Dims { m, n: co, k: kr.taps * cin };
+        let dst = MatMut { data: &mut *acc, rs, cs };
+        matmul(dims, Mat::rows(&xp[off..], cin), Mat::rows(kr.w, kr.ldw), dst, t > 0, Parallelism::None);
     }
 }
 
@@ -59,7 +71,8 @@ fn narrow(co: usize) -> bool {
 }
 
 /// Copy `acc` row `r*(W+2)+c` plus the bias to output pixel `at(r, c)`.
-fn scatter(acc: &[f32], h: usize, w: usize, co: usize, bias: &[f32], out: &mut [f32], at: impl Fn(usize, usize) -> usize) {
+fn scatter(acc: &[f32], shape: &ConvShape, bias: &[f32], out: &mut [f32], at: impl Fn(usize, usize) -> usize) {
+    let ConvShape { h, w, co, .. } = *shape;
     let m = h * (w + 2);
     for r in 0..h {
         for c in 0..w {
@@ -224,6 +237,7 @@ pub fn up_conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
         return;
     }
     assert_eq!(wt.ld, co, "the gemm-crate path reads unpacked weights");
+    let shape = ConvShape { h, w, ci, co };
     out[..n * ho * wo * co].par_chunks_mut(ho * wo * co).enumerate().for_each(|(img, oimg)| {
         let xp = pad_image(&x.data[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, cx.ws);
         let mut acc = cx.ws.take(h * (w + 2) * co);
@@ -239,8 +253,8 @@ pub fn up_conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
                         ldw: co,
                     })
                     .collect();
-                conv_products(&xp, h, w, ci, co, &rows, &mut acc, narrow(co));
-                scatter(&acc, h, w, co, wt.bias, oimg, |r, c| (2 * r + pr) * wo + 2 * c + pc);
+                conv_products(&xp, &shape, &rows, &mut acc);
+                scatter(&acc, &shape, wt.bias, oimg, |r, c| (2 * r + pr) * wo + 2 * c + pc);
             }
         }
         act::apply_slice(wt.act, oimg);
@@ -318,18 +332,8 @@ pub fn up_conv3x3_head(x: View, up: ConvW, head: ConvW, out: &mut [f32], cx: Cx)
 /// columns cannot fill the matrix kernel: one product computes every pixel's contribution to
 /// every tap, `Y[p, t*co + o] = xp[p] · W[t][:, o]` (9*co columns, the same FLOPs), then each
 /// output sums its 9 taps from the neighbouring pixels' rows of `Y`.
-#[allow(clippy::too_many_arguments)]
-fn conv3x3_narrow(
-    xp: &[f32],
-    h: usize,
-    w: usize,
-    ci: usize,
-    wt: &[f32],
-    bias: &[f32],
-    co: usize,
-    out: &mut [f32],
-    ws: &Workspace,
-) {
+fn conv3x3_narrow(xp: &[f32], shape: &ConvShape, wt: &[f32], bias: &[f32], out: &mut [f32], ws: &Workspace) {
+    let ConvShape { h, w, ci, co } = *shape;
     let wp = w + 2;
     let m = (h + 2) * wp;
     let n = 9 * co;
@@ -343,7 +347,7 @@ fn conv3x3_narrow(
         }
     }
     let mut y = ws.take(m * n);
-    matmul(m, n, ci, xp, ci, &wt_t, n, &mut y, n, false, Parallelism::None);
+    matmul(Dims { m, n, k: ci }, Mat::rows(xp, ci), Mat::rows(&wt_t, n), MatMut::rows(&mut y, n), false, Parallelism::None);
     for r in 0..h {
         for c in 0..w {
             let dst = &mut out[(r * w + c) * co..][..co];
@@ -382,10 +386,11 @@ pub fn conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
         }
         None => {}
     }
+    let shape = ConvShape { h, w, ci, co };
     if narrow(co) {
         out.par_chunks_mut(h * w * co).enumerate().for_each(|(img, oimg)| {
             let xp = pad_image(&x.data[img * h * w * ci..(img + 1) * h * w * ci], h, w, ci, cx.ws);
-            conv3x3_narrow(&xp, h, w, ci, wt.w, wt.bias, co, oimg, cx.ws);
+            conv3x3_narrow(&xp, &shape, wt.w, wt.bias, oimg, cx.ws);
             act::apply_slice(wt.act, oimg);
         });
         return;
@@ -397,8 +402,8 @@ pub fn conv3x3(x: View, wt: ConvW, out: &mut [f32], cx: Cx) {
             .map(|i| KernelRow { dr: i as isize - 1, dc: -1, taps: 3, w: &wt.w[i * 3 * per..][..3 * per], ldw: co })
             .collect();
         let mut acc = cx.ws.take(h * (w + 2) * co);
-        conv_products(&xp, h, w, ci, co, &rows, &mut acc, narrow(co));
-        scatter(&acc, h, w, co, wt.bias, oimg, |r, c| r * w + c);
+        conv_products(&xp, &shape, &rows, &mut acc);
+        scatter(&acc, &shape, wt.bias, oimg, |r, c| r * w + c);
         act::apply_slice(wt.act, oimg);
     });
 }
@@ -438,24 +443,26 @@ pub fn time_conv(x: View, keff: ConvW, residual: Option<&[f32]>, out: &mut [f32]
     assert_eq!(keff.ld, co, "the gemm-crate path reads unpacked weights");
     out[..b * steps * px * co].par_chunks_mut(px * co).enumerate().for_each(|(bt, o)| {
         let (bi, t) = (bt / steps, bt % steps);
-        matmul(px, co, ci, &x.data[bi * px * ci..], ci, &keff.w[t * ci * co..], co, o, co, false, Parallelism::None);
+        let (xb, kt) = (Mat::rows(&x.data[bi * px * ci..], ci), Mat::rows(&keff.w[t * ci * co..], co));
+        matmul(Dims { m: px, n: co, k: ci }, xb, kt, MatMut::rows(o, co), false, Parallelism::None);
         epilogue(o, co, Some(bias), a, residual.map(|r| &r[bt * px * co..(bt + 1) * px * co]));
     });
 }
 
+/// A grouped conv's weights `W [9*Cin/groups, co]`, its bias `[co]`, its number of groups.
+#[derive(Clone, Copy, Debug)]
+pub struct GroupedW<'a> {
+    pub w: &'a [f32],
+    pub bias: &'a [f32],
+    pub co: usize,
+    pub groups: usize,
+}
+
 /// Grouped 3x3 `same` conv: `x [B,H,W,Cin]`, `W [9*Cin/g, Cout]`. Group `g`'s products read
 /// input channels `g*Cin/g..` (row stride Cin) and write output columns `g*Cout/g..`.
-#[allow(clippy::too_many_arguments)]
-pub fn grouped_conv3x3(
-    x: &[f32],
-    shape: &[usize],
-    wt: &[f32],
-    bias: &[f32],
-    co: usize,
-    groups: usize,
-    out: &mut [f32],
-    ws: &Workspace,
-) {
+pub fn grouped_conv3x3(x: View, wt: GroupedW, out: &mut [f32], ws: &Workspace) {
+    let GroupedW { w: wt, bias, co, groups } = wt;
+    let (shape, x) = (x.shape, x.data);
     let (b, h, w, ci) = (shape[0], shape[1], shape[2], shape[3]);
     let (cig, cog) = (ci / groups, co / groups);
     let wp = w + 2;
@@ -468,17 +475,29 @@ pub fn grouped_conv3x3(
                 let (dr, dc) = (t / 3, t % 3);
                 let off = (dr * wp + dc) * ci + g * cig;
                 let wrow = &wt[t * cig * co + g * cog..];
-                let dst = &mut acc[g * cog..];
-                matmul_strided(m, cog, cig, &xp[off..], (ci, 1), wrow, (co, 1), dst, (co, 1), t > 0, Parallelism::None);
+                let dst = MatMut::rows(&mut acc[g * cog..], co);
+                let dims = Dims { m, n: cog, k: cig };
+                matmul(dims, Mat::rows(&xp[off..], ci), Mat::rows(wrow, co), dst, t > 0, Parallelism::None);
             }
         }
-        scatter(&acc, h, w, co, bias, oimg, |r, c| r * w + c);
+        scatter(&acc, &ConvShape { h, w, ci, co }, bias, oimg, |r, c| r * w + c);
     });
 }
 
+/// FG-MSA's group projection: the matrix `P [c, o]` every group is multiplied by, the number of
+/// groups, the activation after the product.
+#[derive(Clone, Copy, Debug)]
+pub struct GroupProjection<'a> {
+    pub p: &'a [f32],
+    pub o: usize,
+    pub groups: usize,
+    pub act: Act,
+}
+
 /// Per group: `act(x[.., g*c..(g+1)*c] · P)`; `x [B,H,W,g*c] -> [B,g,H,W,o]`.
-#[allow(clippy::too_many_arguments)]
-pub fn group_project(x: &[f32], shape: &[usize], p: &[f32], groups: usize, o: usize, a: Act, out: &mut [f32]) {
+pub fn group_project(x: View, proj: GroupProjection, out: &mut [f32]) {
+    let GroupProjection { p, o, groups, act: a } = proj;
+    let (shape, x) = (x.shape, x.data);
     let (b, h, w, cg) = (shape[0], shape[1], shape[2], shape[3]);
     let c = cg / groups;
     let px = h * w;
@@ -520,9 +539,9 @@ mod tests {
             .collect()
     }
 
-    /// `same` 3x3 conv, straight from the definition (MODEL.md section 1), in f64.
-    #[allow(clippy::too_many_arguments)]
-    fn naive_conv3x3(x: &[f32], n: usize, h: usize, w: usize, ci: usize, k: &[f32], b: &[f32], co: usize) -> Vec<f32> {
+    /// `same` 3x3 conv of `x [n, h, w, ci]`, straight from the definition (MODEL.md section 1),
+    /// in f64.
+    fn naive_conv3x3(x: &[f32], [n, h, w, ci]: [usize; 4], k: &[f32], b: &[f32], co: usize) -> Vec<f32> {
         let mut out = vec![0f32; n * h * w * co];
         for img in 0..n {
             for r in 0..h {
@@ -585,7 +604,7 @@ mod tests {
             let shape = [n, h, w, ci];
             let mut got = vec![f32::NAN; n * h * w * co];
             conv3x3(View { data: &x, shape: &shape }, cw(&k, &b, co, Act::None), &mut got, cx);
-            close(&got, &naive_conv3x3(&x, n, h, w, ci, &k, &b, co), &format!("{what}: conv3x3 {shape:?} -> {co}"));
+            close(&got, &naive_conv3x3(&x, [n, h, w, ci], &k, &b, co), &format!("{what}: conv3x3 {shape:?} -> {co}"));
             if co <= 4 {
                 continue;
             }
@@ -603,7 +622,7 @@ mod tests {
             let phases = crate::model::prepare::transform(&Array::new(&[3, 3, ci, co], k.clone()), Transform::UpPhases);
             let mut got = vec![f32::NAN; n * ho * wo * co];
             up_conv3x3(View { data: &x, shape: &shape }, cw(&phases, &b, co, Act::Elu), &mut got, cx);
-            let want: Vec<f32> = naive_conv3x3(&up, n, ho, wo, ci, &k, &b, co).into_iter().map(act::elu).collect();
+            let want: Vec<f32> = naive_conv3x3(&up, [n, ho, wo, ci], &k, &b, co).into_iter().map(act::elu).collect();
             close(&got, &want, &format!("{what}: up_conv3x3 {shape:?} -> {co}"));
         }
     }

@@ -2,7 +2,7 @@
 
 use super::act;
 use super::kernels::{self, Epilogue, Rhs, Seg};
-use super::matmul::{all_threads, matmul};
+use super::matmul::{all_threads, matmul, Dims, Mat, MatMut};
 use super::Cx;
 use crate::model::Act;
 use rayon::prelude::*;
@@ -42,7 +42,7 @@ pub fn dense(x: &[f32], lin: Linear, residual: Option<&[f32]>, y: &mut [f32], cx
         return;
     }
     assert_eq!(ld, n, "the gemm-crate path reads unpacked weights");
-    matmul(rows, n, k, x, k, w, n, y, n, false, all_threads());
+    matmul(Dims { m: rows, n, k }, Mat::rows(x, k), Mat::rows(w, n), MatMut::rows(y, n), false, all_threads());
     epilogue(y, n, bias, act, residual);
 }
 
@@ -114,8 +114,19 @@ fn layer_norm_rows(x: &[f32], y: &mut [f32], c: usize, gamma: &[f32], beta: &[f3
     }
 }
 
+/// A LayerNorm's parameters: the scale and offset `[c]`, the variance epsilon, the activation
+/// after it.
+#[derive(Clone, Copy, Debug)]
+pub struct Norm<'a> {
+    pub gamma: &'a [f32],
+    pub beta: &'a [f32],
+    pub eps: f32,
+    pub act: Act,
+}
+
 /// LayerNorm over rows of width `c` (population variance), then `act`, into `y`.
-pub fn layer_norm(x: &[f32], c: usize, gamma: &[f32], beta: &[f32], eps: f32, act: Act, y: &mut [f32]) {
+pub fn layer_norm(x: &[f32], c: usize, norm: Norm, y: &mut [f32]) {
+    let Norm { gamma, beta, eps, act } = norm;
     y.par_chunks_mut(c * 64).zip(x.par_chunks(c * 64)).for_each(|(yo, xi)| {
         layer_norm_rows(xi, yo, c, gamma, beta, eps);
         act::apply_slice(act, yo);

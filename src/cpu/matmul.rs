@@ -2,40 +2,55 @@
 
 pub use gemm::Parallelism;
 
-/// `c[m,n] = (accumulate ? c : 0) + a[m,k] · b[k,n]`, all row-major with the given row strides
-/// (elements). Slices must cover the strided extents.
-#[allow(clippy::too_many_arguments)]
-pub fn matmul(
-    m: usize,
-    n: usize,
-    k: usize,
-    a: &[f32],
-    lda: usize,
-    b: &[f32],
-    ldb: usize,
-    c: &mut [f32],
-    ldc: usize,
-    accumulate: bool,
-    par: Parallelism,
-) {
-    matmul_strided(m, n, k, a, (lda, 1), b, (ldb, 1), c, (ldc, 1), accumulate, par)
+/// The sizes of a product `c[m,n] = a[m,k] · b[k,n]`.
+#[derive(Clone, Copy, Debug)]
+pub struct Dims {
+    pub m: usize,
+    pub n: usize,
+    pub k: usize,
 }
 
-/// The general form: every matrix given as `(row stride, column stride)` in elements.
-#[allow(clippy::too_many_arguments)]
-pub fn matmul_strided(
-    m: usize,
-    n: usize,
-    k: usize,
-    a: &[f32],
-    (a_rs, a_cs): (usize, usize),
-    b: &[f32],
-    (b_rs, b_cs): (usize, usize),
-    c: &mut [f32],
-    (c_rs, c_cs): (usize, usize),
-    accumulate: bool,
-    par: Parallelism,
-) {
+/// A matrix operand: element `(r, c)` at `data[r*rs + c*cs]`. The slice must cover the strided
+/// extent of the matrix.
+#[derive(Clone, Copy, Debug)]
+pub struct Mat<'a> {
+    pub data: &'a [f32],
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl<'a> Mat<'a> {
+    /// A row-major matrix with rows of `ld` elements.
+    pub fn rows(data: &'a [f32], ld: usize) -> Mat<'a> {
+        Mat { data, rs: ld, cs: 1 }
+    }
+
+    /// The transpose: the same elements with the strides swapped.
+    pub fn t(self) -> Mat<'a> {
+        Mat { data: self.data, rs: self.cs, cs: self.rs }
+    }
+}
+
+/// The destination of a product, strided as [`Mat`].
+#[derive(Debug)]
+pub struct MatMut<'a> {
+    pub data: &'a mut [f32],
+    pub rs: usize,
+    pub cs: usize,
+}
+
+impl<'a> MatMut<'a> {
+    /// A row-major matrix with rows of `ld` elements.
+    pub fn rows(data: &'a mut [f32], ld: usize) -> MatMut<'a> {
+        MatMut { data, rs: ld, cs: 1 }
+    }
+}
+
+/// `c = (accumulate ? c : 0) + a · b` with the sizes `dims`.
+pub fn matmul(dims: Dims, a: Mat, b: Mat, c: MatMut, accumulate: bool, par: Parallelism) {
+    let Dims { m, n, k } = dims;
+    let (Mat { data: a, rs: a_rs, cs: a_cs }, Mat { data: b, rs: b_rs, cs: b_cs }) = (a, b);
+    let MatMut { data: c, rs: c_rs, cs: c_cs } = c;
     if m == 0 || n == 0 {
         return;
     }
@@ -98,7 +113,7 @@ mod tests {
             let a: Vec<f32> = (0..m * k).map(|_| rnd()).collect();
             let b: Vec<f32> = (0..k * n).map(|_| rnd()).collect();
             let mut c = vec![1.0; m * n];
-            matmul(m, n, k, &a, k, &b, n, &mut c, n, true, Parallelism::None);
+            matmul(Dims { m, n, k }, Mat::rows(&a, k), Mat::rows(&b, n), MatMut::rows(&mut c, n), true, Parallelism::None);
             for i in 0..m {
                 for j in 0..n {
                     let e: f32 = 1.0 + (0..k).map(|t| a[i * k + t] * b[t * n + j]).sum::<f32>();

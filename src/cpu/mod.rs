@@ -80,7 +80,10 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernels::Packed>
             let r = residual.then(|| inputs[i].data);
             dense::dense(x.data, dense::Linear { w: wd, ld, k: w.shape[0], n: w.shape[1], bias: b, act: *act }, r, out, cx)
         }
-        Op::LayerNorm { eps, act } => dense::layer_norm(x.data, last(x), inputs[1].data, inputs[2].data, *eps, *act, out),
+        Op::LayerNorm { eps, act } => {
+            let norm = dense::Norm { gamma: inputs[1].data, beta: inputs[2].data, eps: *eps, act: *act };
+            dense::layer_norm(x.data, last(x), norm, out)
+        }
         Op::Add { broadcast } => layout::add(x.data, xs, inputs[1].data, *broadcast, out),
         Op::Patchify { p } => layout::patchify(x.data, xs, *p, out),
         Op::Window { top, left, h, w } => layout::window(x.data, xs, *top, *left, *h, *w, out),
@@ -90,14 +93,17 @@ pub(crate) fn eval_op(op: &Op, inputs: &[View], packed: Option<&kernels::Packed>
         }
         Op::MergeGather => layout::merge_gather(x.data, xs, out),
         Op::GroupedConv3x3 { groups } => {
-            conv::grouped_conv3x3(x.data, xs, inputs[1].data, inputs[2].data, last(inputs[1]), *groups, out, cx.ws)
+            let wt = conv::GroupedW { w: inputs[1].data, bias: inputs[2].data, co: last(inputs[1]), groups: *groups };
+            conv::grouped_conv3x3(x, wt, out, cx.ws)
         }
         Op::GroupProject { groups, act } => {
-            conv::group_project(x.data, xs, inputs[1].data, *groups, inputs[1].shape[1], *act, out)
+            let proj = conv::GroupProjection { p: inputs[1].data, o: inputs[1].shape[1], groups: *groups, act: *act };
+            conv::group_project(x, proj, out)
         }
         Op::AddRefGrid => layout::add_ref_grid(x.data, xs, out),
         Op::DeformAttention { heads } => {
-            attention::deform_attention(x.data, inputs[1].data, inputs[2].data, inputs[3].data, inputs[4].data, xs, *heads, out)
+            let (qkv, pos_rpe) = ([x.data, inputs[1].data, inputs[2].data], (inputs[3].data, inputs[4].data));
+            attention::deform_attention(qkv, pos_rpe, xs, *heads, out)
         }
         Op::Repeat { n } => layout::repeat(x.data, xs[0], *n, out),
         Op::Slice { axis, start, len } => layout::slice(x.data, xs, *axis, *start, *len, out),

@@ -3,6 +3,7 @@
 //! 288 columns (every ragged panel of every tile shape), tiny and empty products.
 
 use super::*;
+use crate::cpu::matmul::{matmul, Dims, Mat, MatMut};
 
 /// The own sets this CPU runs (none on a CPU without AVX2).
 fn own_sets() -> Vec<Own> {
@@ -255,122 +256,109 @@ fn thread_cpu_seconds() -> f64 {
     ts.sec as f64 + ts.nsec as f64 * 1e-9
 }
 
-/// Single-threaded GFLOP per CPU-second of every own set and the `gemm` crate on the model's
-/// product shapes: the Up2 convs as the conv kernel runs them (one image row of interior pixels
-/// per call, two segments of `2*Cin`), dense layers in blocks of rows, TimeConv tasks of 256
-/// pixels, attention products. Not a test: `cargo test --release --lib kernel_rates --
-/// --ignored --nocapture` prints the table (docs/cpu.md).
-#[test]
-#[ignore]
-fn kernel_rates() {
-    struct Shape {
-        name: &'static str,
-        /// (image width, Cin) for a conv row; (0, k) for a plain product
-        conv: (usize, usize),
-        m: usize,
-        n: usize,
-        calls: usize,
-    }
-    let shapes = [
-        Shape { name: "up3 conv row 127x48 (2x192)", conv: (128, 96), m: 127, n: 48, calls: 256 },
-        Shape { name: "up2 conv row 63x96 (2x256)", conv: (64, 128), m: 63, n: 96, calls: 128 },
-        Shape { name: "up1 conv row 31x128 (2x384)", conv: (32, 192), m: 31, n: 128, calls: 64 },
-        Shape { name: "up0 conv row 15x192 (2x768)", conv: (16, 384), m: 15, n: 192, calls: 32 },
-        Shape { name: "skip1 TimeConv 256x128x96", conv: (0, 96), m: 256, n: 128, calls: 64 },
-        Shape { name: "skip0 TimeConv 256x192x192", conv: (0, 192), m: 256, n: 192, calls: 32 },
-        Shape { name: "s1 qkv 256x288x96", conv: (0, 96), m: 256, n: 288, calls: 32 },
-        Shape { name: "s1 proj 256x96x96", conv: (0, 96), m: 256, n: 96, calls: 64 },
-        Shape { name: "s1 fc1 256x384x96", conv: (0, 96), m: 256, n: 384, calls: 32 },
-        Shape { name: "s1 fc2 256x96x384", conv: (0, 384), m: 256, n: 96, calls: 32 },
-        Shape { name: "s2 fc1 256x768x192", conv: (0, 192), m: 256, n: 768, calls: 8 },
-        Shape { name: "s3 qkv 64x1152x384", conv: (0, 384), m: 64, n: 1152, calls: 8 },
-        Shape { name: "window q.kT 64x64x32", conv: (0, 32), m: 64, n: 64, calls: 512 },
-        Shape { name: "window a.v 64x32x64", conv: (0, 64), m: 64, n: 32, calls: 512 },
-        Shape { name: "cross a.v 64x42x64", conv: (0, 64), m: 64, n: 42, calls: 512 },
-    ];
-    let mut seed = 1u64;
-    println!("{:<30} {:>9} {:>9} {:>9}", "shape (GFLOP per CPU-second)", "avx512", "avx2", "gemm");
-    for s in &shapes {
-        let (w, ci) = s.conv;
-        let (segs, k, lda, a_len) = if w > 0 {
-            // Row r of an image `w` wide: pixels c_lo.., kernel rows r-1 and r, 2 taps each.
-            (
-                vec![Seg { a: -(((w + 1) * ci) as isize), b: 0, k: 2 * ci }, Seg { a: -(ci as isize), b: 2 * ci, k: 2 * ci }],
-                4 * ci,
-                ci,
-                3 * w * ci,
-            )
-        } else {
-            (vec![Seg { a: 0, b: 0, k: ci }], ci, ci, s.m * ci)
+/// A product shape [`kernel_rates`] times.
+struct RateShape {
+    name: &'static str,
+    /// (image width, Cin) for a conv row; (0, k) for a plain product
+    conv: (usize, usize),
+    m: usize,
+    n: usize,
+    calls: usize,
+}
+
+/// The model's product shapes: the Up2 convs as the conv kernel runs them (one image row of
+/// interior pixels per call, two segments of `2*Cin`), dense layers in blocks of rows, TimeConv
+/// tasks of 256 pixels, attention products.
+const RATE_SHAPES: [RateShape; 15] = [
+    RateShape { name: "up3 conv row 127x48 (2x192)", conv: (128, 96), m: 127, n: 48, calls: 256 },
+    RateShape { name: "up2 conv row 63x96 (2x256)", conv: (64, 128), m: 63, n: 96, calls: 128 },
+    RateShape { name: "up1 conv row 31x128 (2x384)", conv: (32, 192), m: 31, n: 128, calls: 64 },
+    RateShape { name: "up0 conv row 15x192 (2x768)", conv: (16, 384), m: 15, n: 192, calls: 32 },
+    RateShape { name: "skip1 TimeConv 256x128x96", conv: (0, 96), m: 256, n: 128, calls: 64 },
+    RateShape { name: "skip0 TimeConv 256x192x192", conv: (0, 192), m: 256, n: 192, calls: 32 },
+    RateShape { name: "s1 qkv 256x288x96", conv: (0, 96), m: 256, n: 288, calls: 32 },
+    RateShape { name: "s1 proj 256x96x96", conv: (0, 96), m: 256, n: 96, calls: 64 },
+    RateShape { name: "s1 fc1 256x384x96", conv: (0, 96), m: 256, n: 384, calls: 32 },
+    RateShape { name: "s1 fc2 256x96x384", conv: (0, 384), m: 256, n: 96, calls: 32 },
+    RateShape { name: "s2 fc1 256x768x192", conv: (0, 192), m: 256, n: 768, calls: 8 },
+    RateShape { name: "s3 qkv 64x1152x384", conv: (0, 384), m: 64, n: 1152, calls: 8 },
+    RateShape { name: "window q.kT 64x64x32", conv: (0, 32), m: 64, n: 64, calls: 512 },
+    RateShape { name: "window a.v 64x32x64", conv: (0, 64), m: 64, n: 32, calls: 512 },
+    RateShape { name: "cross a.v 64x42x64", conv: (0, 64), m: 64, n: 42, calls: 512 },
+];
+
+/// The least CPU time of five runs of `run`, in seconds.
+fn best_of_five(mut run: impl FnMut()) -> f64 {
+    (0..5)
+        .map(|_| {
+            let t = thread_cpu_seconds();
+            run();
+            thread_cpu_seconds() - t
+        })
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// One row of the [`kernel_rates`] table: GFLOP per CPU-second of each own set (`-` where this
+/// CPU lacks it) and of the `gemm` crate on `s`, each warmed up by one run first.
+fn product_rates(s: &RateShape, seed: &mut u64) -> String {
+    let (w, ci) = s.conv;
+    let (segs, k, lda, a_len) = if w > 0 {
+        // Row r of an image `w` wide: pixels c_lo.., kernel rows r-1 and r, 2 taps each.
+        (
+            vec![Seg { a: -(((w + 1) * ci) as isize), b: 0, k: 2 * ci }, Seg { a: -(ci as isize), b: 2 * ci, k: 2 * ci }],
+            4 * ci,
+            ci,
+            3 * w * ci,
+        )
+    } else {
+        (vec![Seg { a: 0, b: 0, k: ci }], ci, ci, s.m * ci)
+    };
+    let a = rnds(seed, a_len + 2 * w * ci);
+    let b = rnds(seed, k * s.n);
+    let bias = rnds(seed, s.n);
+    let packed = Packed::new(&b, k, s.n);
+    let mut c = vec![0f32; s.m * s.n];
+    let a0 = if w > 0 { (w + 1) * ci } else { 0 };
+    let flops = 2.0 * (s.m * s.n * k * s.calls) as f64;
+    let mut row = format!("{:<30}", s.name);
+    for set in [KernelSet::Avx512, KernelSet::Avx2] {
+        let Some(own) = set.own() else {
+            row += &format!(" {:>9}", "-");
+            continue;
         };
-        let a = rnds(&mut seed, a_len + 2 * w * ci);
-        let b = rnds(&mut seed, k * s.n);
-        let bias = rnds(&mut seed, s.n);
-        let packed = Packed::new(&b, k, s.n);
-        let mut c = vec![0f32; s.m * s.n];
-        let a0 = if w > 0 { (w + 1) * ci } else { 0 };
-        let flops = 2.0 * (s.m * s.n * k * s.calls) as f64;
-        let mut row = format!("{:<30}", s.name);
-        for set in [KernelSet::Avx512, KernelSet::Avx2] {
-            let Some(own) = set.own() else {
-                row += &format!(" {:>9}", "-");
-                continue;
-            };
-            let run = |c: &mut [f32]| {
-                for _ in 0..s.calls {
-                    let epi = Epilogue { bias: Some(&bias), elu: w > 0, residual: None };
-                    own.gemm(
-                        strided(&a, &segs, s.m, (a0, lda)),
-                        Rhs { data: packed.data(), ld: packed.ld, n: s.n },
-                        epi,
-                        c,
-                        |i| i * s.n,
-                    );
-                }
-            };
-            run(&mut c);
-            let best = (0..5).map(|_| {
-                let t = thread_cpu_seconds();
-                run(&mut c);
-                thread_cpu_seconds() - t
-            });
-            row += &format!(" {:>9.1}", flops / best.fold(f64::INFINITY, f64::min) / 1e9);
-        }
-        // The gemm crate on the same product (one call per segment, accumulated).
         let run = |c: &mut [f32]| {
             for _ in 0..s.calls {
-                for (si, sg) in segs.iter().enumerate() {
-                    let a_off = (a0 as isize + sg.a) as usize;
-                    crate::cpu::matmul::matmul(
-                        s.m,
-                        s.n,
-                        sg.k,
-                        &a[a_off..],
-                        lda,
-                        &b[sg.b * s.n..],
-                        s.n,
-                        c,
-                        s.n,
-                        si > 0,
-                        gemm::Parallelism::None,
-                    );
-                }
+                let epi = Epilogue { bias: Some(&bias), elu: w > 0, residual: None };
+                own.gemm(strided(&a, &segs, s.m, (a0, lda)), Rhs { data: packed.data(), ld: packed.ld, n: s.n }, epi, c, |i| {
+                    i * s.n
+                });
             }
         };
         run(&mut c);
-        let best = (0..5).map(|_| {
-            let t = thread_cpu_seconds();
-            run(&mut c);
-            thread_cpu_seconds() - t
-        });
-        row += &format!(" {:>9.1}", flops / best.fold(f64::INFINITY, f64::min) / 1e9);
-        println!("{row}");
+        row += &format!(" {:>9.1}", flops / best_of_five(|| run(&mut c)) / 1e9);
     }
-    // The 2-channel heads: one output row of 256 pixels from 48 channels, per call.
+    // The gemm crate on the same product (one call per segment, accumulated).
+    let run = |c: &mut [f32]| {
+        for _ in 0..s.calls {
+            for (si, sg) in segs.iter().enumerate() {
+                let a_off = (a0 as isize + sg.a) as usize;
+                let (lhs, rhs) = (Mat::rows(&a[a_off..], lda), Mat::rows(&b[sg.b * s.n..], s.n));
+                matmul(Dims { m: s.m, n: s.n, k: sg.k }, lhs, rhs, MatMut::rows(c, s.n), si > 0, gemm::Parallelism::None);
+            }
+        }
+    };
+    run(&mut c);
+    row += &format!(" {:>9.1}", flops / best_of_five(|| run(&mut c)) / 1e9);
+    row
+}
+
+/// The [`kernel_rates`] row of the 2-channel heads: one output row of 256 pixels from 48
+/// channels, per call.
+fn head_row_rates(seed: &mut u64) -> String {
     let (w, ci, co, calls) = (256, 48, 2, 256);
-    let x = rnds(&mut seed, 3 * w * ci);
-    let wt = rnds(&mut seed, 9 * ci * co);
-    let bias = rnds(&mut seed, co);
+    let x = rnds(seed, 3 * w * ci);
+    let wt = rnds(seed, 9 * ci * co);
+    let bias = rnds(seed, co);
     let mut out = vec![0f32; w * co];
     let mut row = format!("{:<30}", "head row 256x2 (9x48)");
     for set in [KernelSet::Avx512, KernelSet::Avx2] {
@@ -380,14 +368,26 @@ fn kernel_rates() {
         };
         let rows = [Some(&x[..w * ci]), Some(&x[w * ci..2 * w * ci]), Some(&x[2 * w * ci..])];
         let head = Narrow { w: &wt, bias: &bias, co };
-        let best = (0..5).map(|_| {
-            let t = thread_cpu_seconds();
+        let best = best_of_five(|| {
             for _ in 0..calls {
                 own.conv3x3_narrow_rows(rows, (w, ci), head, &mut out);
             }
-            thread_cpu_seconds() - t
         });
-        row += &format!(" {:>9.1}", 2.0 * (w * co * 9 * ci * calls) as f64 / best.fold(f64::INFINITY, f64::min) / 1e9);
+        row += &format!(" {:>9.1}", 2.0 * (w * co * 9 * ci * calls) as f64 / best / 1e9);
     }
-    println!("{row}");
+    row
+}
+
+/// Single-threaded GFLOP per CPU-second of every own set and the `gemm` crate on the model's
+/// product shapes ([`RATE_SHAPES`]) and the 2-channel heads. Not a test: `cargo test --release
+/// --lib kernel_rates -- --ignored --nocapture` prints the table (docs/cpu.md).
+#[test]
+#[ignore]
+fn kernel_rates() {
+    let mut seed = 1u64;
+    println!("{:<30} {:>9} {:>9} {:>9}", "shape (GFLOP per CPU-second)", "avx512", "avx2", "gemm");
+    for s in &RATE_SHAPES {
+        println!("{}", product_rates(s, &mut seed));
+    }
+    println!("{}", head_row_rates(&mut seed));
 }
