@@ -37,8 +37,13 @@ fn cross_product(x1: f64, y1: f64, x2: f64, y2: f64, x: f64, y: f64) -> f64 {
     (x - x2) * (y2 - y1) - (y - y2) * (x2 - x1)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn calc_intersection(ax: f64, ay: f64, bx: f64, by: f64, cx: f64, cy: f64, dx: f64, dy: f64) -> Option<(f64, f64)> {
+/// Agg's `calc_intersection`: where line `a b` meets line `c d`, `None` for parallel lines.
+fn calc_intersection(
+    (ax, ay): (f64, f64),
+    (bx, by): (f64, f64),
+    (cx, cy): (f64, f64),
+    (dx, dy): (f64, f64),
+) -> Option<(f64, f64)> {
     let num = (ay - cy) * (dx - cx) - (ax - cx) * (dy - cy);
     let den = (bx - ax) * (dy - cy) - (by - ay) * (dx - cx);
     if den.abs() < INTERSECTION_EPSILON {
@@ -176,8 +181,9 @@ impl Stroker {
         }
     }
 
-    #[allow(clippy::too_many_arguments)]
-    fn calc_arc(&self, out: &mut Vec<(f64, f64)>, x: f64, y: f64, dx1: f64, dy1: f64, dx2: f64, dy2: f64) {
+    /// Agg's `calc_arc`: a round join around `(x, y)` from offset `(dx1, dy1)` to offset
+    /// `(dx2, dy2)`.
+    fn calc_arc(&self, out: &mut Vec<(f64, f64)>, (x, y): (f64, f64), (dx1, dy1): (f64, f64), (dx2, dy2): (f64, f64)) {
         let mut a1 = (dy1 * self.width_sign).atan2(dx1 * self.width_sign);
         let mut a2 = (dy2 * self.width_sign).atan2(dx2 * self.width_sign);
         let mut da = (self.width_abs / (self.width_abs + 0.125 / self.approx_scale)).acos() * 2.0;
@@ -223,14 +229,10 @@ impl Stroker {
         let (dx1, dy1, dx2, dy2) = d;
         let lim = self.width_abs * mlimit;
         let within_limit = match calc_intersection(
-            v0.x + dx1,
-            v0.y - dy1,
-            v1.x + dx1,
-            v1.y - dy1,
-            v1.x + dx2,
-            v1.y - dy2,
-            v2.x + dx2,
-            v2.y - dy2,
+            (v0.x + dx1, v0.y - dy1),
+            (v1.x + dx1, v1.y - dy1),
+            (v1.x + dx2, v1.y - dy2),
+            (v2.x + dx2, v2.y - dy2),
         ) {
             Some((xi, yi)) => {
                 let inside = calc_distance(v1.x, v1.y, xi, yi) <= lim;
@@ -294,14 +296,10 @@ impl Stroker {
             let dbevel = (dx * dx + dy * dy).sqrt();
             if self.join == LineJoin::Round && self.approx_scale * (self.width_abs - dbevel) < self.width_eps {
                 match calc_intersection(
-                    v0.x + dx1,
-                    v0.y - dy1,
-                    v1.x + dx1,
-                    v1.y - dy1,
-                    v1.x + dx2,
-                    v1.y - dy2,
-                    v2.x + dx2,
-                    v2.y - dy2,
+                    (v0.x + dx1, v0.y - dy1),
+                    (v1.x + dx1, v1.y - dy1),
+                    (v1.x + dx2, v1.y - dy2),
+                    (v2.x + dx2, v2.y - dy2),
                 ) {
                     Some(p) => out.push(p),
                     None => out.push((v1.x + dx1, v1.y - dy1)),
@@ -310,7 +308,7 @@ impl Stroker {
             }
             match self.join {
                 LineJoin::Miter => self.calc_miter(out, v0, v1, v2, (dx1, dy1, dx2, dy2), self.miter_limit),
-                LineJoin::Round => self.calc_arc(out, v1.x, v1.y, dx1, -dy1, dx2, -dy2),
+                LineJoin::Round => self.calc_arc(out, (v1.x, v1.y), (dx1, -dy1), (dx2, -dy2)),
             }
         }
     }
@@ -571,7 +569,11 @@ impl Cells {
     /// Cells `x0 .. x0 + w`, `y0 .. y0 + h`; anything outside is dropped (callers size the
     /// window to hold every cell a path can reach).
     pub fn new(x0: i32, y0: i32, w: i32, h: i32) -> Cells {
-        let n = (w * h) as usize;
+        let n = usize::try_from(w)
+            .ok()
+            .zip(usize::try_from(h).ok())
+            .and_then(|(w, h)| w.checked_mul(h))
+            .unwrap_or_else(|| panic!("raster cell window of {w} x {h} cells: not a size"));
         Cells {
             x0,
             y0,

@@ -148,132 +148,189 @@ pub fn snap(path: &mut [(Cmd, f64, f64)], total_vertices: usize, stroke_width: f
 
 /// `PathSimplifier` (threshold `path.simplify_threshold` = 0.111111111111 px) for a path of
 /// move-tos and line-tos.
-// `_push` at a move-to sets state that the move-to then resets, as in matplotlib.
-#[allow(unused_assignments)]
 pub fn simplify(path: &[(Cmd, f64, f64)], threshold: f64) -> Path {
-    let thr2 = threshold * threshold;
-    let mut q: Path = Vec::new();
-    let mut moveto = true;
-    let mut after_moveto = false;
-    let mut clipped = false;
-    let (mut lastx, mut lasty) = (0.0, 0.0);
-    let (mut origdx, mut origdy, mut orig_norm2) = (0.0f64, 0.0f64, 0.0f64);
-    let (mut fwd_max, mut bwd_max) = (0.0f64, 0.0f64);
-    let (mut last_fwd, mut last_bwd) = (false, false);
-    let (mut nextx, mut nexty, mut nextbx, mut nextby) = (0.0, 0.0, 0.0, 0.0);
-    let (mut startx, mut starty) = (0.0, 0.0);
-
+    let mut s = Simplifier::new(threshold);
     for &(cmd, x, y) in path {
-        // `_push`, inlined where it is called.
-        macro_rules! push {
-            () => {{
-                if bwd_max > 0.0 {
-                    if last_fwd {
-                        q.push((Cmd::LineTo, nextbx, nextby));
-                        q.push((Cmd::LineTo, nextx, nexty));
-                    } else {
-                        q.push((Cmd::LineTo, nextx, nexty));
-                        q.push((Cmd::LineTo, nextbx, nextby));
-                    }
-                } else {
-                    q.push((Cmd::LineTo, nextx, nexty));
-                }
-                if clipped {
-                    q.push((Cmd::MoveTo, lastx, lasty));
-                } else if !last_fwd && !last_bwd {
-                    q.push((Cmd::LineTo, lastx, lasty));
-                }
-                origdx = x - lastx;
-                origdy = y - lasty;
-                orig_norm2 = origdx * origdx + origdy * origdy;
-                fwd_max = orig_norm2;
-                last_fwd = true;
-                let l = q[q.len() - 1];
-                startx = l.1;
-                starty = l.2;
-                lastx = x;
-                nextx = x;
-                lasty = y;
-                nexty = y;
-                bwd_max = 0.0;
-                last_bwd = false;
-                clipped = false;
-            }};
+        if s.moveto || cmd == Cmd::MoveTo {
+            s.move_to(x, y);
+        } else {
+            s.line_to(x, y);
         }
-        if moveto || cmd == Cmd::MoveTo {
-            if orig_norm2 != 0.0 && !after_moveto {
-                push!();
+    }
+    s.finish()
+}
+
+/// `PathSimplifier`'s state between vertices, with matplotlib's member names (without `m_`):
+/// the current run of nearly parallel segments starts at `start`, has the direction `orig`,
+/// reaches `next` forwards (`fwd_max`, its squared length along `orig`) and `nextb` backwards,
+/// and its latest vertex is `last`.
+struct Simplifier {
+    q: Path,
+    thr2: f64,
+    moveto: bool,
+    after_moveto: bool,
+    clipped: bool,
+    lastx: f64,
+    lasty: f64,
+    origdx: f64,
+    origdy: f64,
+    orig_norm2: f64,
+    fwd_max: f64,
+    bwd_max: f64,
+    last_fwd: bool,
+    last_bwd: bool,
+    nextx: f64,
+    nexty: f64,
+    nextbx: f64,
+    nextby: f64,
+    startx: f64,
+    starty: f64,
+}
+
+impl Simplifier {
+    fn new(threshold: f64) -> Simplifier {
+        Simplifier {
+            q: Vec::new(),
+            thr2: threshold * threshold,
+            moveto: true,
+            after_moveto: false,
+            clipped: false,
+            lastx: 0.0,
+            lasty: 0.0,
+            origdx: 0.0,
+            origdy: 0.0,
+            orig_norm2: 0.0,
+            fwd_max: 0.0,
+            bwd_max: 0.0,
+            last_fwd: false,
+            last_bwd: false,
+            nextx: 0.0,
+            nexty: 0.0,
+            nextbx: 0.0,
+            nextby: 0.0,
+            startx: 0.0,
+            starty: 0.0,
+        }
+    }
+
+    /// `_push`: emit the run so far and start a new one from its end towards `(x, y)`. At a
+    /// move-to this sets state that [`Simplifier::move_to`] then resets, as in matplotlib.
+    fn push(&mut self, x: f64, y: f64) {
+        let q = &mut self.q;
+        if self.bwd_max > 0.0 {
+            if self.last_fwd {
+                q.push((Cmd::LineTo, self.nextbx, self.nextby));
+                q.push((Cmd::LineTo, self.nextx, self.nexty));
+            } else {
+                q.push((Cmd::LineTo, self.nextx, self.nexty));
+                q.push((Cmd::LineTo, self.nextbx, self.nextby));
             }
-            after_moveto = true;
-            lastx = x;
-            lasty = y;
-            moveto = false;
-            orig_norm2 = 0.0;
-            bwd_max = 0.0;
-            clipped = true;
-            continue;
+        } else {
+            q.push((Cmd::LineTo, self.nextx, self.nexty));
         }
-        after_moveto = false;
-        if orig_norm2 == 0.0 {
-            if clipped {
-                q.push((Cmd::MoveTo, lastx, lasty));
-                clipped = false;
+        if self.clipped {
+            q.push((Cmd::MoveTo, self.lastx, self.lasty));
+        } else if !self.last_fwd && !self.last_bwd {
+            q.push((Cmd::LineTo, self.lastx, self.lasty));
+        }
+        self.origdx = x - self.lastx;
+        self.origdy = y - self.lasty;
+        self.orig_norm2 = self.origdx * self.origdx + self.origdy * self.origdy;
+        self.fwd_max = self.orig_norm2;
+        self.last_fwd = true;
+        let l = q[q.len() - 1];
+        self.startx = l.1;
+        self.starty = l.2;
+        self.lastx = x;
+        self.nextx = x;
+        self.lasty = y;
+        self.nexty = y;
+        self.bwd_max = 0.0;
+        self.last_bwd = false;
+        self.clipped = false;
+    }
+
+    /// A move-to (or the path's first vertex): ends the run, if any.
+    fn move_to(&mut self, x: f64, y: f64) {
+        if self.orig_norm2 != 0.0 && !self.after_moveto {
+            self.push(x, y);
+        }
+        self.after_moveto = true;
+        self.lastx = x;
+        self.lasty = y;
+        self.moveto = false;
+        self.orig_norm2 = 0.0;
+        self.bwd_max = 0.0;
+        self.clipped = true;
+    }
+
+    /// A line-to: starts a run, extends the current one when `(x, y)` lies within the threshold
+    /// of its line, or ends it.
+    fn line_to(&mut self, x: f64, y: f64) {
+        self.after_moveto = false;
+        if self.orig_norm2 == 0.0 {
+            if self.clipped {
+                self.q.push((Cmd::MoveTo, self.lastx, self.lasty));
+                self.clipped = false;
             }
-            origdx = x - lastx;
-            origdy = y - lasty;
-            orig_norm2 = origdx * origdx + origdy * origdy;
-            fwd_max = orig_norm2;
-            bwd_max = 0.0;
-            last_fwd = true;
-            last_bwd = false;
-            startx = lastx;
-            starty = lasty;
-            lastx = x;
-            nextx = x;
-            lasty = y;
-            nexty = y;
-            continue;
+            self.origdx = x - self.lastx;
+            self.origdy = y - self.lasty;
+            self.orig_norm2 = self.origdx * self.origdx + self.origdy * self.origdy;
+            self.fwd_max = self.orig_norm2;
+            self.bwd_max = 0.0;
+            self.last_fwd = true;
+            self.last_bwd = false;
+            self.startx = self.lastx;
+            self.starty = self.lasty;
+            self.lastx = x;
+            self.nextx = x;
+            self.lasty = y;
+            self.nexty = y;
+            return;
         }
-        let totdx = x - startx;
-        let totdy = y - starty;
-        let totdot = origdx * totdx + origdy * totdy;
-        let paradx = totdot * origdx / orig_norm2;
-        let parady = totdot * origdy / orig_norm2;
+        let totdx = x - self.startx;
+        let totdy = y - self.starty;
+        let totdot = self.origdx * totdx + self.origdy * totdy;
+        let paradx = totdot * self.origdx / self.orig_norm2;
+        let parady = totdot * self.origdy / self.orig_norm2;
         let perpdx = totdx - paradx;
         let perpdy = totdy - parady;
         let perp_norm2 = perpdx * perpdx + perpdy * perpdy;
-        if perp_norm2 < thr2 {
+        if perp_norm2 < self.thr2 {
             let para_norm2 = paradx * paradx + parady * parady;
-            last_fwd = false;
-            last_bwd = false;
+            self.last_fwd = false;
+            self.last_bwd = false;
             if totdot > 0.0 {
-                if para_norm2 > fwd_max {
-                    last_fwd = true;
-                    fwd_max = para_norm2;
-                    nextx = x;
-                    nexty = y;
+                if para_norm2 > self.fwd_max {
+                    self.last_fwd = true;
+                    self.fwd_max = para_norm2;
+                    self.nextx = x;
+                    self.nexty = y;
                 }
-            } else if para_norm2 > bwd_max {
-                last_bwd = true;
-                bwd_max = para_norm2;
-                nextbx = x;
-                nextby = y;
+            } else if para_norm2 > self.bwd_max {
+                self.last_bwd = true;
+                self.bwd_max = para_norm2;
+                self.nextbx = x;
+                self.nextby = y;
             }
-            lastx = x;
-            lasty = y;
-            continue;
+            self.lastx = x;
+            self.lasty = y;
+            return;
         }
-        push!();
+        self.push(x, y);
     }
-    // The end of the path.
-    let first_cmd = |moveto: bool, after: bool| if moveto || after { Cmd::MoveTo } else { Cmd::LineTo };
-    if orig_norm2 != 0.0 {
-        q.push((first_cmd(moveto, after_moveto), nextx, nexty));
-        if bwd_max > 0.0 {
-            q.push((first_cmd(moveto, after_moveto), nextbx, nextby));
+
+    /// The end of the path: the pending run and the last vertex.
+    fn finish(mut self) -> Path {
+        let first_cmd = |moveto: bool, after: bool| if moveto || after { Cmd::MoveTo } else { Cmd::LineTo };
+        if self.orig_norm2 != 0.0 {
+            self.q.push((first_cmd(self.moveto, self.after_moveto), self.nextx, self.nexty));
+            if self.bwd_max > 0.0 {
+                self.q.push((first_cmd(self.moveto, self.after_moveto), self.nextbx, self.nextby));
+            }
+            self.moveto = false;
         }
-        moveto = false;
+        self.q.push((first_cmd(self.moveto, self.after_moveto), self.lastx, self.lasty));
+        self.q
     }
-    q.push((first_cmd(moveto, after_moveto), lastx, lasty));
-    q
 }
