@@ -21,13 +21,14 @@ fn tanh_safe(x: f32) -> f32 {
     return select(-t, t, x >= 0.0);
 }
 
-// Fused activations (codes shared with the planner, `act_code`): 0 none, 1 GELU-tanh, 2 ELU,
-// 3 scale*tanh.
+// Fused activations: GELU-tanh, ELU, scale*tanh, else none (ACT_NONE). The `ACT_*` codes are
+// generated, with the Rust constants the planner fills in, from `act_codes!` in
+// src/gpu/kernels.rs and put before this file in every module.
 fn act(x: f32, kind: u32, scale: f32) -> f32 {
     switch kind {
-        case 1u: { return 0.5 * x * (1.0 + tanh_safe(0.7978845608 * (x + 0.044715 * x * x * x))); }
-        case 2u: { if (x > 0.0) { return x; } return exp(x) - 1.0; }
-        case 3u: { return scale * tanh_safe(x); }
+        case ACT_GELU: { return 0.5 * x * (1.0 + tanh_safe(0.7978845608 * (x + 0.044715 * x * x * x))); }
+        case ACT_ELU: { if (x > 0.0) { return x; } return exp(x) - 1.0; }
+        case ACT_TANH: { return scale * tanh_safe(x); }
         default: { return x; }
     }
 }

@@ -154,6 +154,7 @@ mod tests {
             op,
             inputs: vec![i],
             output: o,
+            repeat: None,
         };
         let relu = Op::Repeat { n: 1 };
         let g = Graph {

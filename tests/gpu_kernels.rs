@@ -3,13 +3,14 @@
 //! reductions, f32 and f16 storage, with and without wgpu's shader runtime checks), against the
 //! CPU path: one test per op family, in the spirit of candle's `test_device!` and ggml's
 //! test-backend-ops. Inputs use a fixed seed; `STRAJNET_TEST_SEED=N` draws fresh ones. Also:
-//! the table covers every op family of the model graph, and the flow-warp kernel matches a CPU
+//! every op has a case and a test, and the flow-warp kernel matches a CPU
 //! loop and the metrics' own warp.
 //! (naga validation of every shader in both precisions is a unit test of `gpu::kernels`.)
 
+use strajnet::model::OpKind;
 use strajnet::tensors::Array;
-use strajnet::testing::ops::{cases, model_op_families, OpDevice, DEFAULT_SEED};
-use strajnet::{Precision, Preset};
+use strajnet::testing::ops::{cases, ops_without_a_case, OpDevice, DEFAULT_SEED};
+use strajnet::Precision;
 
 fn seed() -> u64 {
     match std::env::var("STRAJNET_TEST_SEED").ok().and_then(|s| s.parse().ok()) {
@@ -98,19 +99,15 @@ family_tests! {
     fused_model_parts => "fused",
 }
 
-/// Every op family of both presets' graphs has a case, and every case's family has a test.
+/// Every op has a case and a test here (`Reshape` dispatches nothing), and every case's family
+/// has a test.
 #[test]
-fn every_model_op_family_has_a_case() {
-    let table = cases();
-    for preset in Preset::ALL {
-        for f in model_op_families(preset) {
-            if f == "reshape" {
-                continue; // an alias: no kernel
-            }
-            assert!(table.iter().any(|c| c.family() == f), "{preset}: no op case for family `{f}`");
-        }
+fn every_op_has_a_case_and_a_test() {
+    assert_eq!(ops_without_a_case(), Vec::<&str>::new(), "ops with no case in `testing::ops::cases`");
+    for k in OpKind::ALL.iter().filter(|k| **k != OpKind::Reshape) {
+        assert!(FAMILIES.contains(&k.name()), "op `{}` has no test in `family_tests!`", k.name());
     }
-    for c in &table {
+    for c in &cases() {
         assert!(FAMILIES.contains(&c.family()), "case `{}`: family `{}` has no test", c.name(), c.family());
     }
 }

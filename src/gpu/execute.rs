@@ -67,9 +67,15 @@ impl Default for GpuOptions {
 const STORAGE_BUFFERS_PER_STAGE: u32 = 6;
 const WORKGROUP_STORAGE: u32 = 16384;
 
+/// What `plan` needs from an adapter.
 pub(crate) fn needs(plan: &Plan) -> Needs {
-    let (max_binding, binding_tensor) = plan.largest_binding();
-    let (max_buffer, buffer_tensor) = plan.largest_buffer();
+    needs_with(&plan.options, plan.largest_binding(), plan.largest_buffer())
+}
+
+/// What plans made with `options` need from an adapter when they bind at most `binding` bytes
+/// and allocate at most `buffer` bytes in one buffer (each with the tensor that needs it).
+fn needs_with(options: &PlanOptions, binding: (u64, String), buffer: (u64, String)) -> Needs {
+    let ((max_binding, binding_tensor), (max_buffer, buffer_tensor)) = (binding, buffer);
     Needs {
         max_binding,
         binding_tensor,
@@ -77,9 +83,9 @@ pub(crate) fn needs(plan: &Plan) -> Needs {
         buffer_tensor,
         storage_buffers_per_stage: STORAGE_BUFFERS_PER_STAGE,
         workgroup_storage: WORKGROUP_STORAGE,
-        f16: plan.options.dtype == Dtype::F16,
-        subgroups: plan.options.limits.subgroups,
-        cooperative_matrix: plan.options.limits.coop.is_some(),
+        f16: options.dtype == Dtype::F16,
+        subgroups: options.limits.subgroups,
+        cooperative_matrix: options.limits.coop.is_some(),
     }
 }
 
@@ -160,112 +166,31 @@ impl GpuModel {
     pub fn new(weights: &PreparedWeights, plan_graph: Option<Arc<Graph>>, opts: &GpuOptions) -> Result<GpuModel> {
         let t0 = Instant::now();
         let choice: AdapterChoice = super::device::choose_adapter(&opts.adapter, opts.hardware_only)?;
-        let al = choice.adapter.limits();
-        let features = choice.adapter.features();
-        if opts.dtype == Dtype::F16 && !features.contains(wgpu::Features::SHADER_F16) {
-            return Err(Error::DeviceLimits(format!("adapter `{}` has no f16 shaders (SHADER_F16)", choice.info.name)));
-        }
-        // Tensor cores: a usable cooperative-matrix configuration (f32 accumulation, the
-        // storage precision's operands, one fixed subgroup size), unless a GEMM is forced.
-        let coop = if features.contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX) && opts.gemm == GemmVariant::Auto {
-            let caps: Vec<CoopCaps> = choice.adapter.cooperative_matrix_properties().iter().map(CoopCaps::from).collect();
-            let (lo, hi) = (choice.info.subgroup_min_size, choice.info.subgroup_max_size);
-            choose_coop(&caps, opts.dtype, if lo == hi { hi } else { 0 })
-        } else {
-            None
-        };
-        let limits = PlanLimits {
-            max_binding: al.max_storage_buffer_binding_size,
-            offset_align: al.min_storage_buffer_offset_alignment as u64,
-            direct_gemm: super::device::prefer_direct_gemm(&choice.info, opts.gemm),
-            // The subgroup kernels run workgroups of 64 invocations made of whole subgroups.
-            subgroups: opts.subgroups && features.contains(wgpu::Features::SUBGROUP) && choice.info.subgroup_max_size <= 64,
-            coop,
-        };
+        let limits = adapter_plan_limits(&choice, opts)?;
         let popts = PlanOptions { limits, reuse: opts.buffer_reuse, dtype: opts.dtype, fuse: opts.fuse };
         let plan = plan_graph.as_ref().map(|g| Plan::from_graph(g.clone(), popts, &[], None)).transpose()?;
         let plan_s = t0.elapsed().as_secs_f64();
 
         let t1 = Instant::now();
-        // The binding limit requested is what the model's plan binds at most (plans of other
-        // batch sizes are split to fit it); buffers cannot be split, so the buffer-size limit is
-        // the adapter's (a bigger batch needs bigger pool buffers).
-        let mut need = match &plan {
-            Some(p) => needs(p),
-            None => Needs {
-                max_binding: al.max_storage_buffer_binding_size.min(1 << 30),
-                binding_tensor: String::new(),
-                max_buffer: 0,
-                buffer_tensor: String::new(),
-                storage_buffers_per_stage: STORAGE_BUFFERS_PER_STAGE,
-                workgroup_storage: WORKGROUP_STORAGE,
-                f16: opts.dtype == Dtype::F16,
-                subgroups: limits.subgroups,
-                cooperative_matrix: false,
-            },
-        };
-        need.max_buffer = need.max_buffer.max(al.max_buffer_size.min(1 << 40));
-        need.subgroups = limits.subgroups;
-        need.cooperative_matrix = limits.coop.is_some();
-        let ctx = GpuContext::new(choice, &need)?;
+        let ctx = request_device(choice, plan.as_ref(), &popts)?;
         let device_s = t1.elapsed().as_secs_f64();
         let limits = PlanLimits {
             max_binding: ctx.limits.max_storage_buffer_binding_size,
             offset_align: ctx.limits.min_storage_buffer_offset_alignment as u64,
             ..limits
         };
-        let mut popts = PlanOptions { limits, ..popts };
+        let popts = PlanOptions { limits, ..popts };
         let layout = Arc::new(match &plan_graph {
             Some(g) => WeightLayout::of(g, opts.dtype, limits),
             None => WeightLayout::default(),
         });
 
         let t2 = Instant::now();
-        let mut pipelines = PipelineCache::new(opts.shader_checks);
-        pipelines.coop = limits.coop;
-        let mut notes = vec![];
-        // The cooperative-matrix GEMM compiles in its own error scope: a driver that rejects it
-        // gets the tiled GEMM and a note, not a failed load.
-        let mut plan = plan;
-        if limits.coop.is_some() {
-            let compiled = ctx.scoped("compiling the cooperative-matrix GEMM", || {
-                pipelines.get_or_create(&ctx.device, (Kernel::GemmCoop, opts.dtype));
-            });
-            if let Err(e) = compiled {
-                notes.push(format!("cooperative matrices not used: the kernel did not compile ({e}); using the tiled GEMM"));
-                popts.limits.coop = None;
-                pipelines = PipelineCache::new(opts.shader_checks);
-                plan = plan_graph.as_ref().map(|g| Plan::from_graph(g.clone(), popts, &[], None)).transpose()?;
-            }
-        }
-        if let Some(p) = &plan {
-            ctx.scoped("creating pipelines", || {
-                for k in p.kernels() {
-                    pipelines.get_or_create(&ctx.device, (k, opts.dtype));
-                }
-            })?;
-        }
-        // Pipelines compile lazily on some drivers; a wait makes the figure honest.
-        ctx.wait()?;
+        let (pipelines, popts, notes) = compile_pipelines(&ctx, opts, popts, plan, plan_graph.as_ref())?;
         let pipelines_s = t2.elapsed().as_secs_f64();
 
         let t3 = Instant::now();
-        let arenas = ctx.scoped("uploading weights", || {
-            let arenas: Vec<wgpu::Buffer> = layout
-                .arenas
-                .iter()
-                .enumerate()
-                .map(|(i, &b)| storage_buffer(&ctx.device, &format!("weights {i}"), b, wgpu::BufferUsages::empty()))
-                .collect();
-            for (name, arr) in &weights.by_name {
-                if let Some(&(a, off)) = layout.place.get(name) {
-                    ctx.queue.write_buffer(&arenas[a], off, &encode(&arr.data, opts.dtype));
-                }
-            }
-            arenas
-        })?;
-        ctx.queue.submit([]);
-        ctx.wait()?;
+        let arenas = upload_weights(&ctx, &layout, weights, opts.dtype)?;
         let weight_upload_s = t3.elapsed().as_secs_f64();
         let dummy = storage_buffer(&ctx.device, "dummy", 16, wgpu::BufferUsages::empty());
         let mut shared = Arc::new(GpuShared {
@@ -296,6 +221,106 @@ impl GpuModel {
         }
         Ok(GpuModel { shared })
     }
+}
+
+/// The planner's limits on the adapter of `choice` before a device exists: its binding limits,
+/// the GEMM it prefers, subgroups and a usable cooperative-matrix configuration (tensor cores:
+/// f32 accumulation, the storage precision's operands, one fixed subgroup size) unless a GEMM is
+/// forced. An f16 model on an adapter without f16 shaders is an error.
+fn adapter_plan_limits(choice: &AdapterChoice, opts: &GpuOptions) -> Result<PlanLimits> {
+    let al = choice.adapter.limits();
+    let features = choice.adapter.features();
+    if opts.dtype == Dtype::F16 && !features.contains(wgpu::Features::SHADER_F16) {
+        return Err(Error::DeviceLimits(format!("adapter `{}` has no f16 shaders (SHADER_F16)", choice.info.name)));
+    }
+    let coop = if features.contains(wgpu::Features::EXPERIMENTAL_COOPERATIVE_MATRIX) && opts.gemm == GemmVariant::Auto {
+        let caps: Vec<CoopCaps> = choice.adapter.cooperative_matrix_properties().iter().map(CoopCaps::from).collect();
+        let (lo, hi) = (choice.info.subgroup_min_size, choice.info.subgroup_max_size);
+        choose_coop(&caps, opts.dtype, if lo == hi { hi } else { 0 })
+    } else {
+        None
+    };
+    Ok(PlanLimits {
+        max_binding: al.max_storage_buffer_binding_size,
+        offset_align: al.min_storage_buffer_offset_alignment as u64,
+        direct_gemm: super::device::prefer_direct_gemm(&choice.info, opts.gemm),
+        // The subgroup kernels run workgroups of 64 invocations made of whole subgroups.
+        subgroups: opts.subgroups && features.contains(wgpu::Features::SUBGROUP) && choice.info.subgroup_max_size <= 64,
+        coop,
+    })
+}
+
+/// Create the device. The binding limit requested is what the model's `plan` binds at most
+/// (plans of other batch sizes are split to fit it; without a plan, the adapter's up to 1 GiB);
+/// buffers cannot be split, so the buffer-size limit is the adapter's (a bigger batch needs
+/// bigger pool buffers).
+fn request_device(choice: AdapterChoice, plan: Option<&Plan>, popts: &PlanOptions) -> Result<GpuContext> {
+    let al = choice.adapter.limits();
+    let (binding, buffer) = match plan {
+        Some(p) => (p.largest_binding(), p.largest_buffer()),
+        None => ((al.max_storage_buffer_binding_size.min(1 << 30), String::new()), (0, String::new())),
+    };
+    let mut need = needs_with(popts, binding, buffer);
+    need.max_buffer = need.max_buffer.max(al.max_buffer_size.min(1 << 40));
+    GpuContext::new(choice, &need)
+}
+
+/// Compile the pipelines `plan` uses. The cooperative-matrix GEMM compiles first in its own
+/// error scope: a driver that rejects it gets the tiled GEMM (the options and plan without
+/// cooperative matrices) and a note, not a failed load. Returns the pipelines, the options plans
+/// are made with and the notes.
+fn compile_pipelines(
+    ctx: &GpuContext,
+    opts: &GpuOptions,
+    mut popts: PlanOptions,
+    mut plan: Option<Plan>,
+    plan_graph: Option<&Arc<Graph>>,
+) -> Result<(PipelineCache, PlanOptions, Vec<String>)> {
+    let mut pipelines = PipelineCache::new(opts.shader_checks);
+    pipelines.coop = popts.limits.coop;
+    let mut notes = vec![];
+    if popts.limits.coop.is_some() {
+        let compiled = ctx.scoped("compiling the cooperative-matrix GEMM", || {
+            pipelines.get_or_create(&ctx.device, (Kernel::GemmCoop, opts.dtype));
+        });
+        if let Err(e) = compiled {
+            notes.push(format!("cooperative matrices not used: the kernel did not compile ({e}); using the tiled GEMM"));
+            popts.limits.coop = None;
+            pipelines = PipelineCache::new(opts.shader_checks);
+            plan = plan_graph.map(|g| Plan::from_graph(g.clone(), popts, &[], None)).transpose()?;
+        }
+    }
+    if let Some(p) = &plan {
+        ctx.scoped("creating pipelines", || {
+            for k in p.kernels() {
+                pipelines.get_or_create(&ctx.device, (k, opts.dtype));
+            }
+        })?;
+    }
+    // Pipelines compile lazily on some drivers; a wait makes the figure honest.
+    ctx.wait()?;
+    Ok((pipelines, popts, notes))
+}
+
+/// The weight arenas of `layout`, with `weights` uploaded in storage precision `dtype`.
+fn upload_weights(ctx: &GpuContext, layout: &WeightLayout, weights: &PreparedWeights, dtype: Dtype) -> Result<Vec<wgpu::Buffer>> {
+    let arenas = ctx.scoped("uploading weights", || {
+        let arenas: Vec<wgpu::Buffer> = layout
+            .arenas
+            .iter()
+            .enumerate()
+            .map(|(i, &b)| storage_buffer(&ctx.device, &format!("weights {i}"), b, wgpu::BufferUsages::empty()))
+            .collect();
+        for (name, arr) in &weights.by_name {
+            if let Some(&(a, off)) = layout.place.get(name) {
+                ctx.queue.write_buffer(&arenas[a], off, &encode(&arr.data, dtype));
+            }
+        }
+        arenas
+    })?;
+    ctx.queue.submit([]);
+    ctx.wait()?;
+    Ok(arenas)
 }
 
 /// Run a small dense product (odd sizes, bias, activation, residual) with the cooperative-matrix

@@ -11,12 +11,14 @@
 //!   rows, a fused residual) is not copied: they read the slice in place through a strided view.
 //!   A `Concat` input produced by a Dense or LayerNorm for the concat alone is written straight
 //!   into its slot of the concat output.
-//! * **Batches**: steps whose labels differ only in a `wp<k>` part (cross-attention's eight
-//!   waypoints), with the same op and shapes, whose operands are one tensor, weights at a
-//!   constant stride, stacked outputs of an earlier batch, or views at a constant stride, run as
-//!   one dispatch with z = member. Their outputs are stacked in one allocation.
+//! * **Batches**: the nodes of one step of a block the model builder marked as repeated
+//!   ([`crate::model::Repeat`]: cross-attention's eight waypoints), with the same op and shapes,
+//!   whose operands are one tensor, weights at a constant stride, stacked outputs of an earlier
+//!   batch, or views at a constant stride ([`constant_stride`], the test lowering makes too),
+//!   run as one dispatch with z = repetition. Their outputs are stacked in one allocation.
+//!   Labels play no part in it.
 
-use crate::model::{Graph, Op, TensorId, TensorKind};
+use crate::model::{BlockId, Graph, Op, TensorId, TensorKind};
 use std::collections::{BTreeMap, HashMap};
 
 /// A strided view of a larger tensor, in elements: row `r` starts at
@@ -148,20 +150,23 @@ fn view_capable_dense(op: &Op) -> bool {
     matches!(op, Op::Dense { .. })
 }
 
-/// `label` with its `wp<k>` part replaced by `wp*`, and k.
-fn template(label: &str) -> Option<(String, usize)> {
-    let mut k = None;
-    let parts: Vec<String> = label
-        .split('.')
-        .map(|p| match p.strip_prefix("wp").and_then(|d| d.parse::<usize>().ok()) {
-            Some(v) if k.is_none() => {
-                k = Some(v);
-                "wp*".to_string()
-            }
-            _ => p.to_string(),
-        })
-        .collect();
-    k.map(|k| (parts.join("."), k))
+/// The step `step` of the first member of `positions` if every member `k` is at
+/// `positions[0] + k * step` with `step > 0` and the same `key` (storage and row layout): the
+/// one constant-stride test of batching, made by fusion on the graph's tensors and by lowering
+/// on their storage, so that the two cannot disagree.
+pub(crate) fn constant_stride<K: PartialEq>(members: &[(K, u64)]) -> Option<u64> {
+    let (key0, p0) = members.first()?;
+    let step = members.get(1)?.1.checked_sub(*p0).filter(|&s| s > 0)?;
+    members.iter().enumerate().all(|(k, (key, p))| key == key0 && *p == p0 + k as u64 * step).then_some(step)
+}
+
+/// Fusion decisions so far, changed by each pass of [`fuse`].
+struct Fusing {
+    units: Vec<Option<Unit>>,
+    /// The unit that executes node i (after epilogue / prologue fusion).
+    owner: Vec<usize>,
+    loc: Vec<Loc>,
+    in_place: Vec<bool>,
 }
 
 /// The fusion of `g` when `keep` is captured.
@@ -180,18 +185,28 @@ pub fn fuse(g: &Graph, keep: &[TensorId], opts: &FuseOptions) -> Fusion {
         }
     }
     let cx = Ctx { g, kept, producer, consumers };
-    let mut loc = vec![Loc::Own; nt];
-    let mut in_place = vec![false; nt];
-    let mut units: Vec<Option<Unit>> = (0..g.nodes.len())
-        .map(|i| Some(Unit { members: vec![Member { node: i, add: None, prologue: None }], time: i, nodes: vec![i] }))
-        .collect();
+    let mut f = Fusing {
+        units: (0..g.nodes.len())
+            .map(|i| Some(Unit { members: vec![Member { node: i, add: None, prologue: None }], time: i, nodes: vec![i] }))
+            .collect(),
+        owner: (0..g.nodes.len()).collect(),
+        loc: vec![Loc::Own; nt],
+        in_place: vec![false; nt],
+    };
     if !opts.enabled {
-        return Fusion { units: units.into_iter().flatten().collect(), loc, stacks: vec![], in_place };
+        return Fusion { units: f.units.into_iter().flatten().collect(), loc: f.loc, stacks: vec![], in_place: f.in_place };
     }
-    // The unit that executes node i (after epilogue / prologue fusion).
-    let mut owner: Vec<usize> = (0..g.nodes.len()).collect();
+    add_epilogues(&cx, &mut f);
+    ref_grid_prologues(&cx, &mut f);
+    slices_in_place(&cx, &mut f, opts);
+    concat_inputs_in_place(&cx, &mut f, opts);
+    batches_in_order(&cx, f, opts)
+}
 
-    // 1. Add epilogues.
+/// 1. A Dense (without residual) or LayerNorm whose only consumer is an `Add` adds the other
+///    operand in its epilogue.
+fn add_epilogues(cx: &Ctx, f: &mut Fusing) {
+    let g = cx.g;
     for a in 0..g.nodes.len() {
         if g.nodes[a].op != (Op::Add { broadcast: None }) {
             continue;
@@ -201,7 +216,7 @@ pub fn fuse(g: &Graph, keep: &[TensorId], opts: &FuseOptions) -> Fusion {
             let other = g.nodes[a].inputs[1 - i];
             let Some(p) = cx.producer[x] else { continue };
             let ok_op = matches!(g.nodes[p].op, Op::Dense { residual: false, .. } | Op::LayerNorm { .. });
-            let Some(u) = units[p].as_mut() else { continue };
+            let Some(u) = f.units[p].as_mut() else { continue };
             if !ok_op || cx.kept[x] || cx.consumers[x].len() != 1 || cx.stage(p) != cx.stage(a) || other == x {
                 continue;
             }
@@ -211,14 +226,17 @@ pub fn fuse(g: &Graph, keep: &[TensorId], opts: &FuseOptions) -> Fusion {
             u.members[0].add = Some(AddFused { node: a, other });
             u.time = a;
             u.nodes.push(a);
-            units[a] = None;
-            owner[a] = p;
-            loc[x] = Loc::Fused;
+            f.units[a] = None;
+            f.owner[a] = p;
+            f.loc[x] = Loc::Fused;
             break;
         }
     }
+}
 
-    // 2. AddRefGrid inside the deformable attention.
+/// 2. An AddRefGrid whose only consumer is the deformable attention is computed inside it.
+fn ref_grid_prologues(cx: &Ctx, f: &mut Fusing) {
+    let g = cx.g;
     for d in 0..g.nodes.len() {
         if !matches!(g.nodes[d].op, Op::DeformAttention { .. }) {
             continue;
@@ -228,39 +246,42 @@ pub fn fuse(g: &Graph, keep: &[TensorId], opts: &FuseOptions) -> Fusion {
         if g.nodes[p].op != Op::AddRefGrid || cx.kept[pos] || cx.consumers[pos].len() != 1 || cx.stage(p) != cx.stage(d) {
             continue;
         }
-        if let Some(u) = units[d].as_mut() {
+        if let Some(u) = f.units[d].as_mut() {
             u.members[0].prologue = Some(p);
             u.nodes.insert(0, p);
-            units[p] = None;
-            owner[p] = d;
-            loc[pos] = Loc::Fused;
+            f.units[p] = None;
+            f.owner[p] = d;
+            f.loc[pos] = Loc::Fused;
         }
     }
+}
 
-    // Whether operand `idx` of node `c` can be read through a strided view.
-    let view_reader = |units: &[Option<Unit>], owner: &[usize], c: usize, idx: usize, t: TensorId| -> bool {
-        let n = &g.nodes[c];
-        match &n.op {
-            op if view_capable_dense(op) && idx == 0 => {
-                let out = units[owner[c]].as_ref().and_then(|u| u.members[0].add.map(|a| g.nodes[a.node].output));
-                cx.bytes(n.output) <= opts.max_binding && out.is_none_or(|o| cx.bytes(o) <= opts.max_binding)
-            }
-            Op::LayerNorm { .. } => idx == 0,
-            Op::Add { broadcast: None } => {
-                // The residual operand of an Add fused into a view-capable producer.
-                let u = &units[owner[c]];
-                match u.as_ref().map(|u| &u.members[0]) {
-                    Some(m) if m.add.is_some_and(|a| a.node == c && a.other == t) => {
-                        matches!(g.nodes[m.node].op, Op::LayerNorm { .. }) || view_capable_dense(&g.nodes[m.node].op)
-                    }
-                    _ => false,
-                }
-            }
-            _ => false,
+/// Whether operand `idx` (tensor `t`) of node `c` can be read through a strided view.
+fn view_reader(cx: &Ctx, f: &Fusing, opts: &FuseOptions, c: usize, idx: usize, t: TensorId) -> bool {
+    let g = cx.g;
+    let n = &g.nodes[c];
+    match &n.op {
+        op if view_capable_dense(op) && idx == 0 => {
+            let out = f.units[f.owner[c]].as_ref().and_then(|u| u.members[0].add.map(|a| g.nodes[a.node].output));
+            cx.bytes(n.output) <= opts.max_binding && out.is_none_or(|o| cx.bytes(o) <= opts.max_binding)
         }
-    };
+        Op::LayerNorm { .. } => idx == 0,
+        Op::Add { broadcast: None } => {
+            // The residual operand of an Add fused into a view-capable producer.
+            match f.units[f.owner[c]].as_ref().map(|u| &u.members[0]) {
+                Some(m) if m.add.is_some_and(|a| a.node == c && a.other == t) => {
+                    matches!(g.nodes[m.node].op, Op::LayerNorm { .. }) || view_capable_dense(&g.nodes[m.node].op)
+                }
+                _ => false,
+            }
+        }
+        _ => false,
+    }
+}
 
-    // 3. Slices read in place.
+/// 3. A `Slice` read only by view-capable operands is not copied: they read it in place.
+fn slices_in_place(cx: &Ctx, f: &mut Fusing, opts: &FuseOptions) {
+    let g = cx.g;
     for s in 0..g.nodes.len() {
         let Op::Slice { axis, start, len } = g.nodes[s].op else { continue };
         let x = g.nodes[s].inputs[0];
@@ -269,13 +290,13 @@ pub fn fuse(g: &Graph, keep: &[TensorId], opts: &FuseOptions) -> Fusion {
             continue;
         }
         let Some(cs) = cx.eff_consumers(y) else { continue };
-        if cs.is_empty() || !cs.iter().all(|&(c, i)| view_reader(&units, &owner, c, i, g.nodes[c].inputs[i])) {
+        if cs.is_empty() || !cs.iter().all(|&(c, i)| view_reader(cx, f, opts, c, i, g.nodes[c].inputs[i])) {
             continue;
         }
         let xs = &g.tensor(x).shape;
         let last = xs.len() - 1;
         let k = cx.last_dim(y);
-        let (of, v) = match loc[x] {
+        let (of, v) = match f.loc[x] {
             Loc::Own if axis == last => (x, View { base: start, rpo: u32::MAX, outer: 0, ld: xs[last] }),
             Loc::Own => {
                 let inner: usize = xs[axis + 1..].iter().product();
@@ -295,11 +316,15 @@ pub fn fuse(g: &Graph, keep: &[TensorId], opts: &FuseOptions) -> Fusion {
         let mut chain = vec![y];
         cx.reshape_chain(y, &mut chain);
         for t in chain {
-            loc[t] = Loc::View { of, view: v };
+            f.loc[t] = Loc::View { of, view: v };
         }
     }
+}
 
-    // 4. Concat inputs written in place by their producers.
+/// 4. A `Concat` input produced by a Dense or LayerNorm for the concat alone is written
+///    straight into its slot of the concat output.
+fn concat_inputs_in_place(cx: &Ctx, f: &mut Fusing, opts: &FuseOptions) {
+    let g = cx.g;
     for c in 0..g.nodes.len() {
         let Op::Concat { axis } = g.nodes[c].op else { continue };
         let out = g.nodes[c].output;
@@ -311,35 +336,12 @@ pub fn fuse(g: &Graph, keep: &[TensorId], opts: &FuseOptions) -> Fusion {
         let total = os[axis];
         let inner: usize = os[axis + 1..].iter().product();
         let mut off = 0;
-        for &xk in g.nodes[c].inputs.clone().iter() {
+        for &xk in g.nodes[c].inputs.iter() {
             let a_k = g.tensor(xk).shape[axis];
             let this_off = off;
             off += a_k;
-            // Walk back through reshapes to the producing tensor.
-            let mut chain = vec![xk];
-            let mut y = xk;
-            let mut ok = !cx.kept[xk];
-            while let Some(p) = cx.producer[y] {
-                if g.nodes[p].op != Op::Reshape {
-                    break;
-                }
-                y = g.nodes[p].inputs[0];
-                ok &= !cx.kept[y] && cx.last_dim(y) == cx.last_dim(xk) && cx.consumers[y].len() == 1;
-                chain.push(y);
-            }
-            if !ok || cx.consumers[xk].len() != 1 || cx.consumers[y].len() != 1 && y != xk {
-                continue;
-            }
-            // The step writing y must be a Dense or LayerNorm (possibly with a fused Add).
-            let Some(p) = cx.producer[y] else { continue };
-            let Some(u) = units[owner[p]].as_ref() else { continue };
-            let m = &u.members[0];
-            let writes_y = m.add.map_or(g.nodes[m.node].output, |a| g.nodes[a.node].output) == y;
-            let kind_ok = matches!(g.nodes[m.node].op, Op::LayerNorm { .. }) || view_capable_dense(&g.nodes[m.node].op);
-            if !writes_y || !kind_ok || loc[y] != Loc::Own || cx.bytes(y) > opts.max_binding {
-                continue;
-            }
-            let kd = cx.last_dim(y);
+            let Some(chain) = slot_writer_chain(cx, f, opts, xk) else { continue };
+            let kd = cx.last_dim(chain[chain.len() - 1]);
             let v = if axis == last {
                 View { base: this_off, rpo: u32::MAX, outer: 0, ld: total }
             } else {
@@ -347,120 +349,162 @@ pub fn fuse(g: &Graph, keep: &[TensorId], opts: &FuseOptions) -> Fusion {
                 View { base: this_off * inner, rpo: rpo as u32, outer: total * inner, ld: kd }
             };
             for t in chain {
-                loc[t] = Loc::View { of: out, view: v };
+                f.loc[t] = Loc::View { of: out, view: v };
             }
-            in_place[xk] = true;
+            f.in_place[xk] = true;
         }
     }
+}
 
-    // 5. Batches of isomorphic `wp<k>` steps.
-    let mut blacklist: Vec<String> = vec![];
+/// The tensors from concat input `xk` back through reshapes to the one a Dense or LayerNorm
+/// step writes (last), if that step can write it into the concat's slot.
+fn slot_writer_chain(cx: &Ctx, f: &Fusing, opts: &FuseOptions, xk: TensorId) -> Option<Vec<TensorId>> {
+    let g = cx.g;
+    // Walk back through reshapes to the producing tensor.
+    let mut chain = vec![xk];
+    let mut y = xk;
+    let mut ok = !cx.kept[xk];
+    while let Some(p) = cx.producer[y] {
+        if g.nodes[p].op != Op::Reshape {
+            break;
+        }
+        y = g.nodes[p].inputs[0];
+        ok &= !cx.kept[y] && cx.last_dim(y) == cx.last_dim(xk) && cx.consumers[y].len() == 1;
+        chain.push(y);
+    }
+    if !ok || cx.consumers[xk].len() != 1 || cx.consumers[y].len() != 1 && y != xk {
+        return None;
+    }
+    // The step writing y must be a Dense or LayerNorm (possibly with a fused Add).
+    let p = cx.producer[y]?;
+    let m = &f.units[f.owner[p]].as_ref()?.members[0];
+    let writes_y = m.add.map_or(g.nodes[m.node].output, |a| g.nodes[a.node].output) == y;
+    let kind_ok = matches!(g.nodes[m.node].op, Op::LayerNorm { .. }) || view_capable_dense(&g.nodes[m.node].op);
+    if !writes_y || !kind_ok || f.loc[y] != Loc::Own || cx.bytes(y) > opts.max_binding {
+        return None;
+    }
+    Some(chain)
+}
+
+/// 5. Batches of the same layer of a repeated block, dropping any batch that would make a step
+///    run before a step producing what it reads, until none does.
+fn batches_in_order(cx: &Ctx, f: Fusing, opts: &FuseOptions) -> Fusion {
+    let g = cx.g;
+    let mut refused: Vec<BatchKey> = vec![];
     loop {
-        let (batched, stacks) = batch(&cx, &units, &owner, &loc, opts, &blacklist);
-        // Every step must run after the steps producing what it reads.
-        let mut final_units: Vec<Unit> = vec![];
+        let (batched, stacks) = batch(cx, &f.units, &f.owner, &f.loc, opts, &refused);
+        let mut units: Vec<Unit> = vec![];
         let mut in_batch = vec![false; g.nodes.len()];
         for (_, b) in &batched {
             for m in &b.members {
                 in_batch[m.node] = true;
             }
-            final_units.push(b.clone());
+            units.push(b.clone());
         }
-        for u in units.iter().flatten() {
+        for u in f.units.iter().flatten() {
             if !in_batch[u.members[0].node] {
-                final_units.push(u.clone());
+                units.push(u.clone());
             }
         }
-        final_units.sort_by_key(|u| u.time);
-        let mut unit_of = vec![usize::MAX; g.nodes.len()];
-        for (ui, u) in final_units.iter().enumerate() {
-            for &n in &u.nodes {
-                unit_of[n] = ui;
-            }
+        units.sort_by_key(|u| u.time);
+        match out_of_order_batch(cx, &f, &units, &batched) {
+            Some(k) => refused.push(k),
+            None => return Fusion { units, loc: f.loc, stacks, in_place: f.in_place },
         }
-        // Nodes that dispatch nothing (reshapes, in-place slices, concatenations written
-        // wholly in place) only alias their inputs: look through them.
-        let alias = |n: usize| -> bool {
-            let nd = &g.nodes[n];
-            match nd.op {
-                Op::Reshape => true,
-                Op::Slice { .. } => loc[nd.output].is_view(),
-                Op::Concat { .. } => nd.inputs.iter().all(|&t| in_place[t]),
-                _ => false,
-            }
-        };
-        fn producers(g: &Graph, cx: &Ctx, alias: &dyn Fn(usize) -> bool, t: TensorId, out: &mut Vec<usize>) {
-            if let Some(p) = cx.producer[t] {
-                if alias(p) {
-                    for &i in &g.nodes[p].inputs {
-                        producers(g, cx, alias, i, out);
-                    }
-                } else {
-                    out.push(p);
+    }
+}
+
+/// A batch of `batched` that makes one of `units` read a tensor produced by a later unit.
+fn out_of_order_batch(cx: &Ctx, f: &Fusing, units: &[Unit], batched: &[(BatchKey, Unit)]) -> Option<BatchKey> {
+    let g = cx.g;
+    let mut unit_of = vec![usize::MAX; g.nodes.len()];
+    for (ui, u) in units.iter().enumerate() {
+        for &n in &u.nodes {
+            unit_of[n] = ui;
+        }
+    }
+    // Nodes that dispatch nothing (reshapes, in-place slices, concatenations written wholly in
+    // place) only alias their inputs: look through them.
+    let alias = |n: usize| -> bool {
+        let nd = &g.nodes[n];
+        match nd.op {
+            Op::Reshape => true,
+            Op::Slice { .. } => f.loc[nd.output].is_view(),
+            Op::Concat { .. } => nd.inputs.iter().all(|&t| f.in_place[t]),
+            _ => false,
+        }
+    };
+    fn producers(g: &Graph, cx: &Ctx, alias: &dyn Fn(usize) -> bool, t: TensorId, out: &mut Vec<usize>) {
+        if let Some(p) = cx.producer[t] {
+            if alias(p) {
+                for &i in &g.nodes[p].inputs {
+                    producers(g, cx, alias, i, out);
                 }
+            } else {
+                out.push(p);
             }
         }
-        let mut bad: Option<String> = None;
-        'check: for (ui, u) in final_units.iter().enumerate() {
-            if u.members.len() == 1 && alias(u.members[0].node) {
-                continue;
-            }
-            for &n in &u.nodes {
-                for &t in &g.nodes[n].inputs {
-                    let mut ps = vec![];
-                    producers(g, &cx, &alias, t, &mut ps);
-                    for p in ps {
-                        if unit_of[p] > ui {
-                            bad = batched
-                                .iter()
-                                .find(|(_, b)| b.nodes.contains(&n) || b.nodes.contains(&p))
-                                .map(|(k, _)| k.clone());
-                            if bad.is_some() {
-                                break 'check;
-                            }
+    }
+    for (ui, u) in units.iter().enumerate() {
+        if u.members.len() == 1 && alias(u.members[0].node) {
+            continue;
+        }
+        for &n in &u.nodes {
+            for &t in &g.nodes[n].inputs {
+                let mut ps = vec![];
+                producers(g, cx, &alias, t, &mut ps);
+                for p in ps {
+                    if unit_of[p] > ui {
+                        let bad = batched.iter().find(|(_, b)| b.nodes.contains(&n) || b.nodes.contains(&p)).map(|(k, _)| *k);
+                        if bad.is_some() {
+                            return bad;
                         }
                     }
                 }
             }
         }
-        match bad {
-            Some(k) => blacklist.push(k),
-            None => {
-                return Fusion { units: final_units, loc, stacks, in_place };
-            }
-        }
     }
+    None
 }
 
-/// Candidate batches: template -> batched unit; and the stacks of their outputs.
+/// What the members of one batch share: the same step of one repeated block, with or without
+/// a fused Add.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash)]
+struct BatchKey {
+    block: BlockId,
+    step: usize,
+    add: bool,
+}
+
+/// Candidate batches: key -> batched unit; and the stacks of their outputs.
 fn batch(
     cx: &Ctx,
     units: &[Option<Unit>],
     owner: &[usize],
     loc: &[Loc],
     opts: &FuseOptions,
-    blacklist: &[String],
-) -> (Vec<(String, Unit)>, Vec<Vec<TensorId>>) {
+    refused: &[BatchKey],
+) -> (Vec<(BatchKey, Unit)>, Vec<Vec<TensorId>>) {
     let g = cx.g;
-    let mut groups: BTreeMap<usize, (String, Vec<(usize, usize)>)> = BTreeMap::new();
-    let mut by_key: HashMap<String, usize> = HashMap::new();
+    let mut groups: BTreeMap<usize, (BatchKey, Vec<(usize, usize)>)> = BTreeMap::new();
+    let mut by_key: HashMap<BatchKey, usize> = HashMap::new();
     for u in units.iter().flatten() {
         let m = &u.members[0];
         let op = &g.nodes[m.node].op;
         if !(view_capable_dense(op) || matches!(op, Op::LayerNorm { .. } | Op::Attention { .. })) || m.prologue.is_some() {
             continue;
         }
-        let Some((tpl, k)) = template(&g.nodes[m.node].label) else { continue };
-        let key = format!("{tpl}|{}|{}", op.family(), m.add.is_some());
-        if blacklist.contains(&key) {
+        let Some(r) = g.nodes[m.node].repeat else { continue };
+        let key = BatchKey { block: r.block, step: r.step, add: m.add.is_some() };
+        if refused.contains(&key) {
             continue;
         }
-        let first = *by_key.entry(key.clone()).or_insert(m.node);
-        groups.entry(first).or_insert_with(|| (key, vec![])).1.push((k, m.node));
+        let first = *by_key.entry(key).or_insert(m.node);
+        groups.entry(first).or_insert_with(|| (key, vec![])).1.push((r.index, m.node));
     }
     // Outputs of accepted batches: tensor -> (batch index, z).
     let mut stacked: HashMap<TensorId, (usize, usize)> = HashMap::new();
-    let mut out: Vec<(String, Unit)> = vec![];
+    let mut out: Vec<(BatchKey, Unit)> = vec![];
     let mut stacks = vec![];
     for (_, (key, mut members)) in groups {
         if members.len() < 2 {
@@ -471,71 +515,13 @@ fn batch(
             continue;
         }
         let us: Vec<&Unit> = members.iter().map(|&(_, n)| units[owner[n]].as_ref().unwrap()).collect();
-        let m0 = &us[0].members[0];
-        let n0 = &g.nodes[m0.node];
-        let shapes = |n: usize| -> Vec<Vec<usize>> {
-            g.nodes[n].inputs.iter().chain(std::iter::once(&g.nodes[n].output)).map(|&t| g.tensor(t).shape.clone()).collect()
-        };
-        let out_of = |m: &Member| m.add.map_or(g.nodes[m.node].output, |a| g.nodes[a.node].output);
-        let same = us.iter().all(|u| {
-            let m = &u.members[0];
-            let n = &g.nodes[m.node];
-            n.op == n0.op && shapes(m.node) == shapes(m0.node) && n.stage == n0.stage && !cx.kept[out_of(m)]
-        });
-        if !same {
-            continue;
-        }
-        // Operand columns: inputs, the fused residual, the output.
-        let mut cols: Vec<Vec<TensorId>> =
-            (0..n0.inputs.len()).map(|i| us.iter().map(|u| g.nodes[u.members[0].node].inputs[i]).collect()).collect();
-        if m0.add.is_some() {
-            cols.push(us.iter().map(|u| u.members[0].add.unwrap().other).collect());
-        }
-        let outs: Vec<TensorId> = us.iter().map(|u| out_of(&u.members[0])).collect();
-        let col_ok = |ts: &Vec<TensorId>| -> bool {
-            if ts.iter().all(|&t| t == ts[0]) {
-                return true;
-            }
-            if ts.iter().all(|&t| matches!(g.tensor(t).kind, TensorKind::Weight { .. })) {
-                let places: Option<Vec<(usize, u64)>> = ts.iter().map(|&t| (opts.weight_place)(t)).collect();
-                let Some(p) = places else { return false };
-                let step = p[1].1.wrapping_sub(p[0].1);
-                return p.iter().enumerate().all(|(k, &(a, o))| a == p[0].0 && o == p[0].1 + k as u64 * step) && p[1].1 > p[0].1;
-            }
-            if let Some(&(b, _)) = stacked.get(&ts[0]) {
-                return ts.iter().enumerate().all(|(z, t)| stacked.get(t) == Some(&(b, z)));
-            }
-            let views: Option<Vec<(TensorId, View)>> = ts
-                .iter()
-                .map(|&t| match loc[t] {
-                    Loc::View { of, view } => Some((of, view)),
-                    _ => None,
-                })
-                .collect();
-            let Some(vs) = views else { return false };
-            let step = vs[1].1.base.wrapping_sub(vs[0].1.base);
-            vs.iter().enumerate().all(|(k, (of, v))| {
-                *of == vs[0].0
-                    && (v.rpo, v.outer, v.ld) == (vs[0].1.rpo, vs[0].1.outer, vs[0].1.ld)
-                    && v.base == vs[0].1.base + k * step
-            }) && vs[1].1.base > vs[0].1.base
-        };
-        if !cols.iter().all(col_ok) {
-            continue;
-        }
-        let outs_own = outs.iter().all(|&t| loc[t] == Loc::Own);
-        if !(outs_own || col_ok(&outs)) {
-            continue;
-        }
-        if outs_own && outs.iter().map(|&t| cx.bytes(t)).sum::<u64>() > opts.max_binding {
-            continue;
-        }
+        let Some(outs) = batchable(cx, &us, loc, opts, &stacked) else { continue };
         let bi = out.len();
-        if outs_own {
+        if outs.iter().all(|&t| loc[t] == Loc::Own) {
             for (z, &t) in outs.iter().enumerate() {
                 stacked.insert(t, (bi, z));
             }
-            stacks.push(outs.clone());
+            stacks.push(outs);
         }
         let mut nodes: Vec<usize> = us.iter().flat_map(|u| u.nodes.iter().copied()).collect();
         nodes.sort();
@@ -551,13 +537,85 @@ fn batch(
     (out, stacks)
 }
 
+/// The members' outputs if units `us` (one per repetition, in order) can run as one dispatch:
+/// the same op, shapes and stage, nothing captured, and every operand column one tensor,
+/// weights at a constant stride, the stacked outputs of an earlier batch (`stacked`: tensor ->
+/// (batch, z)) or views at a constant stride.
+fn batchable(
+    cx: &Ctx,
+    us: &[&Unit],
+    loc: &[Loc],
+    opts: &FuseOptions,
+    stacked: &HashMap<TensorId, (usize, usize)>,
+) -> Option<Vec<TensorId>> {
+    let g = cx.g;
+    let m0 = &us[0].members[0];
+    let n0 = &g.nodes[m0.node];
+    let shapes = |n: usize| -> Vec<Vec<usize>> {
+        g.nodes[n].inputs.iter().chain(std::iter::once(&g.nodes[n].output)).map(|&t| g.tensor(t).shape.clone()).collect()
+    };
+    let out_of = |m: &Member| m.add.map_or(g.nodes[m.node].output, |a| g.nodes[a.node].output);
+    let same = us.iter().all(|u| {
+        let m = &u.members[0];
+        let n = &g.nodes[m.node];
+        n.op == n0.op && shapes(m.node) == shapes(m0.node) && n.stage == n0.stage && !cx.kept[out_of(m)]
+    });
+    if !same {
+        return None;
+    }
+    // Operand columns: inputs, the fused residual, the output.
+    let mut cols: Vec<Vec<TensorId>> =
+        (0..n0.inputs.len()).map(|i| us.iter().map(|u| g.nodes[u.members[0].node].inputs[i]).collect()).collect();
+    if m0.add.is_some() {
+        cols.push(us.iter().map(|u| u.members[0].add.unwrap().other).collect());
+    }
+    let outs: Vec<TensorId> = us.iter().map(|u| out_of(&u.members[0])).collect();
+    let col_ok = |ts: &Vec<TensorId>| -> bool {
+        if ts.iter().all(|&t| t == ts[0]) {
+            return true;
+        }
+        if ts.iter().all(|&t| matches!(g.tensor(t).kind, TensorKind::Weight { .. })) {
+            let places: Option<Vec<(usize, u64)>> = ts.iter().map(|&t| (opts.weight_place)(t)).collect();
+            return places.is_some_and(|p| constant_stride(&p).is_some());
+        }
+        if let Some(&(b, _)) = stacked.get(&ts[0]) {
+            return ts.iter().enumerate().all(|(z, t)| stacked.get(t) == Some(&(b, z)));
+        }
+        // Views of one tensor with one row layout (the view without its base), bases at a
+        // constant stride.
+        let views: Option<Vec<((TensorId, View), u64)>> = ts
+            .iter()
+            .map(|&t| match loc[t] {
+                Loc::View { of, view } => Some(((of, View { base: 0, ..view }), view.base as u64)),
+                _ => None,
+            })
+            .collect();
+        views.is_some_and(|v| constant_stride(&v).is_some())
+    };
+    if !cols.iter().all(col_ok) {
+        return None;
+    }
+    let outs_own = outs.iter().all(|&t| loc[t] == Loc::Own);
+    if !(outs_own || col_ok(&outs)) {
+        return None;
+    }
+    if outs_own && outs.iter().map(|&t| cx.bytes(t)).sum::<u64>() > opts.max_binding {
+        return None;
+    }
+    Some(outs)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
 
     #[test]
-    fn templates() {
-        assert_eq!(template("cross.wp3.attn.query"), Some(("cross.wp*.attn.query".into(), 3)));
-        assert_eq!(template("encoder.stage1.block0"), None);
+    fn constant_strides() {
+        assert_eq!(constant_stride(&[(0, 8), (0, 20), (0, 32)]), Some(12));
+        assert_eq!(constant_stride(&[(0, 8), (0, 20), (0, 33)]), None, "not arithmetic");
+        assert_eq!(constant_stride(&[(0, 8), (1, 20)]), None, "another storage or row layout");
+        assert_eq!(constant_stride(&[(0, 20), (0, 8)]), None, "decreasing");
+        assert_eq!(constant_stride(&[(0, 8), (0, 8)]), None, "one place");
+        assert_eq!(constant_stride(&[(0, 8)]), None, "one member");
     }
 }

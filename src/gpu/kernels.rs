@@ -1,15 +1,16 @@
-//! The WGSL kernels: one shader file per operator family (`shaders/*.wgsl`, embedded), the
-//! [`Kernel`] table that names every entry point, the parameter block of every kernel as one
-//! Rust definition ([`kernel_params!`]: a `bytemuck::Pod` struct and the WGSL struct it is
-//! mirrored by, generated from the same field list) and the pipeline cache.
+//! The WGSL kernels: the [`ShaderFile`]s (`shaders/*.wgsl`, embedded, one per operator family
+//! and variant), the [`Kernel`] table that names every entry point with its file and inputs,
+//! the parameter block of every kernel as one Rust definition ([`kernel_params!`]: a
+//! `bytemuck::Pod` struct and the WGSL struct it is mirrored by, generated from the same field
+//! list), the activation codes (Rust and WGSL from one list) and the pipeline cache.
 //!
-//! A module is assembled per (family, [`Dtype`]): `enable f16;` where needed, the storage
+//! A module is assembled per (shader file, [`Dtype`]): `enable f16;` where needed, the storage
 //! aliases `st` / `st4` (`f32` or `f16`: kernels load `f32(X[i])` and store `st(v)`, so every
-//! computation is in f32 and only storage changes), the parameter structs of the family's
-//! kernels, `shaders/common.wgsl`, the GEMM prelude for the matmul families, then the family
-//! file. Binding layout, shared by every kernel: 0 the kernel's uniform parameter block, 1 the
-//! output (read-write), 2.. the inputs in order. Tile sizes are WGSL `override` constants fed
-//! from [`GEMM_TILE`] when a pipeline is created.
+//! computation is in f32 and only storage changes), the parameter structs of the file's
+//! kernels, the activation codes ([`ACT_WGSL`]), `shaders/common.wgsl`, the GEMM prelude for
+//! the matmul files, then the file itself. Binding layout, shared by every kernel: 0 the
+//! kernel's uniform parameter block, 1 the output (read-write), 2.. the inputs in order. Tile
+//! sizes are WGSL `override` constants fed from [`GEMM_TILE`] when a pipeline is created.
 
 use std::collections::HashMap;
 
@@ -50,8 +51,14 @@ pub trait KernelParams: bytemuck::Pod {
 
 /// Define a kernel parameter struct once: the Rust `#[repr(C)]` `Pod` struct and its WGSL
 /// declaration (`KernelParams::WGSL`) come from the same field list, so they cannot drift.
-/// Fields are `u32`, `i32` or `f32`.
+/// Fields are `u32`, `i32` or `f32`. The second form defines several structs and a constant
+/// listing their WGSL declarations (a shader file whose kernels each have their own struct).
 macro_rules! kernel_params {
+    ($(#[$lm:meta])* pub const $list:ident; $($(#[$m:meta])* pub struct $name:ident { $($(#[$fm:meta])* pub $f:ident : $t:ident),* $(,)? })+) => {
+        $($crate::gpu::kernels::kernel_params! { $(#[$m])* pub struct $name { $($(#[$fm])* pub $f: $t),* } })+
+        $(#[$lm])*
+        pub const $list: &[&str] = &[$(<$name as $crate::gpu::kernels::KernelParams>::WGSL),+];
+    };
     ($(#[$m:meta])* pub struct $name:ident { $($(#[$fm:meta])* pub $f:ident : $t:ident),* $(,)? }) => {
         $(#[$m])*
         #[repr(C)]
@@ -149,122 +156,93 @@ pub fn choose_coop(caps: &[CoopCaps], dtype: Dtype, subgroup: u32) -> Option<Coo
         .map(|size| CoopConfig { size, ab: dtype, subgroup })
 }
 
-/// The shader files (operator families).
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Family {
-    Matmul,
-    MatmulVec4,
-    /// The GEMM on cooperative matrices (`matmul_coop.wgsl`).
-    MatmulCoop,
-    LayerNorm,
-    /// `layer_norm.wgsl` with the subgroup reduction of `layer_norm_subgroup.wgsl`.
-    LayerNormSubgroup,
-    Elementwise,
-    WindowAttention,
-    Attention,
-    DeformAttention,
-    /// An attention family with its subgroup entry point (`softmax_subgroup.wgsl` and the
-    /// family's `*_subgroup.wgsl` appended).
-    WindowAttentionSubgroup,
-    AttentionSubgroup,
-    DeformAttentionSubgroup,
-    Conv,
-    Sample,
+/// Define the shader files once: the enum, its `ALL` list and each file's name and source, from
+/// one row per file, so a file added here is in every list (the naga test validates `ALL`).
+macro_rules! shader_files {
+    ($($(#[$m:meta])* $v:ident => $file:literal, $body:expr;)+) => {
+        /// The shader files: one WGSL module per file (some files appended to another's source).
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum ShaderFile {
+            $($(#[$m])* $v,)+
+        }
+        impl ShaderFile {
+            #[cfg(test)]
+            pub const ALL: &'static [ShaderFile] = &[$(ShaderFile::$v),+];
+            pub fn file(self) -> &'static str {
+                match self {
+                    $(ShaderFile::$v => $file,)+
+                }
+            }
+            pub fn body(self) -> &'static str {
+                match self {
+                    $(ShaderFile::$v => $body,)+
+                }
+            }
+        }
+    };
 }
 
-impl Family {
-    #[cfg(test)]
-    pub const ALL: [Family; 14] = [
-        Family::Matmul,
-        Family::MatmulVec4,
-        Family::MatmulCoop,
-        Family::LayerNorm,
-        Family::LayerNormSubgroup,
-        Family::Elementwise,
-        Family::WindowAttention,
-        Family::Attention,
-        Family::DeformAttention,
-        Family::WindowAttentionSubgroup,
-        Family::AttentionSubgroup,
-        Family::DeformAttentionSubgroup,
-        Family::Conv,
-        Family::Sample,
-    ];
-    pub fn file(self) -> &'static str {
-        match self {
-            Family::Matmul => "matmul.wgsl",
-            Family::MatmulVec4 => "matmul_vec4.wgsl",
-            Family::MatmulCoop => "matmul_coop.wgsl",
-            Family::LayerNorm => "layer_norm.wgsl",
-            Family::LayerNormSubgroup => "layer_norm_subgroup.wgsl",
-            Family::Elementwise => "elementwise.wgsl",
-            Family::WindowAttention => "window_attention.wgsl",
-            Family::Attention => "attention.wgsl",
-            Family::DeformAttention => "deform_attention.wgsl",
-            Family::WindowAttentionSubgroup => "window_attention_subgroup.wgsl",
-            Family::AttentionSubgroup => "attention_subgroup.wgsl",
-            Family::DeformAttentionSubgroup => "deform_attention_subgroup.wgsl",
-            Family::Conv => "conv.wgsl",
-            Family::Sample => "sample.wgsl",
-        }
-    }
-    pub fn body(self) -> &'static str {
-        match self {
-            Family::Matmul => include_str!("../../shaders/matmul.wgsl"),
-            Family::MatmulVec4 => include_str!("../../shaders/matmul_vec4.wgsl"),
-            Family::MatmulCoop => include_str!("../../shaders/matmul_coop.wgsl"),
-            Family::LayerNorm => include_str!("../../shaders/layer_norm.wgsl"),
-            Family::LayerNormSubgroup => {
-                concat!(
-                    include_str!("../../shaders/layer_norm.wgsl"),
-                    "\n",
-                    include_str!("../../shaders/layer_norm_subgroup.wgsl")
-                )
-            }
-            Family::Elementwise => include_str!("../../shaders/elementwise.wgsl"),
-            Family::WindowAttention => include_str!("../../shaders/window_attention.wgsl"),
-            Family::Attention => include_str!("../../shaders/attention.wgsl"),
-            Family::DeformAttention => include_str!("../../shaders/deform_attention.wgsl"),
-            Family::WindowAttentionSubgroup => concat!(
-                include_str!("../../shaders/window_attention.wgsl"),
-                "\n",
-                include_str!("../../shaders/softmax_subgroup.wgsl"),
-                "\n",
-                include_str!("../../shaders/window_attention_subgroup.wgsl")
-            ),
-            Family::AttentionSubgroup => concat!(
-                include_str!("../../shaders/attention.wgsl"),
-                "\n",
-                include_str!("../../shaders/softmax_subgroup.wgsl"),
-                "\n",
-                include_str!("../../shaders/attention_subgroup.wgsl")
-            ),
-            Family::DeformAttentionSubgroup => concat!(
-                include_str!("../../shaders/deform_attention.wgsl"),
-                "\n",
-                include_str!("../../shaders/softmax_subgroup.wgsl"),
-                "\n",
-                include_str!("../../shaders/deform_attention_subgroup.wgsl")
-            ),
-            Family::Conv => include_str!("../../shaders/conv.wgsl"),
-            Family::Sample => include_str!("../../shaders/sample.wgsl"),
-        }
-    }
-    /// The parameter structs the family's kernels use (WGSL declarations).
+shader_files! {
+    Matmul => "matmul.wgsl", include_str!("../../shaders/matmul.wgsl");
+    MatmulVec4 => "matmul_vec4.wgsl", include_str!("../../shaders/matmul_vec4.wgsl");
+    /// The GEMM on cooperative matrices (`matmul_coop.wgsl`).
+    MatmulCoop => "matmul_coop.wgsl", include_str!("../../shaders/matmul_coop.wgsl");
+    LayerNorm => "layer_norm.wgsl", include_str!("../../shaders/layer_norm.wgsl");
+    /// `layer_norm.wgsl` with the subgroup reduction of `layer_norm_subgroup.wgsl`.
+    LayerNormSubgroup => "layer_norm_subgroup.wgsl", concat!(
+        include_str!("../../shaders/layer_norm.wgsl"),
+        "\n",
+        include_str!("../../shaders/layer_norm_subgroup.wgsl")
+    );
+    Elementwise => "elementwise.wgsl", include_str!("../../shaders/elementwise.wgsl");
+    WindowAttention => "window_attention.wgsl", include_str!("../../shaders/window_attention.wgsl");
+    Attention => "attention.wgsl", include_str!("../../shaders/attention.wgsl");
+    DeformAttention => "deform_attention.wgsl", include_str!("../../shaders/deform_attention.wgsl");
+    /// An attention file with its subgroup entry point (`softmax_subgroup.wgsl` and the
+    /// family's `*_subgroup.wgsl` appended).
+    WindowAttentionSubgroup => "window_attention_subgroup.wgsl", concat!(
+        include_str!("../../shaders/window_attention.wgsl"),
+        "\n",
+        include_str!("../../shaders/softmax_subgroup.wgsl"),
+        "\n",
+        include_str!("../../shaders/window_attention_subgroup.wgsl")
+    );
+    AttentionSubgroup => "attention_subgroup.wgsl", concat!(
+        include_str!("../../shaders/attention.wgsl"),
+        "\n",
+        include_str!("../../shaders/softmax_subgroup.wgsl"),
+        "\n",
+        include_str!("../../shaders/attention_subgroup.wgsl")
+    );
+    DeformAttentionSubgroup => "deform_attention_subgroup.wgsl", concat!(
+        include_str!("../../shaders/deform_attention.wgsl"),
+        "\n",
+        include_str!("../../shaders/softmax_subgroup.wgsl"),
+        "\n",
+        include_str!("../../shaders/deform_attention_subgroup.wgsl")
+    );
+    Conv => "conv.wgsl", include_str!("../../shaders/conv.wgsl");
+    Sample => "sample.wgsl", include_str!("../../shaders/sample.wgsl");
+}
+
+impl ShaderFile {
+    /// The parameter structs the file's kernels use (WGSL declarations).
     fn params(self) -> Vec<&'static str> {
         use super::lower::*;
         match self {
-            Family::Matmul | Family::MatmulVec4 | Family::MatmulCoop => vec![gemm::GemmParams::WGSL],
-            Family::LayerNorm | Family::LayerNormSubgroup => vec![norm::LayerNormParams::WGSL],
-            Family::Elementwise => elementwise::PARAMS.to_vec(),
-            Family::WindowAttention | Family::WindowAttentionSubgroup => vec![window_attention::WindowAttentionParams::WGSL],
-            Family::Attention | Family::AttentionSubgroup => vec![attention::AttentionParams::WGSL],
-            Family::DeformAttention | Family::DeformAttentionSubgroup => vec![deform::DeformAttentionParams::WGSL],
-            Family::Conv => vec![conv::Conv3x3Params::WGSL],
-            Family::Sample => vec![elementwise::FlowWarpParams::WGSL],
+            ShaderFile::Matmul | ShaderFile::MatmulVec4 | ShaderFile::MatmulCoop => vec![gemm::GemmParams::WGSL],
+            ShaderFile::LayerNorm | ShaderFile::LayerNormSubgroup => vec![norm::LayerNormParams::WGSL],
+            ShaderFile::Elementwise => elementwise::PARAMS.to_vec(),
+            ShaderFile::WindowAttention | ShaderFile::WindowAttentionSubgroup => {
+                vec![window_attention::WindowAttentionParams::WGSL]
+            }
+            ShaderFile::Attention | ShaderFile::AttentionSubgroup => vec![attention::AttentionParams::WGSL],
+            ShaderFile::DeformAttention | ShaderFile::DeformAttentionSubgroup => vec![deform::DeformAttentionParams::WGSL],
+            ShaderFile::Conv => vec![conv::Conv3x3Params::WGSL],
+            ShaderFile::Sample => vec![elementwise::FlowWarpParams::WGSL],
         }
     }
-    /// The complete WGSL source for storage precision `dtype` (the cooperative-matrix family
+    /// The complete WGSL source for storage precision `dtype` (the cooperative-matrix file
     /// also needs its configuration: see [`Self::source_with`]).
     #[cfg(test)]
     pub fn source(self, dtype: Dtype) -> String {
@@ -272,9 +250,10 @@ impl Family {
     }
 
     /// The complete WGSL source for storage precision `dtype` and, for
-    /// [`Family::MatmulCoop`], the cooperative-matrix configuration (default: 16x16 f16).
+    /// [`ShaderFile::MatmulCoop`], the cooperative-matrix configuration (default: 16x16 f16).
     pub fn source_with(self, dtype: Dtype, coop: Option<CoopConfig>) -> String {
-        let coop = (self == Family::MatmulCoop).then(|| coop.unwrap_or(CoopConfig { size: 16, ab: Dtype::F16, subgroup: 32 }));
+        let coop =
+            (self == ShaderFile::MatmulCoop).then(|| coop.unwrap_or(CoopConfig { size: 16, ab: Dtype::F16, subgroup: 32 }));
         let mut enables = String::new();
         if dtype == Dtype::F16 || coop.is_some_and(|c| c.ab == Dtype::F16) {
             enables.push_str("enable f16;\n");
@@ -288,17 +267,17 @@ impl Family {
         };
         let params = self.params().concat();
         let gemm = match self {
-            Family::Matmul | Family::MatmulVec4 | Family::MatmulCoop => GEMM_COMMON,
+            ShaderFile::Matmul | ShaderFile::MatmulVec4 | ShaderFile::MatmulCoop => GEMM_COMMON,
             _ => "",
         };
         let coop = coop.map(|c| c.header()).unwrap_or_default();
-        format!("{enables}{aliases}{coop}\n{params}\n{COMMON}\n{gemm}\n{}", self.body())
+        format!("{enables}{aliases}{coop}\n{params}\n{ACT_WGSL}{COMMON}\n{gemm}\n{}", self.body())
     }
-    /// The values of the `override` constants of this family's pipelines.
+    /// The values of the `override` constants of this file's pipelines.
     pub fn constants(self, coop: Option<CoopConfig>) -> Vec<(&'static str, f64)> {
         match self {
-            Family::MatmulCoop => vec![("CSG", coop.map_or(32, |c| c.subgroup) as f64)],
-            Family::Matmul | Family::MatmulVec4 => {
+            ShaderFile::MatmulCoop => vec![("CSG", coop.map_or(32, |c| c.subgroup) as f64)],
+            ShaderFile::Matmul | ShaderFile::MatmulVec4 => {
                 vec![("BM", GEMM_TILE.bm as f64), ("BN", GEMM_TILE.bn as f64), ("BK", GEMM_TILE.bk as f64)]
             }
             _ => vec![],
@@ -306,156 +285,98 @@ impl Family {
     }
 }
 
-/// One compute entry point.
-#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
-pub enum Kernel {
+/// Define the compute entry points once: the enum, its `ALL` list and each kernel's shader
+/// file, WGSL entry point and input count, from one row per kernel.
+macro_rules! kernels {
+    ($($(#[$m:meta])* $v:ident => $file:ident, $entry:literal, $inputs:literal;)+) => {
+        /// One compute entry point.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum Kernel {
+            $($(#[$m])* $v,)+
+        }
+        impl Kernel {
+            #[cfg(test)]
+            pub const ALL: &'static [Kernel] = &[$(Kernel::$v),+];
+            /// The shader file whose module holds the entry point.
+            pub fn shader_file(self) -> ShaderFile {
+                match self {
+                    $(Kernel::$v => ShaderFile::$file,)+
+                }
+            }
+            /// The WGSL entry point.
+            pub fn entry(self) -> &'static str {
+                match self {
+                    $(Kernel::$v => $entry,)+
+                }
+            }
+            /// How many tensors the entry point reads (bindings 2 .. 2+inputs).
+            pub fn inputs(self) -> usize {
+                match self {
+                    $(Kernel::$v => $inputs,)+
+                }
+            }
+        }
+    };
+}
+
+kernels! {
     /// Implicit GEMM with workgroup-memory tiles (GPUs).
-    Gemm,
+    Gemm => Matmul, "gemm", 4;
     /// The tiled GEMM with vec4 loads (channels multiples of 4).
-    GemmVec4,
+    GemmVec4 => MatmulVec4, "gemm_vec4", 4;
     /// The same product from registers only (software adapters).
-    GemmDirect,
+    GemmDirect => Matmul, "gemm_direct", 4;
     /// The same product on cooperative matrices (tensor cores).
-    GemmCoop,
-    LayerNorm,
+    GemmCoop => MatmulCoop, "gemm_coop", 4;
+    LayerNorm => LayerNorm, "layer_norm", 4;
     /// LayerNorm with subgroup reductions (adapters with subgroups).
-    LayerNormSubgroup,
-    Add,
-    Window,
-    Slice,
-    ConcatPart,
-    Repeat,
-    StepMask,
-    AnyValid,
-    MaskRows,
-    MaxPool,
-    Patchify,
-    MergeGather,
-    AddRefGrid,
-    Logits,
-    GroupProject,
-    WindowAttention,
-    Attention,
-    DeformAttention,
+    LayerNormSubgroup => LayerNormSubgroup, "layer_norm_sg", 4;
+    Add => Elementwise, "add", 2;
+    Window => Elementwise, "window", 1;
+    Slice => Elementwise, "slice", 1;
+    ConcatPart => Elementwise, "concat_part", 1;
+    Repeat => Elementwise, "repeat", 1;
+    StepMask => Elementwise, "step_mask", 1;
+    AnyValid => Elementwise, "any_valid", 1;
+    MaskRows => Elementwise, "mask_rows", 2;
+    MaxPool => Elementwise, "max_pool", 1;
+    Patchify => Elementwise, "patchify", 1;
+    MergeGather => Elementwise, "merge_gather", 1;
+    AddRefGrid => Elementwise, "add_ref_grid", 1;
+    Logits => Elementwise, "logits", 2;
+    GroupProject => Elementwise, "group_project", 2;
+    WindowAttention => WindowAttention, "window_attention", 2;
+    Attention => Attention, "attention", 5;
+    DeformAttention => DeformAttention, "deform_attention", 5;
     /// The attention kernels with one subgroup per query (adapters with subgroups).
-    WindowAttentionSubgroup,
-    AttentionSubgroup,
-    DeformAttentionSubgroup,
-    Conv3x3,
-    FlowWarp,
+    WindowAttentionSubgroup => WindowAttentionSubgroup, "window_attention_sg", 2;
+    AttentionSubgroup => AttentionSubgroup, "attention_sg", 5;
+    DeformAttentionSubgroup => DeformAttentionSubgroup, "deform_attention_sg", 5;
+    Conv3x3 => Conv, "conv3x3", 3;
+    FlowWarp => Sample, "flow_warp", 2;
 }
 
-impl Kernel {
-    #[cfg(test)]
-    pub const ALL: [Kernel; 28] = [
-        Kernel::Gemm,
-        Kernel::GemmVec4,
-        Kernel::GemmDirect,
-        Kernel::GemmCoop,
-        Kernel::LayerNorm,
-        Kernel::LayerNormSubgroup,
-        Kernel::Add,
-        Kernel::Window,
-        Kernel::Slice,
-        Kernel::ConcatPart,
-        Kernel::Repeat,
-        Kernel::StepMask,
-        Kernel::AnyValid,
-        Kernel::MaskRows,
-        Kernel::MaxPool,
-        Kernel::Patchify,
-        Kernel::MergeGather,
-        Kernel::AddRefGrid,
-        Kernel::Logits,
-        Kernel::GroupProject,
-        Kernel::WindowAttention,
-        Kernel::Attention,
-        Kernel::DeformAttention,
-        Kernel::WindowAttentionSubgroup,
-        Kernel::AttentionSubgroup,
-        Kernel::DeformAttentionSubgroup,
-        Kernel::Conv3x3,
-        Kernel::FlowWarp,
-    ];
-
-    pub fn family(self) -> Family {
-        use Kernel::*;
-        match self {
-            Gemm | GemmDirect => Family::Matmul,
-            GemmVec4 => Family::MatmulVec4,
-            GemmCoop => Family::MatmulCoop,
-            LayerNorm => Family::LayerNorm,
-            LayerNormSubgroup => Family::LayerNormSubgroup,
-            WindowAttention => Family::WindowAttention,
-            Attention => Family::Attention,
-            DeformAttention => Family::DeformAttention,
-            WindowAttentionSubgroup => Family::WindowAttentionSubgroup,
-            AttentionSubgroup => Family::AttentionSubgroup,
-            DeformAttentionSubgroup => Family::DeformAttentionSubgroup,
-            Conv3x3 => Family::Conv,
-            FlowWarp => Family::Sample,
-            _ => Family::Elementwise,
-        }
-    }
-
-    pub fn entry(self) -> &'static str {
-        use Kernel::*;
-        match self {
-            Gemm => "gemm",
-            GemmDirect => "gemm_direct",
-            GemmVec4 => "gemm_vec4",
-            GemmCoop => "gemm_coop",
-            LayerNorm => "layer_norm",
-            LayerNormSubgroup => "layer_norm_sg",
-            Add => "add",
-            Window => "window",
-            Slice => "slice",
-            ConcatPart => "concat_part",
-            Repeat => "repeat",
-            StepMask => "step_mask",
-            AnyValid => "any_valid",
-            MaskRows => "mask_rows",
-            MaxPool => "max_pool",
-            Patchify => "patchify",
-            MergeGather => "merge_gather",
-            AddRefGrid => "add_ref_grid",
-            Logits => "logits",
-            GroupProject => "group_project",
-            WindowAttention => "window_attention",
-            Attention => "attention",
-            DeformAttention => "deform_attention",
-            WindowAttentionSubgroup => "window_attention_sg",
-            AttentionSubgroup => "attention_sg",
-            DeformAttentionSubgroup => "deform_attention_sg",
-            Conv3x3 => "conv3x3",
-            FlowWarp => "flow_warp",
-        }
-    }
-
-    /// How many tensors the entry point reads (bindings 2 .. 2+inputs).
-    pub fn inputs(self) -> usize {
-        use Kernel::*;
-        match self {
-            Gemm | GemmDirect | GemmVec4 | GemmCoop => 4,
-            LayerNorm | LayerNormSubgroup => 4,
-            Conv3x3 => 3,
-            WindowAttention | WindowAttentionSubgroup => 2,
-            Attention | AttentionSubgroup => 5,
-            DeformAttention | DeformAttentionSubgroup => 5,
-            Add | MaskRows | Logits | GroupProject | FlowWarp => 2,
-            Window | Slice | ConcatPart | Repeat | StepMask | AnyValid | MaxPool | Patchify | MergeGather | AddRefGrid => 1,
-        }
-    }
+/// Define the fused activations' codes once: the Rust constants the lowerings put in parameter
+/// blocks and the WGSL constants of the same names ([`ACT_WGSL`], put before `common.wgsl` in
+/// every module) that `act()` switches on.
+macro_rules! act_codes {
+    ($($name:ident = $code:literal),+ $(,)?) => {
+        $(pub const $name: u32 = $code;)+
+        /// The WGSL declarations of the activation codes.
+        pub const ACT_WGSL: &str = concat!($("const ", stringify!($name), ": u32 = ", stringify!($code), "u;\n",)+);
+    };
 }
 
-/// Activation codes of `common.wgsl`'s `act()`: (code, scale).
+act_codes! { ACT_NONE = 0, ACT_GELU = 1, ACT_ELU = 2, ACT_TANH = 3 }
+
+/// The activation code and scale of `a` for `common.wgsl`'s `act()`.
 pub fn act_code(a: crate::model::Act) -> (u32, f32) {
     use crate::model::Act;
     match a {
-        Act::None => (0, 1.0),
-        Act::Gelu => (1, 1.0),
-        Act::Elu => (2, 1.0),
-        Act::Tanh(s) => (3, s),
+        Act::None => (ACT_NONE, 1.0),
+        Act::Gelu => (ACT_GELU, 1.0),
+        Act::Elu => (ACT_ELU, 1.0),
+        Act::Tanh(s) => (ACT_TANH, s),
     }
 }
 
@@ -464,7 +385,7 @@ pub type PipelineKey = (Kernel, Dtype);
 
 /// Compiled pipelines, created once per model (one per kernel and precision used).
 pub struct PipelineCache {
-    modules: HashMap<(Family, Dtype), wgpu::ShaderModule>,
+    modules: HashMap<(ShaderFile, Dtype), wgpu::ShaderModule>,
     pipelines: HashMap<PipelineKey, wgpu::ComputePipeline>,
     /// The device's cooperative-matrix configuration (for `gemm_coop`).
     pub coop: Option<CoopConfig>,
@@ -499,18 +420,18 @@ impl PipelineCache {
     pub fn get_or_create(&mut self, device: &wgpu::Device, key: PipelineKey) -> &wgpu::ComputePipeline {
         let (k, dtype) = key;
         if !self.pipelines.contains_key(&key) {
-            let family = k.family();
+            let file = k.shader_file();
             let (coop, checks) = (self.coop, shader_runtime_checks(self.shader_checks));
-            let module = self.modules.entry((family, dtype)).or_insert_with(|| {
+            let module = self.modules.entry((file, dtype)).or_insert_with(|| {
                 let desc = wgpu::ShaderModuleDescriptor {
-                    label: Some(family.file()),
-                    source: wgpu::ShaderSource::Wgsl(family.source_with(dtype, coop).into()),
+                    label: Some(file.file()),
+                    source: wgpu::ShaderSource::Wgsl(file.source_with(dtype, coop).into()),
                 };
                 // SAFETY: wgpu still validates the module; what `checks` may leave out is sound
                 // for this crate's kernels (see `shader_runtime_checks`).
                 unsafe { device.create_shader_module_trusted(desc, checks) }
             });
-            let constants = family.constants(coop);
+            let constants = file.constants(coop);
             let p = device.create_compute_pipeline(&wgpu::ComputePipelineDescriptor {
                 label: Some(k.entry()),
                 layout: None,
@@ -537,17 +458,17 @@ mod tests {
         module
     }
 
-    /// Every family validates with naga in both precisions, and every kernel's entry point
-    /// exists in its family's module.
+    /// Every shader file validates with naga in both precisions, and every kernel's entry point
+    /// exists in its file's module.
     #[test]
     fn shaders_validate_with_naga() {
         for dtype in [Dtype::F32, Dtype::F16] {
-            for f in Family::ALL {
+            for &f in ShaderFile::ALL {
                 validate(&f.source(dtype), &format!("{} ({})", f.file(), dtype.name()));
             }
         }
-        for k in Kernel::ALL {
-            let module = naga::front::wgsl::parse_str(&k.family().source(Dtype::F32)).unwrap();
+        for &k in Kernel::ALL {
+            let module = naga::front::wgsl::parse_str(&k.shader_file().source(Dtype::F32)).unwrap();
             assert!(module.entry_points.iter().any(|e| e.name == k.entry()), "{:?}: no entry point `{}`", k, k.entry());
         }
     }
@@ -558,7 +479,7 @@ mod tests {
     fn cooperative_matrix_gemm_validates_and_compiles_to_spirv() {
         for (dtype, size) in [(Dtype::F16, 16), (Dtype::F16, 8), (Dtype::F32, 16), (Dtype::F32, 8)] {
             let cfg = CoopConfig { size, ab: dtype, subgroup: 32 };
-            let src = Family::MatmulCoop.source_with(dtype, Some(cfg));
+            let src = ShaderFile::MatmulCoop.source_with(dtype, Some(cfg));
             let what = format!("matmul_coop.wgsl ({} {size}x{size})", dtype.name());
             let module = validate(&src, &what);
             let info = naga::valid::Validator::new(naga::valid::ValidationFlags::all(), naga::valid::Capabilities::all())

@@ -14,7 +14,7 @@
 //! ops that are independent per image or per row (dense, the convolutions) are dispatched per
 //! chunk of leading items with binding offsets aligned to `min_storage_buffer_offset_alignment`.
 
-use super::fuse::{self, FuseOptions, Fusion, Loc};
+use super::fuse::{self, FuseOptions, Fusion, Loc, Unit};
 use super::kernels::{Dtype, Kernel};
 use super::lower::{self, Binding, Cx, Dispatch};
 use crate::alloc::{self, Liveness};
@@ -114,9 +114,6 @@ pub struct Stage {
 /// Where every tensor lives.
 #[derive(Clone, Debug)]
 pub struct Storage {
-    /// Storage root (the tensor whose allocation holds it). Read by the plan's tests only.
-    #[cfg_attr(not(test), allow(dead_code))]
-    pub root: Vec<TensorId>,
     /// Buffer of each materialised tensor.
     pub buffer_of: Vec<Option<usize>>,
     /// Byte offset of each tensor in its buffer.
@@ -164,16 +161,10 @@ pub struct Plan {
     /// Tensors kept alive to the end of a run, to be read back besides the output.
     pub keep: Vec<TensorId>,
     pub options: PlanOptions,
-    /// What was fused where. Read by the plan's tests only.
-    #[cfg_attr(not(test), allow(dead_code))]
-    pub fusion: Fusion,
     pub steps: Vec<Step>,
     pub stages: Vec<Stage>,
     pub buffers: Vec<BufferSpec>,
     pub storage: Storage,
-    /// The weight layout the plan binds (held so that it lives as long as the plan).
-    #[allow(dead_code)]
-    pub weights: Arc<WeightLayout>,
     /// Sum of all activation allocations (what the pool would need without reuse).
     pub activation_bytes_no_reuse: u64,
 }
@@ -217,54 +208,10 @@ impl Plan {
     ) -> Result<Plan> {
         let g = &*graph;
         let weights = weights.unwrap_or_else(|| Arc::new(WeightLayout::of(g, opts.dtype, opts.limits)));
-        let weight_place = |t: TensorId| weights.place.get(&g.tensor(t).name).copied();
-        let fusion = fuse::fuse(
-            g,
-            keep,
-            &FuseOptions { enabled: opts.fuse, max_binding: opts.limits.max_binding, weight_place: &weight_place },
-        );
+        let fusion = fusion_of(g, keep, opts, &weights);
         let (storage, buffers, no_reuse) = assign_storage(g, &fusion, keep, &weights, opts)?;
-        let mut steps = Vec::with_capacity(fusion.units.len());
-        {
-            let cx = Cx { g, limits: opts.limits, dtype: opts.dtype, fusion: &fusion, storage: &storage };
-            for unit in &fusion.units {
-                let m0 = &unit.members[0];
-                let node = &g.nodes[m0.node];
-                let in_place_slice = matches!(node.op, Op::Slice { .. }) && fusion.loc[node.output].is_view();
-                let dispatches = if in_place_slice { vec![] } else { lower::lower(&cx, unit)? };
-                let mut op = node.op.family().to_string();
-                if let Some(p) = m0.prologue {
-                    op = format!("{}+{op}", g.nodes[p].op.family());
-                }
-                if m0.add.is_some() {
-                    op.push_str("+add");
-                }
-                if in_place_slice {
-                    op.push_str(" (view)");
-                }
-                if unit.members.len() > 1 {
-                    op = format!("{op} x{}", unit.members.len());
-                }
-                let label = if unit.members.len() > 1 {
-                    fuse_label(&node.label)
-                } else {
-                    m0.add.map_or(node.label.clone(), |a| {
-                        format!("{} (+{})", node.label, g.nodes[a.node].label.rsplit('.').next().unwrap_or(""))
-                    })
-                };
-                let time_node = &g.nodes[unit.time];
-                steps.push(Step {
-                    nodes: unit.nodes.clone(),
-                    label,
-                    section: node.section,
-                    stage: time_node.stage.clone(),
-                    op,
-                    dispatches,
-                    flops: g.nodes_flops(unit.nodes.iter().copied()).executed,
-                    model_flops: g.nodes_flops(unit.nodes.iter().copied()).model,
-                });
-            }
-        }
+        let cx = Cx { g, limits: opts.limits, dtype: opts.dtype, fusion: &fusion, storage: &storage };
+        let steps = fusion.units.iter().map(|unit| step_of(&cx, unit)).collect::<Result<Vec<Step>>>()?;
         let mut stages: Vec<Stage> = vec![];
         for (i, s) in steps.iter().enumerate() {
             match stages.last_mut() {
@@ -279,12 +226,10 @@ impl Plan {
             graph: graph.clone(),
             keep: keep.to_vec(),
             options: opts,
-            fusion,
             steps,
             stages,
             buffers,
             storage,
-            weights,
             activation_bytes_no_reuse: no_reuse,
         };
         plan.check_bindings()?;
@@ -394,59 +339,108 @@ impl Plan {
     }
 }
 
-/// `cross.wp3.attn.query` -> `cross.wp*.attn.query`.
-fn fuse_label(label: &str) -> String {
-    label
-        .split('.')
-        .map(|p| if p.strip_prefix("wp").is_some_and(|d| d.parse::<usize>().is_ok()) { "wp*" } else { p })
-        .collect::<Vec<_>>()
-        .join(".")
+/// What [`fuse`] decides for `g` with `keep` captured and the weights laid out as `weights`.
+fn fusion_of(g: &Graph, keep: &[TensorId], opts: PlanOptions, weights: &WeightLayout) -> Fusion {
+    let weight_place = |t: TensorId| weights.place.get(&g.tensor(t).name).copied();
+    fuse::fuse(g, keep, &FuseOptions { enabled: opts.fuse, max_binding: opts.limits.max_binding, weight_place: &weight_place })
 }
 
-/// Storage assignment: weights in their arenas, inputs and the output root in their own
-/// buffers, the other materialised activations in pool buffers by liveness over the steps (a
-/// stack is one allocation). Returns (storage, buffers, pool bytes without reuse).
-fn assign_storage(
-    g: &Graph,
-    f: &Fusion,
-    keep: &[TensorId],
-    weights: &WeightLayout,
-    opts: PlanOptions,
-) -> Result<(Storage, Vec<BufferSpec>, u64)> {
+/// The step executing `unit`: its dispatches (none for a slice read in place), the op names
+/// and label `strajnet graph` shows, its FLOPs.
+fn step_of(cx: &Cx, unit: &Unit) -> Result<Step> {
+    let g = cx.g;
+    let m0 = &unit.members[0];
+    let node = &g.nodes[m0.node];
+    let in_place_slice = matches!(node.op, Op::Slice { .. }) && cx.fusion.loc[node.output].is_view();
+    let dispatches = if in_place_slice { vec![] } else { lower::lower(cx, unit)? };
+    let mut op = node.op.family().to_string();
+    if let Some(p) = m0.prologue {
+        op = format!("{}+{op}", g.nodes[p].op.family());
+    }
+    if m0.add.is_some() {
+        op.push_str("+add");
+    }
+    if in_place_slice {
+        op.push_str(" (view)");
+    }
+    if unit.members.len() > 1 {
+        op = format!("{op} x{}", unit.members.len());
+    }
+    let label = if unit.members.len() > 1 {
+        batch_label(&unit.members.iter().map(|m| g.nodes[m.node].label.as_str()).collect::<Vec<_>>())
+    } else {
+        m0.add.map_or(node.label.clone(), |a| {
+            format!("{} (+{})", node.label, g.nodes[a.node].label.rsplit('.').next().unwrap_or(""))
+        })
+    };
+    let flops = g.nodes_flops(unit.nodes.iter().copied());
+    Ok(Step {
+        nodes: unit.nodes.clone(),
+        label,
+        section: node.section,
+        stage: g.nodes[unit.time].stage.clone(),
+        op,
+        dispatches,
+        flops: flops.executed,
+        model_flops: flops.model,
+    })
+}
+
+/// The label of a batched step, for display: its members' labels with the part where they
+/// differ written `*` (`cross.wp0.attn.query`, ... -> `cross.wp*.attn.query`).
+fn batch_label(labels: &[&str]) -> String {
+    let chars: Vec<Vec<char>> = labels.iter().map(|l| l.chars().collect()).collect();
+    let first = &chars[0];
+    let common = |a: &mut dyn Iterator<Item = (&char, &char)>| a.take_while(|(x, y)| x == y).count();
+    let prefix = chars.iter().map(|c| common(&mut first.iter().zip(c))).min().unwrap_or(0);
+    let suffix = chars
+        .iter()
+        .map(|c| common(&mut first.iter().rev().zip(c.iter().rev())).min(c.len() - prefix))
+        .min()
+        .unwrap_or(0)
+        .min(first.len() - prefix);
+    let (head, tail): (String, String) = (first[..prefix].iter().collect(), first[first.len() - suffix..].iter().collect());
+    format!("{head}*{tail}")
+}
+
+/// Where tensors share storage: each tensor's storage root (reshapes alias their input, views
+/// live in the tensor they view, stack members in the stack's first member) and, for stack
+/// members, (stack, z).
+struct Roots {
+    root: Vec<TensorId>,
+    stack_of: Vec<Option<(usize, usize)>>,
+}
+
+impl Roots {
+    fn of(g: &Graph, f: &Fusion) -> Roots {
+        let n = g.tensors.len();
+        let mut root: Vec<TensorId> = (0..n).collect();
+        let mut stack_of: Vec<Option<(usize, usize)>> = vec![None; n];
+        for (si, s) in f.stacks.iter().enumerate() {
+            for (z, &t) in s.iter().enumerate() {
+                stack_of[t] = Some((si, z));
+                root[t] = s[0];
+            }
+        }
+        for node in &g.nodes {
+            if node.op == Op::Reshape {
+                root[node.output] = root[node.inputs[0]];
+            }
+        }
+        let resolve = |t: TensorId| -> TensorId {
+            match f.loc[t] {
+                Loc::View { of, .. } => root[of],
+                _ => root[t],
+            }
+        };
+        Roots { root: (0..n).map(resolve).collect(), stack_of }
+    }
+}
+
+/// Lifetimes of the storage roots in step indices: every step that reads or writes a tensor's
+/// storage; `keep` and the output live to the end.
+fn lifetimes(g: &Graph, f: &Fusion, keep: &[TensorId], root: &[TensorId]) -> Liveness {
     let n = g.tensors.len();
-    let elem = opts.dtype.bytes();
-    let align = opts.limits.offset_align.max(4);
-    let bytes = |t: TensorId| g.tensors[t].numel() as u64 * elem;
-    // Storage roots: reshapes alias their input, views live in the tensor they view, stack
-    // members in the stack's first member.
-    let mut root: Vec<TensorId> = (0..n).collect();
-    let mut stack_of: Vec<Option<(usize, usize)>> = vec![None; n];
-    for (si, s) in f.stacks.iter().enumerate() {
-        for (z, &t) in s.iter().enumerate() {
-            stack_of[t] = Some((si, z));
-            root[t] = s[0];
-        }
-    }
-    for node in &g.nodes {
-        if node.op == Op::Reshape {
-            root[node.output] = root[node.inputs[0]];
-        }
-    }
-    let resolve = |t: TensorId, root: &[TensorId]| -> TensorId {
-        match f.loc[t] {
-            Loc::View { of, .. } => root[of],
-            _ => root[t],
-        }
-    };
-    let root: Vec<TensorId> = (0..n).map(|t| resolve(t, &root)).collect();
-    let stride = |t: TensorId| bytes(t).next_multiple_of(align);
-    let size = |r: TensorId| -> u64 {
-        match stack_of[r] {
-            Some((si, _)) => f.stacks[si].iter().map(|&t| stride(t)).sum(),
-            None => bytes(r),
-        }
-    };
-    // Lifetimes in step indices: every step that reads or writes a tensor's storage.
     let mut first = vec![usize::MAX; n];
     let mut last = vec![0usize; n];
     for (ui, u) in f.units.iter().enumerate() {
@@ -468,46 +462,39 @@ fn assign_storage(
     for &t in keep.iter().chain(std::iter::once(&g.output)) {
         last[root[t]] = usize::MAX;
     }
+    Liveness { root: root.to_vec(), first, last }
+}
+
+/// Storage assignment: weights in their arenas, inputs and the output root in their own
+/// buffers, the other materialised activations in pool buffers by liveness over the steps (a
+/// stack is one allocation). Returns (storage, buffers, pool bytes without reuse).
+fn assign_storage(
+    g: &Graph,
+    f: &Fusion,
+    keep: &[TensorId],
+    weights: &WeightLayout,
+    opts: PlanOptions,
+) -> Result<(Storage, Vec<BufferSpec>, u64)> {
+    let n = g.tensors.len();
+    let elem = opts.dtype.bytes();
+    let align = opts.limits.offset_align.max(4);
+    let bytes = |t: TensorId| g.tensors[t].numel() as u64 * elem;
+    let Roots { root, stack_of } = Roots::of(g, f);
+    let stride = |t: TensorId| bytes(t).next_multiple_of(align);
+    let size = |r: TensorId| -> u64 {
+        match stack_of[r] {
+            Some((si, _)) => f.stacks[si].iter().map(|&t| stride(t)).sum(),
+            None => bytes(r),
+        }
+    };
     let out_root = root[g.output];
-    let live = Liveness { root: root.clone(), first, last };
+    let live = lifetimes(g, f, keep, &root);
     let slots = alloc::assign(g, &live, |t| t != out_root && f.loc[t] != Loc::Fused, size, opts.reuse);
     let mut buffers: Vec<BufferSpec> =
         slots.size.iter().map(|&b| BufferSpec { role: Role::Pool, bytes: b, tensors: vec![] }).collect();
-    let mut buffer_of: Vec<Option<usize>> = vec![None; n];
-    let mut offset = vec![0u64; n];
-    let arena0 = buffers.len();
-    for &a in &weights.arenas {
-        buffers.push(BufferSpec { role: Role::Weight, bytes: a, tensors: vec![] });
-    }
-    let mut arena_used = vec![false; weights.arenas.len()];
-    for (t, td) in g.tensors.iter().enumerate() {
-        match td.kind {
-            TensorKind::Weight { .. } => {
-                let &(a, off) = weights
-                    .place
-                    .get(&td.name)
-                    .ok_or_else(|| Error::weight(&td.name, "is not among the model's prepared weights"))?;
-                buffer_of[t] = Some(arena0 + a);
-                offset[t] = off;
-                arena_used[a] = true;
-            }
-            TensorKind::Input if root[t] == t => {
-                buffer_of[t] = Some(buffers.len());
-                buffers.push(BufferSpec { role: Role::Input, bytes: bytes(t), tensors: vec![] });
-            }
-            TensorKind::Activation if t == out_root => {
-                buffer_of[t] = Some(buffers.len());
-                buffers.push(BufferSpec { role: Role::Output, bytes: bytes(t), tensors: vec![] });
-            }
-            _ => {}
-        }
-    }
-    // Unused arenas (a graph that reads none of their weights) are not allocated.
-    for (a, used) in arena_used.iter().enumerate() {
-        if !used {
-            buffers[arena0 + a].bytes = 0;
-        }
-    }
+    let mut storage = Storage { buffer_of: vec![None; n], offset: vec![0u64; n] };
+    place_pinned(g, weights, &root, bytes, &mut storage, &mut buffers)?;
+    let Storage { buffer_of, offset } = &mut storage;
     for t in 0..n {
         if f.loc[t] == Loc::Fused || matches!(g.tensors[t].kind, TensorKind::Weight { .. }) {
             continue;
@@ -535,7 +522,55 @@ fn assign_storage(
             buffers[b].tensors.push(t);
         }
     }
-    Ok((Storage { root, buffer_of, offset }, buffers, slots.size_without_reuse))
+    Ok((storage, buffers, slots.size_without_reuse))
+}
+
+/// The buffers that are not pool slots, appended to `buffers`: the weight arenas (unused ones
+/// with no bytes), one per input, one for the output root; and where the weights, inputs and the
+/// output root live in them.
+fn place_pinned(
+    g: &Graph,
+    weights: &WeightLayout,
+    root: &[TensorId],
+    bytes: impl Fn(TensorId) -> u64,
+    storage: &mut Storage,
+    buffers: &mut Vec<BufferSpec>,
+) -> Result<()> {
+    let out_root = root[g.output];
+    let arena0 = buffers.len();
+    for &a in &weights.arenas {
+        buffers.push(BufferSpec { role: Role::Weight, bytes: a, tensors: vec![] });
+    }
+    let mut arena_used = vec![false; weights.arenas.len()];
+    for (t, td) in g.tensors.iter().enumerate() {
+        match td.kind {
+            TensorKind::Weight { .. } => {
+                let &(a, off) = weights
+                    .place
+                    .get(&td.name)
+                    .ok_or_else(|| Error::weight(&td.name, "is not among the model's prepared weights"))?;
+                storage.buffer_of[t] = Some(arena0 + a);
+                storage.offset[t] = off;
+                arena_used[a] = true;
+            }
+            TensorKind::Input if root[t] == t => {
+                storage.buffer_of[t] = Some(buffers.len());
+                buffers.push(BufferSpec { role: Role::Input, bytes: bytes(t), tensors: vec![] });
+            }
+            TensorKind::Activation if t == out_root => {
+                storage.buffer_of[t] = Some(buffers.len());
+                buffers.push(BufferSpec { role: Role::Output, bytes: bytes(t), tensors: vec![] });
+            }
+            _ => {}
+        }
+    }
+    // Unused arenas (a graph that reads none of their weights) are not allocated.
+    for (a, used) in arena_used.iter().enumerate() {
+        if !used {
+            buffers[arena0 + a].bytes = 0;
+        }
+    }
+    Ok(())
 }
 
 #[cfg(test)]
@@ -546,18 +581,24 @@ mod tests {
         PlanOptions { reuse, fuse, ..PlanOptions::new(PlanLimits::SOFTWARE) }
     }
 
-    /// Lifetimes (first, last step) of every storage root from the plan's steps.
-    fn spans(p: &Plan) -> Vec<(usize, usize)> {
+    /// The plan's fusion, made again as [`Plan::from_graph`] made it.
+    fn fusion(p: &Plan) -> Fusion {
+        fusion_of(&p.graph, &p.keep, p.options, &WeightLayout::of(&p.graph, p.options.dtype, p.options.limits))
+    }
+
+    /// Lifetimes (first, last step) of every storage root (`root`) from the plan's steps.
+    fn spans(p: &Plan, root: &[TensorId]) -> Vec<(usize, usize)> {
         let g = &p.graph;
+        let loc = fusion(p).loc;
         let mut iv = vec![(usize::MAX, 0usize); g.tensors.len()];
         for (si, s) in p.steps.iter().enumerate() {
             for &nd in &s.nodes {
                 let n = &g.nodes[nd];
                 for &t in n.inputs.iter().chain(std::iter::once(&n.output)) {
-                    if p.fusion.loc[t] == Loc::Fused {
+                    if loc[t] == Loc::Fused {
                         continue;
                     }
-                    let r = p.storage.root[t];
+                    let r = root[t];
                     iv[r] = (iv[r].0.min(si), iv[r].1.max(si));
                 }
             }
@@ -572,16 +613,12 @@ mod tests {
                 for fuse in [false, true] {
                     let p = Plan::build(preset, batch, opts(true, fuse)).unwrap();
                     let g = &p.graph;
-                    let span = spans(&p);
-                    let keep_to_end = p.storage.root[g.output];
+                    let root = Roots::of(g, &fusion(&p)).root;
+                    let span = spans(&p, &root);
+                    let keep_to_end = root[g.output];
                     for b in p.buffers.iter().filter(|b| b.role == Role::Pool) {
-                        let roots: Vec<usize> = b
-                            .tensors
-                            .iter()
-                            .map(|&t| p.storage.root[t])
-                            .collect::<std::collections::BTreeSet<_>>()
-                            .into_iter()
-                            .collect();
+                        let roots: Vec<usize> =
+                            b.tensors.iter().map(|&t| root[t]).collect::<std::collections::BTreeSet<_>>().into_iter().collect();
                         for (i, &a) in roots.iter().enumerate() {
                             for &c in &roots[i + 1..] {
                                 let (x, y) = (span[a], span[c]);
@@ -599,7 +636,7 @@ mod tests {
                     for (_, t) in &g.inputs {
                         let b = &p.buffers[p.storage.buffer_of[*t].unwrap()];
                         assert_eq!(b.role, Role::Input);
-                        assert!(b.tensors.iter().all(|&x| p.storage.root[x] == *t));
+                        assert!(b.tensors.iter().all(|&x| root[x] == *t));
                     }
                     assert_eq!(p.buffers[p.storage.buffer_of[g.output].unwrap()].role, Role::Output);
                     let q = Plan::build(preset, batch, opts(false, fuse)).unwrap();
@@ -659,6 +696,39 @@ mod tests {
         let p = Plan::from_graph(g.clone(), PlanOptions::new(PlanLimits::SOFTWARE), &all, None).unwrap();
         assert_eq!(p.steps.len(), g.nodes.len());
         assert!(p.steps.iter().all(|s| s.nodes.len() == 1));
-        assert!(p.fusion.loc.iter().all(|l| *l == Loc::Own));
+        assert!(fusion(&p).loc.iter().all(|l| *l == Loc::Own));
+    }
+
+    /// Batching follows the model builder's repeat marks, never the labels: renaming the
+    /// waypoint nodes leaves the cross-attention batched, with the same steps and dispatches.
+    #[test]
+    fn renamed_waypoints_batch_the_same() {
+        for batch in [1, 2] {
+            let g = model::build(Preset::Paper, batch);
+            let mut renamed = g.clone();
+            for n in &mut renamed.nodes {
+                n.label = n.label.replace(".wp", ".waypoint_");
+            }
+            assert_ne!(
+                g.nodes.iter().map(|n| &n.label).collect::<Vec<_>>(),
+                renamed.nodes.iter().map(|n| &n.label).collect::<Vec<_>>()
+            );
+            let plan = |g: Graph| Plan::from_graph(Arc::new(g), PlanOptions::new(PlanLimits::SOFTWARE), &[], None).unwrap();
+            let (p, q) = (plan(g), plan(renamed));
+            let batched = |p: &Plan| p.steps.iter().filter(|s| s.op.ends_with(" x8")).count();
+            assert!(batched(&p) >= 8, "the waypoints' dense, layer-norm and attention steps are batched");
+            assert_eq!(batched(&q), batched(&p));
+            assert_eq!(q.steps.len(), p.steps.len());
+            assert_eq!(q.dispatch_count(), p.dispatch_count());
+        }
+    }
+
+    #[test]
+    fn batch_labels_star_where_members_differ() {
+        assert_eq!(
+            batch_label(&["cross.wp0.attn.query", "cross.wp1.attn.query", "cross.wp2.attn.query"]),
+            "cross.wp*.attn.query"
+        );
+        assert_eq!(batch_label(&["a.x1", "a.x2"]), "a.x*");
     }
 }

@@ -11,12 +11,21 @@ pub struct Builder {
     /// The graph built so far (`output` is set by the caller once the logits node exists).
     pub g: Graph,
     section: &'static str,
+    /// Blocks started so far (the next [`BlockId`]).
+    blocks: usize,
+    /// The repetition the following nodes belong to, with the step the next one gets.
+    repeat: Option<Repeat>,
 }
 
 impl Builder {
     /// An empty graph for `preset` and batch size `batch`.
     pub fn new(preset: Preset, batch: usize) -> Self {
-        Builder { g: Graph { preset, batch, tensors: vec![], nodes: vec![], inputs: vec![], output: usize::MAX }, section: "" }
+        Builder {
+            g: Graph { preset, batch, tensors: vec![], nodes: vec![], inputs: vec![], output: usize::MAX },
+            section: "",
+            blocks: 0,
+            repeat: None,
+        }
     }
 
     /// The batch size `B` of the graph being built.
@@ -27,6 +36,23 @@ impl Builder {
     /// Set the MODEL.md section that the following nodes compute.
     pub fn section(&mut self, s: &'static str) {
         self.section = s;
+    }
+
+    /// Start a block of layers that the caller builds several times over; mark each
+    /// repetition with [`Self::repeat`] and close the block with [`Self::end_repeat`].
+    pub fn repeated_block(&mut self) -> BlockId {
+        self.blocks += 1;
+        BlockId(self.blocks - 1)
+    }
+
+    /// The nodes appended from here on are repetition `index` of `block`.
+    pub fn repeat(&mut self, block: BlockId, index: usize) {
+        self.repeat = Some(Repeat { block, index, step: 0 });
+    }
+
+    /// The nodes appended from here on are in no repeated block.
+    pub fn end_repeat(&mut self) {
+        self.repeat = None;
     }
 
     /// The shape of tensor `t`.
@@ -86,7 +112,11 @@ impl Builder {
             op,
             inputs: inputs.to_vec(),
             output: out,
+            repeat: self.repeat,
         });
+        if let Some(r) = &mut self.repeat {
+            r.step += 1;
+        }
         out
     }
 

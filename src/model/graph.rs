@@ -76,10 +76,49 @@ impl TensorDef {
     }
 }
 
-/// The operations of the model. Shapes are those of the input/output tensors of the node;
-/// "leading" axes are flattened into independent rows/images/groups.
-#[derive(Clone, Debug, PartialEq)]
-pub enum Op {
+/// Define the ops once: the [`Op`] enum, the field-less [`OpKind`] with its list
+/// [`OpKind::ALL`] and each kind's name, from one entry per op. Everything that must handle
+/// every op (the CPU evaluation, the GPU lowering, the FLOP count) matches on `Op` without a
+/// catch-all arm, and the op-case table is checked against `OpKind::ALL`, so a new op that one
+/// of them misses does not compile or fails a named test.
+macro_rules! ops {
+    ($($(#[$m:meta])* $v:ident $({ $($(#[$fm:meta])* $f:ident : $t:ty),* $(,)? })? => $name:literal,)+) => {
+        /// The operations of the model. Shapes are those of the input/output tensors of the
+        /// node; "leading" axes are flattened into independent rows/images/groups.
+        #[derive(Clone, Debug, PartialEq)]
+        pub enum Op {
+            $($(#[$m])* $v $({ $($(#[$fm])* $f: $t),* })?,)+
+        }
+
+        /// Which op an [`Op`] is, without its parameters.
+        #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum OpKind {
+            $(#[doc = concat!("[`Op::", stringify!($v), "`] (`", $name, "`).")] $v,)+
+        }
+
+        impl OpKind {
+            /// Every op kind, in definition order.
+            pub const ALL: &'static [OpKind] = &[$(OpKind::$v),+];
+            /// Short name (the op in `strajnet graph`, the op-case families).
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(OpKind::$v => $name,)+
+                }
+            }
+        }
+
+        impl Op {
+            /// Which op this is.
+            pub fn kind(&self) -> OpKind {
+                match self {
+                    $(Op::$v { .. } => OpKind::$v,)+
+                }
+            }
+        }
+    };
+}
+
+ops! {
     /// `y = act(x·W + b) (+ r)`; inputs `x [..,K]`, `W [K,N]`, `b [N]` if `bias`, `r [..,N]` if
     /// `residual` (added after the activation).
     Dense {
@@ -89,25 +128,25 @@ pub enum Op {
         bias: bool,
         /// Whether a residual input `r` is added after the activation.
         residual: bool,
-    },
+    } => "dense",
     /// LayerNorm over the last axis, then `act`; inputs `x, gamma, beta`.
     LayerNorm {
         /// Added to the variance before the square root.
         eps: f32,
         /// Activation applied after the affine transform.
         act: Act,
-    },
+    } => "layer_norm",
     /// `a + b`; `b` has `a`'s shape, or `a`'s shape without axis `broadcast` (repeated along it).
     Add {
         /// The axis of `a` that `b` lacks and is repeated along, or `None` when the shapes match.
         broadcast: Option<usize>,
-    },
+    } => "add",
     /// `[B,H,W,C] -> [B,H/p,W/p,p*p*C]`, patch features ordered `(i, j, c)`: with a Dense after
     /// it, a `p x p` stride-`p` valid conv (section 4).
     Patchify {
         /// Patch side, also the stride.
         p: usize,
-    },
+    } => "patchify",
     /// Spatial window of `[..,H,W,C]`: `y[r,c] = x[r+top, c+left]`, zero outside `x`
     /// (a centre crop with positive offsets, a zero pad with negative ones).
     Window {
@@ -119,7 +158,7 @@ pub enum Op {
         h: usize,
         /// Output width in cells.
         w: usize,
-    },
+    } => "window",
     /// Swin (shifted-)window attention (section 5 steps 2-5) on `qkv [B,S,S,3C]` with
     /// `rpe_table [225,heads]`; output `[B,S,S,C]` in the unshifted token order.
     WindowAttention {
@@ -129,15 +168,15 @@ pub enum Op {
         window: usize,
         /// Cyclic shift in tokens: 0 for a plain block, `window/2` for a shifted one.
         shift: usize,
-    },
+    } => "window_attention",
     /// Patch-merging gather `[B,S,S,C] -> [B,S/2,S/2,4C]` (order (0,0),(1,0),(0,1),(1,1)).
-    MergeGather,
+    MergeGather => "merge_gather",
     /// Grouped 3x3 `same` conv; inputs `x [..,H,W,Cin]`, `W [9*Cin/g,Cout]` (the
     /// stored `[3,3,Cin/g,Cout]`, row `(i*3+j)*Cin/g + ci`), `b [Cout]`.
     GroupedConv3x3 {
         /// Number of channel groups (`Cin` and `Cout` are split evenly among them).
         groups: usize,
-    },
+    } => "grouped_conv3x3",
     /// Per group `g`: `act(x[.., g*c..(g+1)*c] · P)`; inputs `x [B,H,W,g*c]`, `P [c,o]`;
     /// output `[B,g,H,W,o]` (the FG-MSA offsets, section 7 step 2).
     GroupProject {
@@ -145,20 +184,20 @@ pub enum Op {
         groups: usize,
         /// Activation applied to each projection.
         act: Act,
-    },
+    } => "group_project",
     /// `pos[b,g,r,c] = off[b,g,r,c] + (c, r)` (FG-MSA reference points, section 7 step 3).
-    AddRefGrid,
+    AddRefGrid => "add_ref_grid",
     /// FG-MSA attention (section 7 step 6); inputs `q, k, v [B,H,W,C]`, `pos [B,g,H,W,2]`,
     /// `rpe_table [31*31,g]` (row `a*31 + b`); output `[B,H,W,C]`.
     DeformAttention {
         /// Number of attention heads; also the number of offset groups `g` of `pos`.
         heads: usize,
-    },
+    } => "deform_attention",
     /// `[B, rest] -> [B, n, rest]`.
     Repeat {
         /// Number of copies (the new axis 1).
         n: usize,
-    },
+    } => "repeat",
     /// `x[.., start..start+len, ..]` along `axis`.
     Slice {
         /// The axis sliced.
@@ -167,20 +206,20 @@ pub enum Op {
         start: usize,
         /// Number of indices kept along `axis`.
         len: usize,
-    },
+    } => "slice",
     /// Concatenate all inputs along `axis`.
     Concat {
         /// The axis the inputs are joined along (all other axes must match).
         axis: usize,
-    },
+    } => "concat",
     /// Same data, new shape.
-    Reshape,
+    Reshape => "reshape",
     /// Step validity `x[...,0] != 0` of actor features `[B,A,T,F] -> [B,A,T]` (0/1).
-    StepMask,
+    StepMask => "step_mask",
     /// `OR` over the last axis of a 0/1 mask `[..,T] -> [..]`.
-    AnyValid,
+    AnyValid => "any_valid",
     /// `x[.., a, :] * m[.., a]`; inputs `x [..,A,D]`, `m [..,A]`.
-    MaskRows,
+    MaskRows => "mask_rows",
     /// Masked multi-head attention core (section 1, MHA) on projected `q [..,N,h*d]`,
     /// `k, v [..,M,h*d]`, then optional `qmask [..,N]` and `kmask [..,M]` (0/1): q is scaled
     /// by `1/sqrt(d)`, `logit += -1e10 * (1 - qmask[n]*kmask[m])`; output `[..,N,h*d]`.
@@ -191,23 +230,23 @@ pub enum Op {
         head_dim: usize,
         /// Whether a `qmask` input precedes `kmask` (the key mask is always present).
         query_mask: bool,
-    },
+    } => "attention",
     /// Maximum over `axis`.
     MaxPool {
         /// The axis reduced (and removed).
         axis: usize,
-    },
+    } => "max_pool",
     /// Nearest Up2 then 3x3 `same` conv, computed as four 2x2 phase convs on the low-resolution
     /// map; inputs `x [..,H,W,Cin]`, phase kernels `[2,2,2,2,Cin,Cout]`, `b`; output `[..,2H,2W,Cout]`.
     UpConv3x3 {
         /// Activation applied after the bias.
         act: Act,
-    },
+    } => "up_conv3x3",
     /// 3x3 `same` conv; inputs `x [..,H,W,Cin]`, `W [9*Cin,Cout]` (row `(i*3+j)*Cin + ci`), `b`.
     Conv3x3 {
         /// Activation applied after the bias.
         act: Act,
-    },
+    } => "conv3x3",
     /// TimeConv on a tensor repeated 8 times (section 1): `y[b,t] = act(x[b]·Keff[t] + bias)
     /// (+ r[b,t])`; inputs `x [B,H,W,C]`, `Keff [8,C,Co]`, `bias`, `r [B,8,H,W,Co]` if `residual`.
     TimeConv {
@@ -215,41 +254,35 @@ pub enum Op {
         act: Act,
         /// Whether the residual input `r` is added after the activation.
         residual: bool,
-    },
+    } => "time_conv",
     /// Output assembly (section 12): `occ, flow [B,8,H,W,2] -> logits [B,H,W,32]`, channel `4k+c`.
-    Logits,
+    Logits => "logits",
 }
 
 impl Op {
-    /// Short family name (kernel family on the GPU, op name in `strajnet graph`).
+    /// Short name of the op ([`OpKind::name`]): the op in `strajnet graph` and the family its
+    /// op cases are filed under.
     pub fn family(&self) -> &'static str {
-        match self {
-            Op::Dense { .. } => "dense",
-            Op::LayerNorm { .. } => "layer_norm",
-            Op::Add { .. } => "add",
-            Op::Patchify { .. } => "patchify",
-            Op::Window { .. } => "window",
-            Op::WindowAttention { .. } => "window_attention",
-            Op::MergeGather => "merge_gather",
-            Op::GroupedConv3x3 { .. } => "grouped_conv3x3",
-            Op::GroupProject { .. } => "group_project",
-            Op::AddRefGrid => "add_ref_grid",
-            Op::DeformAttention { .. } => "deform_attention",
-            Op::Repeat { .. } => "repeat",
-            Op::Slice { .. } => "slice",
-            Op::Concat { .. } => "concat",
-            Op::Reshape => "reshape",
-            Op::StepMask => "step_mask",
-            Op::AnyValid => "any_valid",
-            Op::MaskRows => "mask_rows",
-            Op::Attention { .. } => "attention",
-            Op::MaxPool { .. } => "max_pool",
-            Op::UpConv3x3 { .. } => "up_conv3x3",
-            Op::Conv3x3 { .. } => "conv3x3",
-            Op::TimeConv { .. } => "time_conv",
-            Op::Logits => "logits",
-        }
+        self.kind().name()
     }
+}
+
+/// A block of layers the model builds several times over (cross-attention's eight waypoints),
+/// numbered by the builder.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct BlockId(pub usize);
+
+/// A node's place in a repeated block: repetition `index` of `block`, the `step`-th node that
+/// repetition appends. The nodes with the same block and step are the same layer once per
+/// repetition (what the GPU planner may batch into one dispatch); labels play no part in it.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, PartialOrd, Ord)]
+pub struct Repeat {
+    /// The block.
+    pub block: BlockId,
+    /// Which repetition (a waypoint: 0..8).
+    pub index: usize,
+    /// The node's position within its repetition.
+    pub step: usize,
 }
 
 /// One step of the model.
@@ -268,6 +301,8 @@ pub struct Node {
     pub inputs: Vec<TensorId>,
     /// The tensor the node writes.
     pub output: TensorId,
+    /// Where the node sits in a repeated block, if it is in one.
+    pub repeat: Option<Repeat>,
 }
 
 /// The whole model for one preset and batch size.
@@ -397,7 +432,20 @@ impl Graph {
             }
             // Element-wise work: section 16 counts none of it; the executed count a rough figure.
             Op::LayerNorm { .. } => Flops { model: 0, executed: 8 * numel(out) },
-            _ => Flops { model: 0, executed: numel(out) },
+            Op::Add { .. }
+            | Op::Patchify { .. }
+            | Op::Window { .. }
+            | Op::MergeGather
+            | Op::AddRefGrid
+            | Op::Repeat { .. }
+            | Op::Slice { .. }
+            | Op::Concat { .. }
+            | Op::Reshape
+            | Op::StepMask
+            | Op::AnyValid
+            | Op::MaskRows
+            | Op::MaxPool { .. }
+            | Op::Logits => Flops { model: 0, executed: numel(out) },
         }
     }
 
@@ -457,6 +505,7 @@ impl Graph {
                 op: op.clone(),
                 inputs: (0..out).collect(),
                 output: out,
+                repeat: None,
             }],
             tensors,
             output: out,

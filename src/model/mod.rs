@@ -14,7 +14,7 @@ pub mod queries;
 pub mod swin;
 pub mod traj;
 
-pub use graph::{Act, Flops, Graph, Node, Op, Stage, TensorDef, TensorId, TensorKind, Transform};
+pub use graph::{Act, BlockId, Flops, Graph, Node, Op, OpKind, Repeat, Stage, TensorDef, TensorId, TensorKind, Transform};
 
 use crate::config::{dims, Preset};
 use builder::Builder;

@@ -336,20 +336,34 @@ pub fn cpu_check(case: &OpCase, kernels: CpuKernels, seed: u64) -> Result<CaseRe
     Ok(CaseResult { rel_l2, max_abs, dispatches: 0, tolerance, passed, problem })
 }
 
-/// Every op family that occurs in the model graph of `preset` (batch 1).
-pub fn model_op_families(preset: Preset) -> Vec<&'static str> {
-    let g = crate::model::build(preset, 1);
-    let mut f: Vec<&'static str> = g.nodes.iter().map(|n| n.op.family()).collect();
-    f.sort();
-    f.dedup();
-    f
+/// The ops with no case in the table (by [`crate::model::OpKind::name`]): none, or a new op was
+/// added without one. `Reshape` needs none: it only aliases its input and dispatches nothing.
+pub fn ops_without_a_case() -> Vec<&'static str> {
+    let table = cases();
+    crate::model::OpKind::ALL
+        .iter()
+        .map(|k| k.name())
+        .filter(|&name| name != "reshape" && !table.iter().any(|c| c.family() == name))
+        .collect()
 }
 
 /// The whole table.
 pub fn cases() -> Vec<OpCase> {
     let mut v = vec![];
+    dense_cases(&mut v);
+    layer_norm_cases(&mut v);
+    elementwise_cases(&mut v);
+    attention_cases(&mut v);
+    fgmsa_cases(&mut v);
+    conv_cases(&mut v);
+    limit_cases(&mut v);
+    model_part_cases(&mut v);
+    v
+}
+
+/// Dense: every epilogue, several tiles, long K, channels multiples of 4 (vec4 loads).
+fn dense_cases(v: &mut Vec<OpCase>) {
     let dense = |act, bias, residual| Op::Dense { act, bias, residual };
-    // Dense: every epilogue, several tiles, long K, channels multiples of 4 (vec4 loads).
     v.push(OpCase::op(
         "dense gelu bias residual",
         dense(Act::Gelu, true, true),
@@ -389,7 +403,10 @@ pub fn cases() -> Vec<OpCase> {
         )
         .split(64 * 1024),
     );
-    // LayerNorm: both eps, an activation, C below and above the workgroup size.
+}
+
+/// LayerNorm: both eps, an activation, C below and above the workgroup size.
+fn layer_norm_cases(v: &mut Vec<OpCase>) {
     v.push(OpCase::op(
         "layer_norm eps 1e-3 gelu",
         Op::LayerNorm { eps: 1e-3, act: Act::Gelu },
@@ -402,6 +419,10 @@ pub fn cases() -> Vec<OpCase> {
         vec![normal(&[2, 9, 96], 3.0), normal(&[96], 1.0), normal(&[96], 1.0)],
         &[2, 9, 96],
     ));
+}
+
+/// Element-wise and data movement; the actor masks.
+fn elementwise_cases(v: &mut Vec<OpCase>) {
     // Element-wise and data movement.
     v.push(OpCase::op("add", Op::Add { broadcast: None }, vec![normal(&[2, 3, 4], 1.0), normal(&[2, 3, 4], 1.0)], &[2, 3, 4]));
     v.push(OpCase::op(
@@ -476,6 +497,10 @@ pub fn cases() -> Vec<OpCase> {
         vec![normal(&[2, 4, 5, 12], 1.0), normal(&[4, 2], 1.0)],
         &[2, 3, 4, 5, 2],
     ));
+}
+
+/// Swin window attention and the masked MHA core.
+fn attention_cases(v: &mut Vec<OpCase>) {
     // Attention: Swin windows with both shifts; masked MHA with all-masked groups and masked
     // queries (uniform rows); the most keys the kernel takes with cross-attention's head size.
     for shift in [0, 4] {
@@ -527,6 +552,10 @@ pub fn cases() -> Vec<OpCase> {
         vec![normal(&[1, 5, 70], 1.0), normal(&[1, 7, 70], 1.0), normal(&[1, 7, 70], 1.0), mask(&[1, 7], 0.3)],
         &[1, 5, 70],
     ));
+}
+
+/// FG-MSA: the grouped conv and the deformable attention.
+fn fgmsa_cases(v: &mut Vec<OpCase>) {
     // FG-MSA: grouped conv, offsets reaching far outside the table (|off| up to 20), the paper's
     // shape (16x16 tokens, 8 heads of 48).
     v.push(OpCase::op(
@@ -578,6 +607,10 @@ pub fn cases() -> Vec<OpCase> {
         ],
         &[1, 16, 16, 384],
     ));
+}
+
+/// The convolutions and their split dispatches.
+fn conv_cases(v: &mut Vec<OpCase>) {
     // Convolutions: implicit-GEMM up-convs and TimeConvs (odd and multiple-of-4 channels), the
     // direct 3x3 conv, and split dispatches of each.
     v.push(OpCase::op(
@@ -643,12 +676,20 @@ pub fn cases() -> Vec<OpCase> {
         )
         .split(64 * 1024),
     );
+}
+
+/// Planning errors the caller sees.
+fn limit_cases(v: &mut Vec<OpCase>) {
     // A tensor that cannot be split below the limit is a clear error naming the step.
     let mut too_big =
         OpCase::op("merge gather too big to split", Op::MergeGather, vec![normal(&[1, 128, 128, 8], 1.0)], &[1, 64, 64, 32]);
     too_big.max_binding = Some(64 * 1024);
     too_big.expect_error = Some(vec!["merge_gather", "max_storage_buffer_binding_size"]);
     v.push(too_big);
+}
+
+/// Parts of the model graph where the GPU planner fuses.
+fn model_part_cases(v: &mut Vec<OpCase>) {
     // Parts of the model where the GPU planner fuses: cross-attention's eight waypoints batched
     // (LayerNorm + Add epilogue, in-place query slices and output slots), at batch 1 and 2;
     // FG-MSA (dense + residual epilogue, AddRefGrid inside the deformable attention); the
@@ -672,7 +713,6 @@ pub fn cases() -> Vec<OpCase> {
         "encoder.stage3.block1.norm1",
         "encoder.stage3.block1.mlp.fc2",
     ));
-    v
 }
 
 /// One way of running the GPU kernels: GEMM variant, subgroup reductions, storage precision,
@@ -916,5 +956,11 @@ mod tests {
         let a = c[0].inputs(1);
         assert_eq!(a.arrays()[0].data, c[0].inputs(1).arrays()[0].data);
         assert_ne!(a.arrays()[0].data, c[0].inputs(2).arrays()[0].data);
+    }
+
+    /// A new op fails here until the table has a case for it.
+    #[test]
+    fn every_op_has_a_case() {
+        assert_eq!(ops_without_a_case(), Vec::<&str>::new(), "ops with no case in `testing::ops::cases`");
     }
 }

@@ -74,25 +74,22 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let groups = numel(qs) / (nq * heads * head_dim);
     let per_z = groups * heads * nq;
     let z = unit.members.len();
-    let bad = || Error::Config(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
-    let col = |i: usize| -> Vec<usize> { unit.members.iter().map(|mm| g.nodes[mm.node].inputs[i]).collect() };
-    let outs: Vec<usize> = unit.members.iter().map(|mm| g.nodes[mm.node].output).collect();
-    let q = cx.view(&col(0)).ok_or_else(bad)?;
-    let k = cx.view(&col(1)).ok_or_else(bad)?;
-    let v = cx.view(&col(2)).ok_or_else(bad)?;
-    let y = cx.view(&outs).ok_or_else(bad)?;
-    let qm = if query_mask { Some(cx.view(&col(3)).ok_or_else(bad)?) } else { None };
-    let km = cx.view(&col(3 + query_mask as usize)).ok_or_else(bad)?;
+    let q = cx.input_view(unit, 0)?;
+    let k = cx.input_view(unit, 1)?;
+    let v = cx.input_view(unit, 2)?;
+    let y = cx.members_view(unit, |mm| g.nodes[mm.node].output)?;
+    let qm = if query_mask { Some(cx.input_view(unit, 3)?) } else { None };
+    let km = cx.input_view(unit, 3 + query_mask as usize)?;
     if [&q, &k, &v, &y, &km].iter().any(|v| v.rpo != super::ALL_ROWS) {
-        return Err(bad());
+        return cx.err(i0, "operands not laid out for one batched dispatch");
     }
     let p = AttentionParams {
-        total: u(per_z * z),
-        per_z: u(per_z),
-        n: u(nq),
-        m: u(m),
-        heads: u(heads),
-        d: u(head_dim),
+        total: u(per_z * z)?,
+        per_z: u(per_z)?,
+        n: u(nq)?,
+        m: u(m)?,
+        heads: u(heads)?,
+        d: u(head_dim)?,
         has_qmask: query_mask as u32,
         scale: 1.0 / (head_dim as f32).sqrt(),
         q_base: q.base,

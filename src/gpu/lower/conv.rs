@@ -43,7 +43,16 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let mut v = vec![];
     for r in cx.chunks(l, &per, usize::MAX, &node.label)? {
         let n = r.len() * h * w * co;
-        let p = Conv3x3Params { n: u(n), h: u(h), w: u(w), cin: u(c), cout: u(co), groups: u(groups), act_kind: a, act_scale: s };
+        let p = Conv3x3Params {
+            n: u(n)?,
+            h: u(h)?,
+            w: u(w)?,
+            cin: u(c)?,
+            cout: u(co)?,
+            groups: u(groups)?,
+            act_kind: a,
+            act_scale: s,
+        };
         v.push(Dispatch::new(
             Kernel::Conv3x3,
             &p,

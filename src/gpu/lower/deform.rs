@@ -46,12 +46,12 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     };
     let total = b * heads * h * w;
     let p = DeformAttentionParams {
-        total: u(total),
-        h: u(h),
-        w: u(w),
-        c: u(c),
-        heads: u(heads),
-        table: u(t),
+        total: u(total)?,
+        h: u(h)?,
+        w: u(w)?,
+        c: u(c)?,
+        heads: u(heads)?,
+        table: u(t)?,
         scale: ((c / heads) as f32).powf(-0.5),
         add_grid,
     };

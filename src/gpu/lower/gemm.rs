@@ -62,8 +62,8 @@ impl GemmParams {
     fn set_r(&mut self, v: &ViewOp) {
         (self.r_base, self.r_rpo, self.r_outer, self.r_ld, self.r_zstride) = (v.base, v.rpo, v.outer, v.ld, v.zstride);
     }
-    fn contiguous(ld: usize) -> ViewOp {
-        ViewOp { binding: DUMMY, base: 0, rpo: ALL_ROWS, outer: 0, ld: u(ld), zstride: 0 }
+    fn contiguous(ld: usize) -> Result<ViewOp> {
+        Ok(ViewOp { binding: DUMMY, base: 0, rpo: ALL_ROWS, outer: 0, ld: u(ld)?, zstride: 0 })
     }
     fn act(&mut self, a: Act) {
         let (k, s) = act_code(a);
@@ -89,12 +89,12 @@ fn kernel_for(cx: &Cx, p: &GemmParams) -> Kernel {
     }
 }
 
-fn grid(cx: &Cx, m: usize, n: usize, z: usize) -> [u32; 3] {
+fn grid(cx: &Cx, m: usize, n: usize, z: usize) -> Result<[u32; 3]> {
     let (bm, bn) = match cx.limits.coop {
         Some(c) => (c.tile() as usize, c.tile() as usize),
         None => (GEMM_TILE.bm as usize, GEMM_TILE.bn as usize),
     };
-    [u(n.div_ceil(bn)), u(m.div_ceil(bm)), u(z)]
+    Ok([u(n.div_ceil(bn))?, u(m.div_ceil(bm))?, u(z)?])
 }
 
 /// Most output-row tiles one dispatch may have (the y workgroup count limit).
@@ -131,7 +131,7 @@ fn dense(cx: &Cx, unit: &Unit, act: Act, bias: bool, residual: bool) -> Result<V
         }
     };
     let has_res = res_of(m0).is_some();
-    let mut p = GemmParams { n: u(n), k: u(k), cin: u(k), hm: 1, wm: 1, kh: 1, kw: 1, ..Default::default() };
+    let mut p = GemmParams { n: u(n)?, k: u(k)?, cin: u(k)?, hm: 1, wm: 1, kh: 1, kw: 1, ..Default::default() };
     p.act(act);
     p.flags = (bias as u32) | ((has_res as u32) << 1);
     let strided = unit.members.len() > 1
@@ -141,10 +141,10 @@ fn dense(cx: &Cx, unit: &Unit, act: Act, bias: bool, residual: bool) -> Result<V
         let mut v = vec![];
         for r in cx.chunks(rows, &per, MAX_ROWS, &node.label)? {
             let mut q = p;
-            q.m = u(r.len());
-            q.set_x(&GemmParams::contiguous(k));
-            q.set_y(&GemmParams::contiguous(n));
-            q.set_r(&GemmParams::contiguous(n));
+            q.m = u(r.len())?;
+            q.set_x(&GemmParams::contiguous(k)?);
+            q.set_y(&GemmParams::contiguous(n)?);
+            q.set_r(&GemmParams::contiguous(n)?);
             let bias_b = if bias { cx.whole(node.inputs[2]) } else { DUMMY };
             let res_b = match res_of(m0) {
                 Some(t) => cx.part(t, &r, per[2]),
@@ -155,23 +155,17 @@ fn dense(cx: &Cx, unit: &Unit, act: Act, bias: bool, residual: bool) -> Result<V
                 &q,
                 cx.part(out_of(m0), &r, per[1]),
                 vec![cx.part(node.inputs[0], &r, per[0]), cx.whole(node.inputs[1]), bias_b, res_b],
-                grid(cx, r.len(), n, 1),
+                grid(cx, r.len(), n, 1)?,
             ));
         }
         return Ok(v);
     }
-    let not_batchable = || Error::Config(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
-    let col = |i: usize| -> Vec<usize> { unit.members.iter().map(|m| g.nodes[m.node].inputs[i]).collect() };
-    let x = cx.view(&col(0)).ok_or_else(not_batchable)?;
-    let w = cx.view(&col(1)).ok_or_else(not_batchable)?;
-    let y = cx.view(&unit.members.iter().map(out_of).collect::<Vec<_>>()).ok_or_else(not_batchable)?;
-    let b = if bias { Some(cx.view(&col(2)).ok_or_else(not_batchable)?) } else { None };
-    let r = if has_res {
-        let rs: Vec<usize> = unit.members.iter().map(|m| res_of(m).unwrap()).collect();
-        Some(cx.view(&rs).ok_or_else(not_batchable)?)
-    } else {
-        None
-    };
+    let x = cx.input_view(unit, 0)?;
+    let w = cx.input_view(unit, 1)?;
+    let y = cx.members_view(unit, out_of)?;
+    let b = if bias { Some(cx.input_view(unit, 2)?) } else { None };
+    // Members of one batch all have a residual or none has (fusion's batch key).
+    let r = if has_res { Some(cx.members_view(unit, |m| res_of(m).expect("every member has a residual"))?) } else { None };
     if rows > MAX_ROWS
         || [Some(&x), Some(&w), Some(&y), b.as_ref(), r.as_ref()]
             .into_iter()
@@ -180,7 +174,7 @@ fn dense(cx: &Cx, unit: &Unit, act: Act, bias: bool, residual: bool) -> Result<V
     {
         return Err(Error::DeviceLimits(format!("step `{}`: a strided operand exceeds the binding limit", node.label)));
     }
-    p.m = u(rows);
+    p.m = u(rows)?;
     p.set_x(&x);
     p.set_y(&y);
     p.w_base = w.base;
@@ -197,7 +191,7 @@ fn dense(cx: &Cx, unit: &Unit, act: Act, bias: bool, residual: bool) -> Result<V
         &p,
         y.binding,
         vec![x.binding, w.binding, b.map_or(DUMMY, |b| b.binding), r.map_or(DUMMY, |r| r.binding)],
-        grid(cx, rows, n, unit.members.len()),
+        grid(cx, rows, n, unit.members.len())?,
     )])
 }
 
@@ -214,22 +208,28 @@ fn time_conv(cx: &Cx, node_i: usize, act: Act, residual: bool) -> Result<Vec<Dis
     let mut v = vec![];
     for r in cx.chunks(l, &per, MAX_ROWS / (h * w).max(1), &node.label)? {
         let m = r.len() * h * w;
-        let mut p = GemmParams { m: u(m), n: u(co), k: u(c), cin: u(c), hm: 1, wm: 1, kh: 1, kw: 1, ..Default::default() };
+        let mut p = GemmParams { m: u(m)?, n: u(co)?, k: u(c)?, cin: u(c)?, hm: 1, wm: 1, kh: 1, kw: 1, ..Default::default() };
         p.act(act);
         p.flags = 1 | ((residual as u32) << 1);
-        p.set_x(&GemmParams::contiguous(c));
-        let y =
-            ViewOp { binding: DUMMY, base: 0, rpo: u(h * w), outer: u(phases * h * w * co), ld: u(co), zstride: u(h * w * co) };
+        p.set_x(&GemmParams::contiguous(c)?);
+        let y = ViewOp {
+            binding: DUMMY,
+            base: 0,
+            rpo: u(h * w)?,
+            outer: u(phases * h * w * co)?,
+            ld: u(co)?,
+            zstride: u(h * w * co)?,
+        };
         p.set_y(&y);
         p.set_r(&y);
-        p.w_zstride = u(c * co);
+        p.w_zstride = u(c * co)?;
         let res_b = if residual { cx.part(node.inputs[3], &r, per[1]) } else { DUMMY };
         v.push(Dispatch::new(
             kernel_for(cx, &p),
             &p,
             cx.part(node.output, &r, per[1]),
             vec![cx.part(node.inputs[0], &r, per[0]), cx.whole(node.inputs[1]), cx.whole(node.inputs[2]), res_b],
-            grid(cx, m, co, phases),
+            grid(cx, m, co, phases)?,
         ));
     }
     Ok(v)
@@ -248,12 +248,12 @@ fn up_conv(cx: &Cx, node_i: usize, act: Act) -> Result<Vec<Dispatch>> {
     for r in cx.chunks(l, &per, MAX_ROWS / (h * w).max(1), &node.label)? {
         let m = r.len() * h * w;
         let mut p = GemmParams {
-            m: u(m),
-            n: u(co),
-            k: u(4 * c),
-            cin: u(c),
-            hm: u(h),
-            wm: u(w),
+            m: u(m)?,
+            n: u(co)?,
+            k: u(4 * c)?,
+            cin: u(c)?,
+            hm: u(h)?,
+            wm: u(w)?,
             kh: 2,
             kw: 2,
             pad: 1,
@@ -262,15 +262,15 @@ fn up_conv(cx: &Cx, node_i: usize, act: Act) -> Result<Vec<Dispatch>> {
             ..Default::default()
         };
         p.act(act);
-        p.set_x(&GemmParams::contiguous(c));
-        p.set_y(&GemmParams::contiguous(co));
-        p.w_zstride = u(4 * c * co);
+        p.set_x(&GemmParams::contiguous(c)?);
+        p.set_y(&GemmParams::contiguous(co)?);
+        p.w_zstride = u(4 * c * co)?;
         v.push(Dispatch::new(
             kernel_for(cx, &p),
             &p,
             cx.part(node.output, &r, per[1]),
             vec![cx.part(node.inputs[0], &r, per[0]), cx.whole(node.inputs[1]), cx.whole(node.inputs[2]), DUMMY],
-            grid(cx, m, co, 4),
+            grid(cx, m, co, 4)?,
         ));
     }
     Ok(v)

@@ -1,7 +1,8 @@
 //! Lowering: each plan step (a [`Unit`] of one or more graph nodes, see [`super::fuse`]) becomes
-//! the dispatches of one kernel family. One module per family, next to its WGSL file, each with
-//! the same entry point `lower(cx, unit) -> Result<Vec<Dispatch>>` and its parameter struct
-//! (defined once with [`kernel_params!`](super::kernels::kernel_params), mirrored in WGSL):
+//! the dispatches of one kernel family. One module per family, next to its WGSL file, with its
+//! parameter structs (defined once with [`kernel_params!`](super::kernels::kernel_params),
+//! mirrored in WGSL); [`lower`] names every op and calls its family's entry point
+//! (`lower(cx, unit)`, or an [`elementwise::Ew`] method per element-wise op):
 //!
 //! | module | shader | ops |
 //! |---|---|---|
@@ -11,7 +12,7 @@
 //! | [`attention`] | `attention.wgsl` | Attention (batched) |
 //! | [`window_attention`] | `window_attention.wgsl` | WindowAttention |
 //! | [`deform`] | `deform_attention.wgsl` | DeformAttention (+ fused AddRefGrid) |
-//! | [`elementwise`] | `elementwise.wgsl`, `sample.wgsl` | everything else |
+//! | [`elementwise`] | `elementwise.wgsl`, `sample.wgsl` | the others but Reshape (one [`elementwise::Ew`] method each) |
 
 pub mod attention;
 pub mod conv;
@@ -21,7 +22,7 @@ pub mod gemm;
 pub mod norm;
 pub mod window_attention;
 
-use super::fuse::{Fusion, Loc, Unit};
+use super::fuse::{constant_stride, Fusion, Loc, Member, Unit};
 use super::kernels::{Dtype, Kernel, KernelParams};
 use super::plan::{PlanLimits, Storage};
 use crate::error::{Error, Result};
@@ -87,8 +88,10 @@ pub(crate) fn numel(s: &[usize]) -> usize {
     s.iter().product()
 }
 
-pub(crate) fn u(x: usize) -> u32 {
-    x as u32
+/// `x` as a 32-bit kernel parameter (sizes, strides, offsets in elements), or an error where it
+/// does not fit instead of a silently truncated value.
+pub(crate) fn u(x: usize) -> Result<u32> {
+    u32::try_from(x).map_err(|_| Error::Config(format!("a kernel parameter of {x} exceeds the GPU kernels' 32-bit range")))
 }
 
 /// Workgroup counts for a 1-D kernel of 256 invocations per workgroup over `n` items.
@@ -160,45 +163,43 @@ impl<'a> Cx<'a> {
     }
 
     /// The view operand of one member's tensor `t` whose rows are `ld` wide.
-    fn view_one(&self, t: TensorId) -> ViewOp {
-        let ld = u(*self.shape(t).last().unwrap_or(&1));
-        match self.fusion.loc[t] {
+    fn view_one(&self, t: TensorId) -> Result<ViewOp> {
+        let ld = u(*self.shape(t).last().unwrap_or(&1))?;
+        Ok(match self.fusion.loc[t] {
             Loc::View { of, view } => ViewOp {
                 binding: self.whole(of),
-                base: u(view.base),
+                base: u(view.base)?,
                 rpo: view.rpo,
-                outer: u(view.outer),
-                ld: u(view.ld),
+                outer: u(view.outer)?,
+                ld: u(view.ld)?,
                 zstride: 0,
             },
             _ => ViewOp { binding: self.whole(t), base: 0, rpo: ALL_ROWS, outer: 0, ld, zstride: 0 },
-        }
+        })
     }
 
     /// The view operand reading (or writing) tensors `ts` as members `z = 0..` of a batched
     /// dispatch: one binding and a constant stride between the members. `None` when the members
-    /// are not laid out that way (the planner then does not batch).
-    pub fn view(&self, ts: &[TensorId]) -> Option<ViewOp> {
-        let first = self.view_one(ts[0]);
-        if ts.len() == 1 {
-            return Some(first);
+    /// are not laid out that way.
+    fn view(&self, ts: &[TensorId]) -> Result<Option<ViewOp>> {
+        let first = self.view_one(ts[0])?;
+        if ts.len() == 1 || ts.iter().all(|&t| t == ts[0]) {
+            return Ok(Some(first));
         }
-        if ts.iter().all(|&t| t == ts[0]) {
-            return Some(first);
-        }
-        let views: Vec<ViewOp> = ts.iter().map(|&t| self.view_one(t)).collect();
-        // The same storage, the same row layout, bases in arithmetic progression.
+        let views: Vec<ViewOp> = ts.iter().map(|&t| self.view_one(t)).collect::<Result<_>>()?;
+        Ok(self.batched_view(&views))
+    }
+
+    /// One view operand over the member views `views` (of different tensors), if they are at a
+    /// constant stride in one binding.
+    fn batched_view(&self, views: &[ViewOp]) -> Option<ViewOp> {
+        let first = views[0];
+        // The same storage, the same row layout, bases at a constant stride: the test fusion
+        // batched the members by.
         let buf = |v: &ViewOp| v.binding.tensor.map(|t| self.storage.buffer_of[t]);
         let abs = |v: &ViewOp| v.binding.tensor.map_or(0, |t| self.place(t)) + v.base as u64;
-        let step = abs(&views[1]).checked_sub(abs(&views[0]))?;
-        for (k, v) in views.iter().enumerate() {
-            if buf(v) != buf(&first) || (v.rpo, v.outer, v.ld) != (first.rpo, first.outer, first.ld) {
-                return None;
-            }
-            if abs(v) != abs(&first) + k as u64 * step {
-                return None;
-            }
-        }
+        let members: Vec<_> = views.iter().map(|v| ((buf(v), v.rpo, v.outer, v.ld), abs(v))).collect();
+        let step = constant_stride(&members)?;
         // One binding from the first member's storage to the end of the last one's.
         let last = views.last().unwrap();
         let t0 = first.binding.tensor?;
@@ -211,11 +212,29 @@ impl<'a> Cx<'a> {
         }
         Some(ViewOp { binding: Binding { tensor: Some(t0), offset: first.binding.offset, size }, zstride: step as u32, ..first })
     }
+
+    /// The view operand of tensor `t(member)` of every member of `unit` (z = member). Fusion
+    /// batched the members because these tensors are at a constant stride, so an error here is
+    /// the planner's.
+    pub fn members_view(&self, unit: &Unit, t: impl Fn(&Member) -> TensorId) -> Result<ViewOp> {
+        let ts: Vec<TensorId> = unit.members.iter().map(t).collect();
+        self.view(&ts)?.ok_or_else(|| {
+            let label = &self.g.nodes[unit.members[0].node].label;
+            Error::Config(format!("step `{label}`: operands not laid out for one batched dispatch"))
+        })
+    }
+
+    /// The view operand of input `i` of every member of `unit`.
+    pub fn input_view(&self, unit: &Unit, i: usize) -> Result<ViewOp> {
+        self.members_view(unit, |m| self.g.nodes[m.node].inputs[i])
+    }
 }
 
-/// The dispatches of one unit.
+/// The dispatches of one unit: every op named, so that a new op does not compile until it has a
+/// lowering.
 pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let node = &cx.g.nodes[unit.members[0].node];
+    let ew = || elementwise::Ew::new(cx, unit);
     match &node.op {
         Op::Reshape => Ok(vec![]),
         Op::Dense { .. } | Op::TimeConv { .. } | Op::UpConv3x3 { .. } => gemm::lower(cx, unit),
@@ -224,6 +243,19 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
         Op::Attention { .. } => attention::lower(cx, unit),
         Op::WindowAttention { .. } => window_attention::lower(cx, unit),
         Op::DeformAttention { .. } => deform::lower(cx, unit),
-        _ => elementwise::lower(cx, unit),
+        Op::Add { broadcast } => ew().add(*broadcast),
+        Op::Patchify { p } => ew().patchify(*p),
+        Op::Window { top, left, h, w } => ew().window(*top, *left, *h, *w),
+        Op::MergeGather => ew().merge_gather(),
+        Op::GroupProject { groups, act } => ew().group_project(*groups, *act),
+        Op::AddRefGrid => ew().add_ref_grid(),
+        Op::Repeat { n } => ew().repeat(*n),
+        Op::Slice { axis, start, len } => ew().slice(*axis, *start, *len),
+        Op::Concat { axis } => ew().concat(*axis),
+        Op::StepMask => ew().step_mask(),
+        Op::AnyValid => ew().any_valid(),
+        Op::MaskRows => ew().mask_rows(),
+        Op::MaxPool { axis } => ew().max_pool(*axis),
+        Op::Logits => ew().logits(),
     }
 }

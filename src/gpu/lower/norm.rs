@@ -51,27 +51,24 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
     let c = *cx.shape(node.output).last().unwrap();
     let rows_per_z = super::numel(cx.shape(node.output)) / c;
     let z = unit.members.len();
-    let bad = || Error::Config(format!("step `{}`: operands not laid out for one batched dispatch", node.label));
-    let col = |i: usize| -> Vec<usize> { unit.members.iter().map(|m| g.nodes[m.node].inputs[i]).collect() };
-    let outs: Vec<usize> =
-        unit.members.iter().map(|m| m.add.map_or(g.nodes[m.node].output, |a| g.nodes[a.node].output)).collect();
-    let x = cx.view(&col(0)).ok_or_else(bad)?;
-    let y = cx.view(&outs).ok_or_else(bad)?;
-    let gm = cx.view(&col(1)).ok_or_else(bad)?;
-    let bt = cx.view(&col(2)).ok_or_else(bad)?;
+    let x = cx.input_view(unit, 0)?;
+    let y = cx.members_view(unit, |m| m.add.map_or(g.nodes[m.node].output, |a| g.nodes[a.node].output))?;
+    let gm = cx.input_view(unit, 1)?;
+    let bt = cx.input_view(unit, 2)?;
     let r = match unit.members[0].add {
-        Some(_) => Some(cx.view(&unit.members.iter().map(|m| m.add.unwrap().other).collect::<Vec<_>>()).ok_or_else(bad)?),
+        // Members of one batch all fuse an Add or none does (fusion's batch key).
+        Some(_) => Some(cx.members_view(unit, |m| m.add.expect("every member fuses an Add").other)?),
         None => None,
     };
     let (a, s) = act_code(act);
     let mut p = LayerNormParams {
-        rows: u(rows_per_z * z),
-        c: u(c),
+        rows: u(rows_per_z * z)?,
+        c: u(c)?,
         eps,
         act_kind: a,
         act_scale: s,
         flags: r.is_some() as u32,
-        rows_per_z: u(rows_per_z),
+        rows_per_z: u(rows_per_z)?,
         g_base: gm.base,
         g_zstride: gm.zstride,
         b_base: bt.base,

@@ -41,13 +41,13 @@ pub(crate) fn lower(cx: &Cx, unit: &Unit) -> Result<Vec<Dispatch>> {
         );
     }
     let nw = side / WINDOW;
-    let p = WindowAttentionParams { side: u(side), c: u(c), heads: u(heads), shift: u(shift), scale: (d as f32).powf(-0.5) };
+    let p = WindowAttentionParams { side: u(side)?, c: u(c)?, heads: u(heads)?, shift: u(shift)?, scale: (d as f32).powf(-0.5) };
     let kernel = if cx.limits.subgroups { Kernel::WindowAttentionSubgroup } else { Kernel::WindowAttention };
     Ok(vec![Dispatch::new(
         kernel,
         &p,
         cx.whole(node.output),
         vec![cx.whole(node.inputs[0]), cx.whole(node.inputs[1])],
-        [u(nw * nw * heads), u(b), 1],
+        [u(nw * nw * heads)?, u(b)?, 1],
     )])
 }
