@@ -30,7 +30,7 @@ enum Command {
     Graph(cli::graph::Args),
     /// Time the CPU and GPU paths side by side, with GFLOP/s per stage
     Bench(cli::bench::Args),
-    /// Build model inputs and ground truth from Waymo Open Motion tf.Example TFRecords
+    /// Build model inputs and ground truth from Waymo Open Motion TFRecords (tf.Example or Scenario records)
     Scene(cli::scene::Args),
     /// The seven Waymo occupancy-flow metrics of a prediction against the truth
     Metrics(cli::metrics::Args),

@@ -519,7 +519,7 @@ impl safetensors::View for &Owned {
 #[derive(Default)]
 pub struct TensorWriter {
     tensors: BTreeMap<String, Owned>,
-    metadata: HashMap<String, String>,
+    metadata: BTreeMap<String, String>,
 }
 
 impl TensorWriter {
@@ -565,9 +565,27 @@ impl TensorWriter {
     /// Returns [`Error::Format`] when safetensors refuses the tensors (a byte length that does
     /// not match its dtype and shape).
     pub fn to_bytes(&self) -> Result<Vec<u8>> {
-        let meta = if self.metadata.is_empty() { None } else { Some(self.metadata.clone()) };
-        safetensors::serialize(self.tensors.iter().map(|(k, v)| (k.as_str(), v)), meta)
-            .map_err(|e| Error::format("safetensors writer", e))
+        let bytes = safetensors::serialize(self.tensors.iter().map(|(k, v)| (k.as_str(), v)), None)
+            .map_err(|e| Error::format("safetensors writer", e))?;
+        if self.metadata.is_empty() {
+            return Ok(bytes);
+        }
+        // safetensors writes `__metadata__` from a HashMap, in an order that changes from run to
+        // run; the same tensors and metadata should give the same bytes, so the metadata goes
+        // into the header here, sorted by key. Data offsets count from the end of the header,
+        // so the tensors' entries stay valid.
+        let n = u64::from_le_bytes(bytes[..8].try_into().expect("8-byte length")) as usize;
+        let tensors_json = std::str::from_utf8(&bytes[8..8 + n]).expect("safetensors writes JSON").trim_end();
+        let meta_json = serde_json::to_string(&self.metadata).map_err(|e| Error::format("safetensors writer", e))?;
+        let rest = &tensors_json[1..]; // after the opening brace: `}` or `"name":{...},...}`
+        let sep = if rest == "}" { "" } else { "," };
+        let mut header = format!("{{\"__metadata__\":{meta_json}{sep}{rest}").into_bytes();
+        header.resize(header.len().next_multiple_of(8), b' ');
+        let mut out = Vec::with_capacity(8 + header.len() + bytes.len() - 8 - n);
+        out.extend_from_slice(&(header.len() as u64).to_le_bytes());
+        out.extend_from_slice(&header);
+        out.extend_from_slice(&bytes[8 + n..]);
+        Ok(out)
     }
     /// Write to `path` atomically (a temporary file renamed into place, see [`crate::atomic`]);
     /// a name ending in `.gz` is gzip-compressed. Missing parent directories are created.
@@ -588,6 +606,36 @@ impl TensorWriter {
 #[cfg(test)]
 mod tests {
     use super::*;
+    /// The same tensors and metadata give the same bytes (safetensors alone writes the metadata
+    /// in a HashMap's order, which differs between maps), and the file reads back.
+    #[test]
+    fn metadata_is_written_in_key_order() {
+        let write = |with_tensor: bool| {
+            let mut w = TensorWriter::new();
+            for k in ["preset", "seed", "weights", "backend", "kernels", "batch", "case", "zeta"] {
+                w.meta(k, format!("value of {k}"));
+            }
+            if with_tensor {
+                w.f32("a", &[3], &[1., 2., 3.]);
+            }
+            w.to_bytes().unwrap()
+        };
+        for with_tensor in [false, true] {
+            let first = write(with_tensor);
+            for _ in 0..8 {
+                assert_eq!(write(with_tensor), first);
+            }
+            let f = TensorFile::from_bytes(&first, "in memory").unwrap();
+            assert_eq!(f.meta("kernels"), Some("value of kernels"));
+            assert_eq!(f.metadata.len(), 8);
+            if with_tensor {
+                assert_eq!(f.f32("a").unwrap().data, vec![1., 2., 3.]);
+            }
+            let n = u64::from_le_bytes(first[..8].try_into().unwrap()) as usize;
+            let header = std::str::from_utf8(&first[8..8 + n]).unwrap();
+            assert!(header.starts_with("{\"__metadata__\":{\"backend\":"), "{:?}", &header[..40]);
+        }
+    }
     #[test]
     fn round_trip_plain_and_gz() {
         let dir = std::env::temp_dir().join(format!("strajnet-tensors-{}", std::process::id()));
