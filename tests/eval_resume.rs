@@ -84,9 +84,11 @@ fn records_done(progress: &Path) -> Option<u64> {
     serde_json::from_slice::<serde_json::Value>(&text).ok()?["records"].as_u64()
 }
 
-/// Run `args` (which name the outputs) killed `kills` times at random moments of up to
-/// `span`, resumed after each, then to the end; returns the last run's stdout and what each
-/// kill interrupted.
+/// Run `args` (which name the outputs) killed `kills` times, resumed after each, then to the
+/// end; returns the last run's stdout and what each kill interrupted. Kills alternate between a
+/// random moment of up to half of `span` (mostly while the model loads or the first records run)
+/// and a random moment just after the run's progress file has advanced (in the middle of the
+/// records, with some recorded done), so both kinds are tested in every run.
 fn killed_and_resumed(args: &[String], progress: &Path, kills: usize, span: Duration, rng: &mut Rng) -> (String, Vec<String>) {
     let mut log = Vec::new();
     let mut first = true;
@@ -97,23 +99,32 @@ fn killed_and_resumed(args: &[String], progress: &Path, kills: usize, span: Dura
             a.push("--resume".into());
         }
         first = false;
+        let done_at_start = records_done(progress).unwrap_or(0);
         let mut child = strajnet(&a).spawn().unwrap();
-        // Anywhere in the first half of an uninterrupted run's time (a resumed run has less to do).
-        let delay = Duration::from_millis(200 + rng.below(span.as_millis() as u64 / 2));
+        let after_progress = killed % 2 == 1;
+        // Timed: anywhere in the first half of an uninterrupted run's time (a resumed run has
+        // less to do). After progress: up to 100 ms after the progress file names more records.
+        let timed = Duration::from_millis(200 + rng.below(span.as_millis() as u64 / 2));
+        let extra = Duration::from_millis(rng.below(100));
+        let mut kill_at = (!after_progress).then_some(timed);
         let t = Instant::now();
-        let mut finished = false;
-        while t.elapsed() < delay {
+        let finished = loop {
+            if kill_at.is_none() && records_done(progress).unwrap_or(0) > done_at_start {
+                kill_at = Some(t.elapsed() + extra);
+            }
+            if kill_at.is_some_and(|k| t.elapsed() >= k) {
+                break false;
+            }
             if child.try_wait().unwrap().is_some() {
-                finished = true;
-                break;
+                break true;
             }
             std::thread::sleep(Duration::from_millis(5));
-        }
+        };
         if finished {
             let out = child.wait_with_output().unwrap();
             assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
             // Finished before the kill: the outputs are complete; start again from nothing.
-            log.push(format!("finished before the kill at {:.2} s: start over", delay.as_secs_f64()));
+            log.push(format!("finished before the kill at {:.2} s: start over", t.elapsed().as_secs_f64()));
             println!("{}", log.last().unwrap());
             std::fs::remove_file(progress).ok();
             first = true;
@@ -122,9 +133,15 @@ fn killed_and_resumed(args: &[String], progress: &Path, kills: usize, span: Dura
         child.kill().unwrap(); // SIGKILL
         child.wait().unwrap();
         killed += 1;
-        log.push(format!("killed at {:.2} s with {:?} record(s) recorded done", delay.as_secs_f64(), records_done(progress)));
+        let how = if after_progress { "after progress" } else { "timed" };
+        let at = t.elapsed().as_secs_f64();
+        log.push(format!("killed at {at:.2} s ({how}) with {:?} record(s) recorded done", records_done(progress)));
         println!("{}", log.last().unwrap());
     }
+    assert!(
+        log.iter().any(|l| l.starts_with("killed") && l.contains("with Some(") && !l.contains("with Some(0)")),
+        "no kill came after a record was recorded done: {log:?}"
+    );
     let mut a = args.to_vec();
     a.push("--resume".into());
     let out = strajnet(&a).output().unwrap();

@@ -1,6 +1,9 @@
 //! Soak: memory stays flat over long runs. One CPU `Session` runs many forward passes, and many
 //! records go through the scene pipeline and the metrics; after the first (warm-up) iterations
-//! the process's resident set may move by at most 2 MB. The short runs are part of the default
+//! the process's anonymous resident memory (the heap and every allocation) may move by at most
+//! 2 MB. File-backed pages (the test binary's code) are left out: the kernel may reclaim them
+//! at any time (this machine's DAMON-based reclaim dropped VmRSS by 36 MB in the middle of a run
+//! that allocated nothing new), which says nothing about the engine. The short runs are part of the default
 //! tests; the long ones (200 passes, 1,000 records) are ignored by default:
 //!
 //! ```sh
@@ -18,35 +21,49 @@ use strajnet::{Backend, Inputs, Model, ModelOptions, Preset};
 
 static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
-/// Resident set size of this process, in bytes (`VmRSS`).
-fn rss() -> u64 {
+/// Anonymous resident memory of this process (`RssAnon`) and its whole resident set (`VmRSS`),
+/// in bytes.
+fn rss() -> (u64, u64) {
     let status = std::fs::read_to_string("/proc/self/status").unwrap();
-    let line = status.lines().find(|l| l.starts_with("VmRSS:")).unwrap();
-    line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
+    let kb = |key: &str| -> u64 {
+        let line = status.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("no {key} in /proc/self/status"));
+        line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
+    };
+    (kb("RssAnon:"), kb("VmRSS:"))
 }
 
-/// Run `step` `n` times and check that the RSS after each of the iterations past `warm`
-/// stays within `SLACK` of the others; prints the figures.
+/// Run `step` `n` times and check that the anonymous RSS after each of the iterations past
+/// `warm` stays within `SLACK` of the others; prints the figures (VmRSS too).
 fn flat(what: &str, n: usize, warm: usize, mut step: impl FnMut(usize)) {
     const SLACK: u64 = 2 << 20;
-    let start = rss();
+    let (start, start_all) = rss();
     let mut after = Vec::with_capacity(n);
     for i in 0..n {
         step(i);
         after.push(rss());
     }
-    let steady = &after[warm..];
-    let (lo, hi) = (*steady.iter().min().unwrap(), *steady.iter().max().unwrap());
+    let range = |v: &mut dyn Iterator<Item = u64>| v.fold((u64::MAX, 0), |(lo, hi), x| (lo.min(x), hi.max(x)));
+    let (lo, hi) = range(&mut after[warm..].iter().map(|r| r.0));
+    let (lo_all, hi_all) = range(&mut after[warm..].iter().map(|r| r.1));
     println!(
-        "{what}: {n} iterations; RSS {} kB before, {} kB after {warm} warm-up iterations, then {}..{} kB (spread {} kB), {} kB at the end",
+        "{what}: {n} iterations; anonymous RSS {} kB before, {} kB after {warm} warm-up iterations, then {}..{} kB \
+         (spread {} kB), {} kB at the end; VmRSS {} kB before, then {}..{} kB",
         start / 1024,
-        after[warm - 1] / 1024,
+        after[warm - 1].0 / 1024,
         lo / 1024,
         hi / 1024,
         (hi - lo) / 1024,
-        after[n - 1] / 1024
+        after[n - 1].0 / 1024,
+        start_all / 1024,
+        lo_all / 1024,
+        hi_all / 1024
     );
-    assert!(hi - lo <= SLACK, "{what}: RSS moved by {} kB after the warm-up (at most {} kB)", (hi - lo) / 1024, SLACK / 1024);
+    assert!(
+        hi - lo <= SLACK,
+        "{what}: anonymous RSS moved by {} kB after the warm-up (at most {} kB)",
+        (hi - lo) / 1024,
+        SLACK / 1024
+    );
 }
 
 fn example_inputs() -> Inputs {

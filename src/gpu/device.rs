@@ -283,7 +283,10 @@ impl GpuContext {
             }));
             let slot = lost.clone();
             device.set_device_lost_callback(move |reason, msg| {
-                *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(format!("device lost ({reason:?}): {msg}"));
+                // Drivers may give no message (a destroyed device has none).
+                let text =
+                    if msg.is_empty() { format!("device lost ({reason:?})") } else { format!("device lost ({reason:?}): {msg}") };
+                *slot.lock().unwrap_or_else(|p| p.into_inner()) = Some(text);
             });
         }
         Ok(GpuContext { info, device, queue, limits, timestamps, uncaptured, lost })
