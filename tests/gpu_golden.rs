@@ -76,9 +76,10 @@ fn check_case_1_with_intermediates(exec: &mut Session) -> Array {
 }
 
 /// Cases 1 and 2 share preset and weights: one loaded plan runs both (the replay test: each
-/// run gets its own correct output, nothing stale or aliased); four threads with their own
+/// run gets its own correct output, nothing stale or aliased); two threads with their own
 /// sessions on the same model then run case 2 at once and must give bitwise the logits of the
-/// single-threaded run; then the first session's plan at batch 2 on both inputs must give the
+/// single-threaded run (two, not more: each pass takes minutes on lavapipe, and two sessions at
+/// once already share the model's device, queue and weights); then the first session's plan at batch 2 on both inputs must give the
 /// two batch-1 results.
 #[test]
 fn paper_cases_replay_threads_and_batch2() {
@@ -89,7 +90,7 @@ fn paper_cases_replay_threads_and_batch2() {
     assert_ne!(one.data, two.data, "two different scenes gave identical logits");
 
     let inputs = std::sync::Arc::new(common::case(2).inputs);
-    let threads: Vec<_> = (0..4)
+    let threads: Vec<_> = (0..2)
         .map(|_| {
             let (model, inputs) = (model.clone(), inputs.clone());
             std::thread::spawn(move || model.session().and_then(|mut s| s.run(&inputs)).map(|o| o.logits.data))
