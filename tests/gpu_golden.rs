@@ -79,8 +79,8 @@ fn check_case_1_with_intermediates(exec: &mut Session) -> Array {
 /// run gets its own correct output, nothing stale or aliased); two threads with their own
 /// sessions on the same model then run case 2 at once and must give bitwise the logits of the
 /// single-threaded run (two, not more: each pass takes minutes on lavapipe, and two sessions at
-/// once already share the model's device, queue and weights); then the first session's plan at batch 2 on both inputs must give the
-/// two batch-1 results.
+/// once already share the model's device, queue and weights); then the first session's plan
+/// at batch 2 on both inputs must give the two batch-1 results.
 #[test]
 fn paper_cases_replay_threads_and_batch2() {
     let model = gpu_model(Preset::Paper, 1);
