@@ -6,6 +6,8 @@
 //! gives golden case 1's logits. One test, so that the lowered limit meets no other test.
 //! Runs on any wgpu adapter (lavapipe in CI, WGPU_BACKEND=vulkan).
 
+mod common;
+
 use strajnet::tensors::TensorFile;
 use strajnet::{Backend, Error, Inputs, Model, ModelOptions, PlanRequest, Preset};
 
@@ -55,9 +57,7 @@ fn set_address_space_limit(r: libc::rlimit) {
 
 /// The process's current address-space size in bytes (`VmSize`).
 fn vm_size() -> u64 {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap();
-    let line = status.lines().find(|l| l.starts_with("VmSize:")).unwrap();
-    line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
+    common::proc_status_bytes("VmSize:")
 }
 
 #[test]

@@ -12,6 +12,8 @@
 //!
 //! The tests of this binary run one at a time (a lock), so each measures only itself.
 
+mod common;
+
 use std::sync::Mutex;
 use strajnet::config::dims::{OUT, WAYPOINTS};
 use strajnet::metrics::{scene_metrics, Aggregate, Prediction, Truth};
@@ -24,12 +26,7 @@ static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 /// Anonymous resident memory of this process (`RssAnon`) and its whole resident set (`VmRSS`),
 /// in bytes.
 fn rss() -> (u64, u64) {
-    let status = std::fs::read_to_string("/proc/self/status").unwrap();
-    let kb = |key: &str| -> u64 {
-        let line = status.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("no {key} in /proc/self/status"));
-        line.split_whitespace().nth(1).unwrap().parse::<u64>().unwrap() * 1024
-    };
-    (kb("RssAnon:"), kb("VmRSS:"))
+    (common::proc_status_bytes("RssAnon:"), common::proc_status_bytes("VmRSS:"))
 }
 
 /// Run `step` `n` times and check that the anonymous RSS after each of the iterations past

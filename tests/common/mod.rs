@@ -64,3 +64,11 @@ pub fn model(weights: Weights, backend: strajnet::Backend) -> strajnet::Model {
 pub fn session(weights: Weights, backend: strajnet::Backend) -> strajnet::Session {
     model(weights, backend).session().expect("session opens")
 }
+
+/// The field `key` (e.g. `"VmRSS:"`) of this process's `/proc/self/status`, in bytes (the
+/// kernel gives kB).
+pub fn proc_status_bytes(key: &str) -> u64 {
+    let status = std::fs::read_to_string("/proc/self/status").expect("/proc/self/status");
+    let line = status.lines().find(|l| l.starts_with(key)).unwrap_or_else(|| panic!("no {key} in /proc/self/status"));
+    line.split_whitespace().nth(1).and_then(|v| v.parse::<u64>().ok()).unwrap_or_else(|| panic!("{line:?}: no kB value")) * 1024
+}
