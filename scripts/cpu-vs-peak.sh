@@ -7,6 +7,7 @@
 #
 #   scripts/cpu-vs-peak.sh [--rounds N] [--repeat N] [--presets "paper challenge"]
 #                          [--kernels "avx2 fallback"] [--batches "1 2 4"]
+#                          [--cpu-batches "per-scene whole"]
 #                          [--baseline BIN] [--bin BIN] [--python PY] [--out DIR]
 #
 # --python: a Python with numpy (and threadpoolctl, to name OpenBLAS's kernel) [default:
@@ -15,6 +16,8 @@
 # --baseline BIN: also time an older strajnet binary (its `bench --backend cpu` text output) in
 #   the same rounds, e.g. a build of main before a change.
 # --batches: batch sizes to time (throughput per scene), default 1.
+# --cpu-batches: how batches of more than one scene run (`bench --cpu-batch`), default per-scene;
+#   "per-scene whole" times both (their rows say kernels/whole for the whole-batch passes).
 # Writes DIR (default target/cpu-vs-peak)/runs.json (every bench run, strajnet's JSON) and
 # summary.md, and prints the summary.
 set -euo pipefail
@@ -24,6 +27,7 @@ repeat=5
 presets="paper challenge"
 kernels=""
 batches="1"
+cpu_batches="per-scene"
 baseline=""
 bin=target/release/strajnet
 python=""
@@ -35,6 +39,7 @@ while [ $# -gt 0 ]; do
     --presets) presets=$2; shift 2 ;;
     --kernels) kernels=$2; shift 2 ;;
     --batches) batches=$2; shift 2 ;;
+    --cpu-batches) cpu_batches=$2; shift 2 ;;
     --baseline) baseline=$2; shift 2 ;;
     --bin) bin=$2; shift 2 ;;
     --python) python=$2; shift 2 ;;
@@ -73,12 +78,16 @@ n=0
 for round in $(seq 1 "$rounds"); do
     for preset in $presets; do
         for batch in $batches; do
+            modes=$cpu_batches
+            [ "$batch" -gt 1 ] || modes=per-scene
             for k in $kernels; do
-                say "== round $round, $preset batch $batch, kernels $k ($(uptime | sed 's/.*load average/load average/'))"
-                peak "$n"
-                "$bin" bench --backend cpu --cpu-kernels "$k" --preset "$preset" --batch "$batch" --repeat "$repeat" \
-                    --json "$out/bench-$n.json" >>"$log" 2>&1 || say "   (bench failed; see $log)"
-                n=$((n + 1))
+                for mode in $modes; do
+                    say "== round $round, $preset batch $batch ($mode), kernels $k ($(uptime | sed 's/.*load average/load average/'))"
+                    peak "$n"
+                    "$bin" bench --backend cpu --cpu-kernels "$k" --cpu-batch "$mode" --preset "$preset" --batch "$batch" \
+                        --repeat "$repeat" --json "$out/bench-$n.json" >>"$log" 2>&1 || say "   (bench failed; see $log)"
+                    n=$((n + 1))
+                done
             done
             if [ -n "$baseline" ]; then
                 say "== round $round, $preset batch $batch, baseline $baseline"
@@ -113,7 +122,8 @@ for f in sorted(os.listdir(out)):
             r["run_index"] = i
             runs.append(r)
             rate = r["executed_flops"] / 1e9 / r["latency_s"]["median"]
-            rows.append((r["preset"], r["batch"], r["kernels"], r["latency_s"]["median"], rate, around(i), r["batch"] / r["latency_s"]["median"]))
+            k = r["kernels"] + ("/whole" if r["batch"] > 1 and r.get("cpu_batch") == "whole" else "")
+            rows.append((r["preset"], r["batch"], k, r["latency_s"]["median"], rate, around(i), r["batch"] / r["latency_s"]["median"]))
 base = os.path.join(out, "baseline.txt")
 flops = {"paper": 90.697624128, "challenge": 115.63459232}
 if os.path.exists(base):

@@ -17,10 +17,10 @@ use crate::error::{Error, Result};
 use crate::exec::{Capture, ExecModel, ExecSession, StageTime, StepError};
 use crate::io::{Inputs, Outputs};
 use crate::model::{Flops, Graph};
-use crate::options::{Backend, CpuKernels, ModelOptions, Precision, RunOptions};
+use crate::options::{Backend, CpuBatch, CpuKernels, ModelOptions, Precision, RunOptions};
 use crate::tensors::Array;
 use crate::weights::{PreparedWeights, Weights};
-use std::collections::HashMap;
+use std::collections::{BTreeMap, HashMap};
 use std::sync::{Arc, Mutex};
 
 /// A loaded model: validated, prepared weights for one preset on one backend (on the GPU also
@@ -182,7 +182,13 @@ impl Model {
     /// A new session: the activation storage and plans of one stream of runs. Dropping it frees
     /// them.
     pub fn session(&self) -> Result<Session> {
-        Ok(Session { model: self.clone(), exec: self.inner.exec.session()?, stage_times: vec![] })
+        Ok(Session { model: self.clone(), exec: self.inner.exec.session()?, stage_times: vec![], scene_feeds: vec![] })
+    }
+
+    /// Whether a batch of several scenes runs as one pass per scene (the CPU path with
+    /// [`CpuBatch::PerScene`]).
+    fn runs_scene_by_scene(&self) -> bool {
+        !self.is_gpu() && self.inner.options.cpu_batch == CpuBatch::PerScene
     }
 
     /// The model graph at batch size `batch`.
@@ -224,7 +230,8 @@ impl Model {
     pub fn activation_bytes(&self, batch: usize, intermediates: bool) -> Result<u64> {
         check_batch(batch)?;
         let capture = if intermediates { Capture::Intermediates } else { Capture::None };
-        self.inner.exec.session()?.activation_bytes(&self.graph(batch), capture)
+        let planned = if self.runs_scene_by_scene() { 1 } else { batch };
+        self.inner.exec.session()?.activation_bytes(&self.graph(planned), capture)
     }
 
     /// Compare every step of this model's backend with the CPU reference path on `inputs`
@@ -247,6 +254,8 @@ pub struct Session {
     model: Model,
     exec: Box<dyn ExecSession>,
     stage_times: Vec<StageTime>,
+    /// One scene's inputs, in graph input order, for batches run scene by scene.
+    scene_feeds: Vec<Array>,
 }
 
 impl std::fmt::Debug for Session {
@@ -269,6 +278,9 @@ impl Session {
     /// One forward pass with options (intermediates, stage timing).
     pub fn run_with(&mut self, inputs: &Inputs, opts: &RunOptions) -> Result<Outputs> {
         let (graph, feeds) = self.model.feeds(inputs)?;
+        if graph.batch > 1 && self.model.runs_scene_by_scene() {
+            return self.run_scene_by_scene(&graph, &feeds, opts);
+        }
         let capture = if opts.intermediates { Capture::Intermediates } else { Capture::None };
         let out = self.exec.run(&graph, &feeds, capture, opts.profile)?;
         if opts.profile {
@@ -280,6 +292,54 @@ impl Session {
             .map(|(t, a)| (graph.tensor(t).inter.clone().expect("captured tensors are intermediates"), a))
             .collect();
         Ok(Outputs { logits: out.output, intermediates })
+    }
+
+    /// A batch of validated `feeds` (in the input order of `batch_graph`, the graph at their
+    /// batch size) as one pass of the batch-1 graph per scene ([`CpuBatch::PerScene`]): each
+    /// scene's inputs are copied into buffers the session keeps, the outputs are joined along
+    /// their leading axis (scene-major, as a whole-batch pass lays them out) and the stage times
+    /// are summed over the scenes.
+    fn run_scene_by_scene(&mut self, batch_graph: &Graph, feeds: &[&Array], opts: &RunOptions) -> Result<Outputs> {
+        let graph = self.model.graph(1);
+        assert!(
+            graph.inputs.iter().map(|(n, _)| n).eq(batch_graph.inputs.iter().map(|(n, _)| n)),
+            "the graphs of every batch size list their inputs alike"
+        );
+        if self.scene_feeds.len() != graph.inputs.len() {
+            self.scene_feeds = graph.inputs.iter().map(|&(_, t)| Array::zeros(&graph.tensor(t).shape)).collect();
+        }
+        let capture = if opts.intermediates { Capture::Intermediates } else { Capture::None };
+        let batch = batch_graph.batch;
+        let mut logits = None;
+        let mut intermediates: BTreeMap<String, Option<Array>> = BTreeMap::new();
+        let mut stages: Vec<StageTime> = Vec::new();
+        for b in 0..batch {
+            for (dst, src) in self.scene_feeds.iter_mut().zip(feeds) {
+                let n = dst.data.len();
+                dst.data.copy_from_slice(&src.data[b * n..(b + 1) * n]);
+            }
+            let scene: Vec<&Array> = self.scene_feeds.iter().collect();
+            let out = self.exec.run(&graph, &scene, capture, opts.profile)?;
+            join_scene(&mut logits, out.output, batch);
+            for (t, a) in out.captured {
+                let name = graph.tensor(t).inter.clone().expect("captured tensors are intermediates");
+                join_scene(intermediates.entry(name).or_default(), a, batch);
+            }
+            if b == 0 {
+                stages = out.stages;
+            } else {
+                for (sum, st) in stages.iter_mut().zip(out.stages) {
+                    sum.seconds += st.seconds;
+                    sum.flops += st.flops;
+                    sum.model_flops += st.model_flops;
+                }
+            }
+        }
+        if opts.profile {
+            self.stage_times = stages;
+        }
+        let intermediates = intermediates.into_iter().map(|(k, a)| (k, a.expect("every scene captures it"))).collect();
+        Ok(Outputs { logits: logits.expect("a batch has scenes"), intermediates })
     }
 
     /// Per-stage times of the last profiled run ([`RunOptions::profile`]); empty before one, or
@@ -294,6 +354,21 @@ impl Session {
     #[doc(hidden)]
     pub fn lose_device_for_testing(&self) {
         self.exec.lose_device();
+    }
+}
+
+/// Append one scene's output `scene` (leading axis: one scene's rows) to `joined`, which grows
+/// to `batch` scenes.
+fn join_scene(joined: &mut Option<Array>, scene: Array, batch: usize) {
+    match joined {
+        None => {
+            let mut shape = scene.shape.clone();
+            shape[0] *= batch;
+            let mut data = Vec::with_capacity(shape.iter().product());
+            data.extend_from_slice(&scene.data);
+            *joined = Some(Array { shape, data });
+        }
+        Some(j) => j.data.extend_from_slice(&scene.data),
     }
 }
 

@@ -56,5 +56,5 @@ pub use gpu::summary::{plan_summary, BufferRole, PlanBuffer, PlanMemory, PlanReq
 #[cfg(feature = "gpu")]
 pub use gpu::LoadTimes;
 pub use io::{Inputs, Outputs};
-pub use options::{AdapterOptions, Backend, CpuKernels, GemmVariant, ModelOptions, Precision, RunOptions};
+pub use options::{AdapterOptions, Backend, CpuBatch, CpuKernels, GemmVariant, ModelOptions, Precision, RunOptions};
 pub use weights::Weights;

@@ -124,6 +124,47 @@ impl FromStr for CpuKernels {
     }
 }
 
+/// How the CPU path runs a batch of more than one scene.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Hash)]
+pub enum CpuBatch {
+    /// One pass per scene, on the batch-1 plan (the same results; the activation memory of one
+    /// scene). On the CPUs measured (docs/cpu.md) this is as fast per scene as a batch of one;
+    /// whole-batch passes were no faster (every op of a scene already uses all cores) and, on
+    /// the Zen 3 at batch 4 of the challenge preset, up to 20 % slower (a batch's working set
+    /// misses the caches more).
+    #[default]
+    PerScene,
+    /// One pass over the whole batch (the GPU's way; kept to measure the difference).
+    Whole,
+}
+
+impl CpuBatch {
+    /// The name the command line and [`FromStr`] use (`per-scene`, `whole`).
+    pub fn name(self) -> &'static str {
+        match self {
+            CpuBatch::PerScene => "per-scene",
+            CpuBatch::Whole => "whole",
+        }
+    }
+}
+
+impl std::fmt::Display for CpuBatch {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+impl FromStr for CpuBatch {
+    type Err = Error;
+    fn from_str(s: &str) -> Result<Self> {
+        match s {
+            "per-scene" => Ok(CpuBatch::PerScene),
+            "whole" => Ok(CpuBatch::Whole),
+            o => Err(Error::Config(format!("unknown CPU batch mode `{o}` (expected per-scene or whole)"))),
+        }
+    }
+}
+
 /// Numeric precision of the GPU path.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Precision {
@@ -168,6 +209,8 @@ pub struct ModelOptions {
     pub threads: Option<usize>,
     /// CPU: the kernel set (loading fails where the CPU cannot run the one asked for).
     pub cpu_kernels: CpuKernels,
+    /// CPU: how a batch of several scenes runs (one pass per scene, or one over the batch).
+    pub cpu_batch: CpuBatch,
     /// GPU numeric precision.
     pub precision: Precision,
     /// GPU: subgroup kernels (layer norm, attention) where the adapter has subgroups of at most
@@ -190,6 +233,7 @@ impl Default for ModelOptions {
             buffer_reuse: true,
             threads: None,
             cpu_kernels: CpuKernels::Auto,
+            cpu_batch: CpuBatch::PerScene,
             precision: Precision::F32,
             subgroups: true,
             shader_checks: false,

@@ -4,7 +4,7 @@
 mod common;
 use common::*;
 use std::sync::Arc;
-use strajnet::{Backend, Error, Inputs, Model, ModelOptions, Preset, RunOptions, Weights};
+use strajnet::{Backend, CpuBatch, Error, Inputs, Model, ModelOptions, Preset, RunOptions, Weights};
 
 fn load(backend: Backend) -> strajnet::Result<Model> {
     Model::load(Weights::deterministic(Preset::Paper, 1), &ModelOptions { backend, ..Default::default() })
@@ -147,15 +147,23 @@ fn errors_are_typed() {
 }
 
 /// The CPU session's activation memory is fixed by its plan: known before the first run and the
-/// same after many runs; intermediates keep more tensors alive.
+/// same after many runs; intermediates keep more tensors alive; a batch run scene by scene (the
+/// default) needs one scene's, a whole-batch pass more.
 #[test]
 fn cpu_activation_memory_is_known_before_the_first_run() {
     let model = load(Backend::Cpu).unwrap();
     let plain = model.activation_bytes(1, false).unwrap();
     let inter = model.activation_bytes(1, true).unwrap();
     let batch2 = model.activation_bytes(2, false).unwrap();
-    println!("paper activation bytes: batch 1 {plain}, with intermediates {inter}, batch 2 {batch2}");
-    assert!(plain > 0 && inter > plain && batch2 > plain);
+    let whole = Model::load(
+        Weights::deterministic(Preset::Paper, 1),
+        &ModelOptions { backend: Backend::Cpu, cpu_batch: CpuBatch::Whole, ..Default::default() },
+    )
+    .unwrap();
+    let whole2 = whole.activation_bytes(2, false).unwrap();
+    println!("paper activation bytes: batch 1 {plain}, with intermediates {inter}, batch 2 {batch2} (whole pass {whole2})");
+    assert!(plain > 0 && inter > plain && batch2 == plain && whole2 > plain);
+    assert_eq!(whole.activation_bytes(1, false).unwrap(), plain);
     let mut s = model.session().unwrap();
     let c = case(1);
     let a = s.run(&c.inputs).unwrap();
@@ -170,4 +178,10 @@ fn cpu_activation_memory_is_known_before_the_first_run() {
     assert_eq!(strajnet::model::Flops { model: model_flops, executed: flops }, model.flops(1).unwrap());
     let per_stage: u64 = model.stage_flops(1).unwrap().iter().map(|(_, f)| f.model).sum();
     assert_eq!(per_stage, model_flops);
+    // A batch of two run scene by scene reports the batch's stages: the FLOPs of the batch-2
+    // graph, summed over the two passes.
+    let two = Inputs::concat(&[c.inputs.clone(), case(2).inputs]).unwrap();
+    s.run_with(&two, &RunOptions { intermediates: false, profile: true }).unwrap();
+    let flops2: u64 = s.stage_times().iter().map(|s| s.flops).sum();
+    assert_eq!(flops2, model.flops(2).unwrap().executed);
 }

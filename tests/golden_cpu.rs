@@ -5,11 +5,21 @@ mod common;
 use common::*;
 use strajnet::tensors::TensorFile;
 use strajnet::testing::compare_files;
-use strajnet::{CpuKernels, Inputs, RunOptions, Session};
+use strajnet::{CpuBatch, CpuKernels, Inputs, RunOptions, Session};
 
 /// A CPU session with the kernel set `kernels`.
 fn cpu_session(c: &Case, kernels: CpuKernels) -> Session {
-    let opts = strajnet::ModelOptions { backend: strajnet::Backend::Cpu, cpu_kernels: kernels, ..Default::default() };
+    cpu_session_batching(c, kernels, CpuBatch::PerScene)
+}
+
+/// A CPU session with the kernel set `kernels` that runs batches as `batching` says.
+fn cpu_session_batching(c: &Case, kernels: CpuKernels, batching: CpuBatch) -> Session {
+    let opts = strajnet::ModelOptions {
+        backend: strajnet::Backend::Cpu,
+        cpu_kernels: kernels,
+        cpu_batch: batching,
+        ..Default::default()
+    };
     let model = strajnet::Model::load(weights(c), &opts).expect("model loads");
     assert_eq!(model.cpu_kernels(), Some(kernels), "the model runs the kernel set asked for");
     model.session().expect("session opens")
@@ -104,21 +114,36 @@ fn case_1_intermediates() {
     }
 }
 
-/// Two different cases stacked into a batch of 2 equal the two batch-1 runs.
+/// Two different cases stacked into a batch of 2 equal the two batch-1 runs, both as one pass
+/// over the batch and scene by scene (the default); scene by scene, the logits are bitwise those
+/// of the single runs and the intermediates are joined in the whole pass's layout.
 #[test]
 fn batch_of_two_equals_two_single_runs() {
     let (c1, c5) = (case(1), case(5));
     let both = Inputs::concat(&[c1.inputs.clone(), c5.inputs.clone()]).unwrap();
+    let with_inter = RunOptions { intermediates: true, ..Default::default() };
     for kernels in CpuKernels::supported() {
         // Case 5 uses weights seed 4; run both scenes with case 1's weights.
-        let mut e = cpu_session(&c1, kernels);
-        let ob = e.run(&both).unwrap();
+        let mut whole = cpu_session_batching(&c1, kernels, CpuBatch::Whole);
+        let mut per_scene = cpu_session_batching(&c1, kernels, CpuBatch::PerScene);
+        let ow = whole.run_with(&both, &with_inter).unwrap();
+        let op = per_scene.run_with(&both, &with_inter).unwrap();
         for (i, c) in [&c1, &c5].into_iter().enumerate() {
-            let single = e.run(&c.inputs).unwrap();
-            let item = ob.logits.item(i);
+            let single = whole.run(&c.inputs).unwrap();
+            let item = ow.logits.item(i);
             let cmp = strajnet::testing::errors("logits", &item, &single.logits.item(0)).unwrap();
             println!("{kernels}: batch item {i}: rel L2 {:.3e} max abs {:.3e}", cmp.rel_l2, cmp.max_abs);
             assert!(cmp.rel_l2 < 1e-6 && cmp.max_abs < 1e-4, "{kernels} kernels: batch item {i} differs from its single run");
+            assert!(op.logits.item(i).data == single.logits.item(0).data, "{kernels}: scene {i} run in a batch differs");
+        }
+        assert_eq!(op.logits.shape, ow.logits.shape);
+        assert_eq!(op.intermediates.len(), ow.intermediates.len());
+        assert!(!ow.intermediates.is_empty());
+        for (name, w) in &ow.intermediates {
+            let p = &op.intermediates[name];
+            assert_eq!(p.shape, w.shape, "{kernels}: {name}");
+            let cmp = strajnet::testing::errors(name, p, w).unwrap();
+            assert!(cmp.rel_l2 < 1e-6, "{kernels}: {name} scene by scene vs whole batch: rel L2 {:.3e}", cmp.rel_l2);
         }
     }
 }

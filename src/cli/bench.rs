@@ -122,6 +122,13 @@ fn bench_path(args: &Args, backend: Backend, inputs: &strajnet::Inputs, report: 
         );
     }
     println!("  activation memory: {:.1} MiB", model.activation_bytes(args.batch, false)? as f64 / (1u64 << 20) as f64);
+    if !model.is_gpu() && args.batch > 1 {
+        let how = match model.options().cpu_batch {
+            strajnet::CpuBatch::PerScene => "one pass per scene",
+            strajnet::CpuBatch::Whole => "one pass over the whole batch",
+        };
+        println!("  batch of {}: {how} (--cpu-batch {})", args.batch, model.options().cpu_batch);
+    }
     // The CPU kernel per shape class (src/cpu/kernels/, measurements in docs/cpu.md).
     if let Some(kernels) = model.cpu_kernels() {
         println!("  CPU kernel set `{kernels}` (asked for: {}); matrix-product kernels:", args.engine.cpu_kernels);
@@ -294,6 +301,7 @@ mod gpu_report {
                 self.gpu(model, session, &mut run)?;
             } else {
                 run["threads"] = model.options().threads.map_or(serde_json::Value::Null, |t| t.into());
+                run["cpu_batch"] = model.options().cpu_batch.name().into();
             }
             self.runs.push(run);
             Ok(())

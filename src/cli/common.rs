@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use strajnet::io::Inputs;
 use strajnet::tensors::TensorFile;
 use strajnet::weights::Weights;
-use strajnet::{AdapterOptions, Backend, CpuKernels, GemmVariant, Model, ModelOptions, Precision, Preset};
+use strajnet::{AdapterOptions, Backend, CpuBatch, CpuKernels, GemmVariant, Model, ModelOptions, Precision, Preset};
 
 /// How the model is loaded: adapter, kernels, threads (shared by `run`, `bench`, `eval`).
 /// The environment variables `WGPU_BACKEND`, `WGPU_ADAPTER_NAME` and `STRAJNET_GPU_GEMM` are
@@ -43,6 +43,11 @@ pub struct EngineArgs {
     /// instruction set; an error where the CPU lacks it) or fallback (the gemm crate)
     #[arg(long, default_value = "auto", value_name = "SET")]
     pub cpu_kernels: CpuKernels,
+    /// CPU: how inputs holding several scenes run (a batched `run` input, `bench --batch`;
+    /// `eval` runs one scene per pass): per-scene (one pass per scene: as fast per scene as
+    /// batch 1, one scene's activation memory) or whole (one pass over the batch, as on a GPU)
+    #[arg(long, default_value = "per-scene", value_name = "MODE")]
+    pub cpu_batch: CpuBatch,
     /// GPU storage precision: f32 (exact) or f16 (weights and activations stored as f16,
     /// accumulation, norms and softmax in f32)
     #[arg(long, default_value = "f32")]
@@ -84,6 +89,7 @@ impl EngineArgs {
             shader_checks: self.shader_checks,
             threads: self.threads,
             cpu_kernels: self.cpu_kernels,
+            cpu_batch: self.cpu_batch,
             precision: if backend == Backend::Cpu { Precision::F32 } else { self.precision },
         })
     }
