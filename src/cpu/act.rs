@@ -33,13 +33,16 @@ pub fn exp(x: f32) -> f32 {
     }
 }
 
-/// GELU, tanh approximation; the constant is f32(sqrt(2/pi)).
-/// `tanh(y) = 1 - 2 / (e^{2y} + 1)`, which saturates correctly at both ends.
+/// GELU, tanh approximation: `0.5 x (1 + tanh(y))` with `y = sqrt(2/pi) (x + 0.044715 x³)`,
+/// computed as `x / (1 + e^{-2y})` (the same function: `(1 + tanh y) / 2` is the logistic of
+/// `2y`), which saturates correctly at both ends and takes one `exp` and one division, six
+/// operations fewer than through `tanh`. `-2y = x (A + B x²)` with `A = -2 sqrt(2/pi)` and
+/// `B = 0.044715 A` in f32.
 #[inline(always)]
 pub fn gelu_tanh(x: f32) -> f32 {
-    let y = 0.797_884_6_f32 * (x + 0.044715 * x * x * x);
-    let t = 1.0 - 2.0 / (exp(2.0 * y) + 1.0);
-    0.5 * x * (1.0 + t)
+    const A: f32 = -2.0 * 0.797_884_6;
+    const B: f32 = 0.044715 * A;
+    x / (1.0 + exp(x * (A + B * (x * x))))
 }
 
 #[inline(always)]
@@ -137,7 +140,7 @@ mod tests {
         assert_eq!(elu(2.0), 2.0);
         assert!((elu(-1.0) - (-0.632_120_56)).abs() < 1e-7);
         assert!((gelu_tanh(1.0) - 0.841_192).abs() < 1e-5);
-        for &x in &[-30.0f32, -3.0, -0.1, 0.0, 1e-4, 0.7, 5.0, 40.0] {
+        for &x in &[-30.0f32, -9.0, -3.0, -0.1, 0.0, 1e-4, 0.7, 5.0, 40.0, 1e20, -1e20] {
             let exact = 0.5 * x as f64 * (1.0 + (0.7978845608f64 * (x as f64 + 0.044715 * (x as f64).powi(3))).tanh());
             assert!((gelu_tanh(x) as f64 - exact).abs() < 1e-6 * (1.0 + exact.abs()), "gelu({x})");
             assert!((elu(x) as f64 - if x > 0.0 { x as f64 } else { (x as f64).exp_m1() }).abs() < 1e-7, "elu({x})");

@@ -1,6 +1,8 @@
 //! Attention ops: Swin window attention (section 5), masked multi-head attention (section 1)
-//! and FG-MSA's attention with the sampled relative-position bias (section 7). All three share
-//! [`attend`]: logits by a matrix product, an op-specific bias, softmax, then the value product.
+//! and FG-MSA's attention with the sampled relative-position bias (section 7). Each is logits by
+//! a matrix product, an op-specific bias, softmax, then the value product: on the `gemm` crate
+//! through [`attend`], on the own kernels (window and masked attention) through their products
+//! and softmax ([`kernels::Own::softmax_rows`]).
 
 use super::act::exp;
 use super::kernels::{self, Epilogue, Lhs, ProductClass, Rhs, Seg, SharedOut};
@@ -19,35 +21,6 @@ fn softmax(row: &mut [f32]) {
         s += *v;
     }
     let inv = 1.0 / s;
-    for v in row.iter_mut() {
-        *v *= inv;
-    }
-}
-
-/// `row = softmax(row + bias (+ -100 where `labels[i] != label_i`))`, vectorised (AVX-512 /
-/// AVX2 chosen at run time): the same additions, max and exp as [`softmax`], the sum in 16
-/// partial sums.
-#[multiversion::multiversion(targets("x86_64+avx512f+avx512vl+fma", "x86_64+avx2+fma"))]
-fn bias_softmax(row: &mut [f32], bias: Option<&[f32]>, mask: Option<(&[usize], usize)>) {
-    if let Some(bias) = bias {
-        for (l, &b) in row.iter_mut().zip(bias) {
-            *l += b;
-        }
-    }
-    if let Some((labels, li)) = mask {
-        for (l, &lj) in row.iter_mut().zip(labels) {
-            *l += if lj != li { -100.0 } else { 0.0 };
-        }
-    }
-    let m = row.iter().fold(f32::NEG_INFINITY, |a, &b| a.max(b));
-    let mut acc = [0f32; 16];
-    for (chunk, _) in row.chunks_mut(16).zip(0..) {
-        for (v, a) in chunk.iter_mut().zip(acc.iter_mut()) {
-            *v = exp(*v - m);
-            *a += *v;
-        }
-    }
-    let inv = 1.0 / acc.iter().sum::<f32>();
     for v in row.iter_mut() {
         *v *= inv;
     }
@@ -192,29 +165,38 @@ fn window_attention_own(own: kernels::Own, grid: &WindowGrid, qkv: &[f32], bias:
     (0..b * nw * nw).into_par_iter().for_each(|w_id| {
         let (bi, wr, wc) = grid.window(w_id);
         let toks: Vec<usize> = (0..n).map(|i| grid.orig(bi, wr, wc, i)).collect();
-        // The window's q (scaled, as the reference), k transposed ([C, n]: B of q·kᵀ) and v.
+        // The window's q (scaled, as the reference), k transposed ([C, n]: B of q·kᵀ) and v; one
+        // loop each, so that the q and v copies vectorise and the transpose writes in order.
         let mut q = ws.take(n * c);
         let mut kt = ws.take(c * n);
         let mut v = ws.take(n * c);
         for (i, &t) in toks.iter().enumerate() {
             let row = &qkv[t * c3..(t + 1) * c3];
-            for e in 0..c {
-                q[i * c + e] = row[e] * scale;
-                kt[e * n + i] = row[c + e];
+            for (qe, &x) in q[i * c..(i + 1) * c].iter_mut().zip(&row[..c]) {
+                *qe = x * scale;
             }
             v[i * c..(i + 1) * c].copy_from_slice(&row[2 * c..]);
         }
+        for (e, kte) in kt.chunks_exact_mut(n).enumerate() {
+            for (k, &t) in kte.iter_mut().zip(&toks) {
+                *k = qkv[t * c3 + c + e];
+            }
+        }
+        // The shift mask as additions (0 or -100) per (query, key), where the window has one.
         let (labels, masked) = grid.labels(wr, wc);
+        let mut mask = ws.take(if masked { n * n } else { 0 });
+        for (row, &li) in mask.chunks_exact_mut(n).zip(&labels) {
+            for (m, &lj) in row.iter_mut().zip(&labels) {
+                *m = if lj != li { -100.0 } else { 0.0 };
+            }
+        }
+        let mask = masked.then_some(&mask[..]);
         let mut logits = ws.take(n * n);
         for h in 0..heads {
             let seg = [Seg { a: 0, b: 0, k: d }];
             let kth = Rhs { data: &kt[h * d * n..], ld: n, n };
             own.gemm(kernels::strided(&q, &seg, n, (h * d, c)), kth, Epilogue::default(), &mut logits, |i| i * n);
-            let hb = &bias[h * n * n..(h + 1) * n * n];
-            for i in 0..n {
-                let mask = masked.then(|| (&labels[..], labels[i]));
-                bias_softmax(&mut logits[i * n..(i + 1) * n], Some(&hb[i * n..(i + 1) * n]), mask);
-            }
+            own.softmax_rows(&mut logits, n, Some(&bias[h * n * n..(h + 1) * n * n]), mask);
             let seg = [Seg { a: 0, b: 0, k: n }];
             let (lhs, vh) = (Lhs { data: &logits, rows: n, row: |i| i * n, segs: &seg }, Rhs { data: &v[h * d..], ld: c, n: d });
             // SAFETY: each window writes its own tokens' rows, each head its own columns.
@@ -322,14 +304,13 @@ pub fn masked_attention([q, k, v]: [&[f32]; 3], (qmask, kmask): (Option<&[f32]>,
                 &mut logits,
                 |i| i * m,
             );
-            for i in 0..rows {
+            for (i, row) in logits.chunks_exact_mut(m).enumerate() {
                 let qmi = qmask.map_or(1.0, |qm| qm[g * n + i0 + i]);
-                let row = &mut logits[i * m..(i + 1) * m];
                 for (l, &kmj) in row.iter_mut().zip(km) {
                     *l += (-1e10f32) * (1.0 - qmi * kmj);
                 }
-                bias_softmax(row, None, None);
             }
+            own.softmax_rows(&mut logits, m, None, None);
             let seg = [Seg { a: 0, b: 0, k: m }];
             let vh = Rhs { data: &v[g * m * hd + h * d..], ld: hd, n: d };
             // SAFETY: tasks write disjoint (query rows, head columns).

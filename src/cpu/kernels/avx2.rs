@@ -114,6 +114,12 @@ impl Simd for Avx2 {
         let s = _mm_add_ps(s, _mm_movehl_ps(s, s));
         _mm_cvtss_f32(_mm_add_ss(s, _mm_shuffle_ps::<1>(s, s)))
     }
+    #[inline(always)]
+    unsafe fn reduce_max(v: __m256) -> f32 {
+        let s = _mm_max_ps(_mm256_castps256_ps128(v), _mm256_extractf128_ps::<1>(v));
+        let s = _mm_max_ps(s, _mm_movehl_ps(s, s));
+        _mm_cvtss_f32(_mm_max_ss(s, _mm_shuffle_ps::<1>(s, s)))
+    }
 }
 
 impl IsaKernels for Avx2 {
@@ -179,11 +185,24 @@ impl IsaKernels for Avx2 {
             _ => narrow::<4>(rows, wci, wo, bias, out),
         }
     }
+
+    /// [`simd::softmax_rows`].
+    ///
+    /// # Safety
+    /// AVX2 and FMA are present; as [`simd::softmax_rows`].
+    unsafe fn softmax_rows(x: &mut [f32], n: usize, bias: Option<&[f32]>, mask: Option<&[f32]>) {
+        softmax(x, n, bias, mask)
+    }
 }
 
 #[target_feature(enable = "avx2,fma")]
 unsafe fn ukr<const MR: usize, const NV: usize, const TAIL: bool>(segs: &[Seg], t: &Tile<[i32; 8]>) {
     simd::tile::<Avx2, MR, NV, TAIL>(segs, t)
+}
+
+#[target_feature(enable = "avx2,fma")]
+unsafe fn softmax(x: &mut [f32], n: usize, bias: Option<&[f32]>, mask: Option<&[f32]>) {
+    simd::softmax_rows::<Avx2>(x, n, bias, mask)
 }
 
 #[target_feature(enable = "avx2,fma")]

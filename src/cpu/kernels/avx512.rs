@@ -117,6 +117,10 @@ impl Simd for Avx512 {
     unsafe fn reduce_add(v: __m512) -> f32 {
         _mm512_reduce_add_ps(v)
     }
+    #[inline(always)]
+    unsafe fn reduce_max(v: __m512) -> f32 {
+        _mm512_reduce_max_ps(v)
+    }
 }
 
 impl IsaKernels for Avx512 {
@@ -189,11 +193,24 @@ impl IsaKernels for Avx512 {
             _ => narrow::<4>(rows, wci, wo, bias, out),
         }
     }
+
+    /// [`simd::softmax_rows`].
+    ///
+    /// # Safety
+    /// AVX-512 F is present; as [`simd::softmax_rows`].
+    unsafe fn softmax_rows(x: &mut [f32], n: usize, bias: Option<&[f32]>, mask: Option<&[f32]>) {
+        softmax(x, n, bias, mask)
+    }
 }
 
 #[target_feature(enable = "avx512f")]
 unsafe fn ukr<const MR: usize, const NV: usize>(segs: &[Seg], t: &Tile<u16>) {
     simd::tile::<Avx512, MR, NV, true>(segs, t)
+}
+
+#[target_feature(enable = "avx512f")]
+unsafe fn softmax(x: &mut [f32], n: usize, bias: Option<&[f32]>, mask: Option<&[f32]>) {
+    simd::softmax_rows::<Avx512>(x, n, bias, mask)
 }
 
 #[target_feature(enable = "avx512f")]

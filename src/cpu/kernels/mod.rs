@@ -235,6 +235,11 @@ pub(crate) trait IsaKernels: Simd {
     /// # Safety
     /// The set is present; as [`simd::narrow_row`].
     unsafe fn narrow_row(co: usize, rows: [*const f32; 3], wci: (usize, usize), wo: &[f32], bias: &[f32], out: &mut [f32]);
+    /// [`simd::softmax_rows`].
+    ///
+    /// # Safety
+    /// The set is present; as [`simd::softmax_rows`].
+    unsafe fn softmax_rows(x: &mut [f32], n: usize, bias: Option<&[f32]>, mask: Option<&[f32]>);
 }
 
 /// A set of the crate's own kernels, present on this CPU: made only by [`KernelSet::own`],
@@ -417,6 +422,24 @@ impl Own {
                 Isa::Avx2 => avx2::Avx2::narrow_row(co, ptrs, (w, ci), wo, head.bias, out),
                 #[cfg(not(target_arch = "x86_64"))]
                 _ => unreachable!("no own kernels on this architecture: {ptrs:?}"),
+            }
+        }
+    }
+
+    /// Softmax of every row of `x` (rows of `n` values) in place, after adding `bias` and then
+    /// `mask` where given (each laid out as `x`): see [`simd::softmax_rows`].
+    pub fn softmax_rows(self, x: &mut [f32], n: usize, bias: Option<&[f32]>, mask: Option<&[f32]>) {
+        assert!(n > 0 && x.len().is_multiple_of(n), "softmax_rows: {} values in rows of {n}", x.len());
+        assert!(bias.is_none_or(|b| b.len() >= x.len()) && mask.is_none_or(|m| m.len() >= x.len()), "softmax_rows: bias / mask");
+        // SAFETY: the set is present (an `Own` exists only then); the sizes are asserted above.
+        unsafe {
+            match self.0 {
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx512 => avx512::Avx512::softmax_rows(x, n, bias, mask),
+                #[cfg(target_arch = "x86_64")]
+                Isa::Avx2 => avx2::Avx2::softmax_rows(x, n, bias, mask),
+                #[cfg(not(target_arch = "x86_64"))]
+                _ => unreachable!("no own kernels on this architecture: {n} {bias:?} {mask:?}"),
             }
         }
     }

@@ -1,7 +1,8 @@
 //! The vocabulary the CPU path's own kernels are written in ([`Simd`]: a vector of `f32` lanes
 //! and the dozen operations the kernels use), and the kernels themselves, written once over it:
-//! the register tile of the matrix product ([`tile`]), the ELU fused into its store ([`elu`]) and
-//! the dot-product kernel of the narrow 3x3 convs ([`narrow_row`]).
+//! the register tile of the matrix product ([`tile`]), the ELU fused into its store ([`elu`]), the
+//! dot-product kernel of the narrow 3x3 convs ([`narrow_row`]) and the attention softmax
+//! ([`softmax_rows`]).
 //!
 //! An instruction set is one module implementing [`Simd`] with its intrinsics (`avx512.rs`,
 //! `avx2.rs`; a NEON one would be a third) plus `#[target_feature]` entry points that call these
@@ -66,6 +67,8 @@ pub(crate) trait Simd {
     unsafe fn pow2_from_magic(t: Self::V, magic: Self::V) -> Self::V;
     /// The sum of the lanes.
     unsafe fn reduce_add(v: Self::V) -> f32;
+    /// The largest lane.
+    unsafe fn reduce_max(v: Self::V) -> f32;
 }
 
 /// One register tile of [`tile`]: `A` rows at `a + i*lda` (evenly spaced: the broadcasts then
@@ -158,16 +161,18 @@ pub(crate) unsafe fn tile<S: Simd, const MR: usize, const NV: usize, const TAIL:
     }
 }
 
-/// ELU with exactly the operations of the scalar [`crate::cpu::act::elu`] (the same exp
-/// reduction and polynomial, no fused multiply-adds), so the results are bitwise equal.
+/// `e^x` with exactly the operations of the scalar [`crate::cpu::act::exp`] (the same clamp,
+/// reduction and polynomial, no fused multiply-adds), so the results are bitwise equal. The clamp
+/// takes the constant first: `min` / `max` return their second operand where either is NaN, so a
+/// NaN stays NaN, as in the scalar `clamp`.
 ///
 /// # Safety
 /// The set `S` is present.
 #[inline(always)]
-pub(crate) unsafe fn elu<S: Simd>(x: S::V) -> S::V {
+pub(crate) unsafe fn exp<S: Simd>(x: S::V) -> S::V {
     let c = |v: f32| S::splat(v);
     let tiny = S::lt(x, c(-87.3));
-    let xc = S::max(S::min(x, c(88.7)), c(-87.3));
+    let xc = S::max(c(-87.3), S::min(c(88.7), x));
     let magic = c(12_582_912.0);
     let t = S::add(S::mul(xc, c(std::f32::consts::LOG2_E)), magic);
     let n = S::sub(t, magic);
@@ -179,9 +184,77 @@ pub(crate) unsafe fn elu<S: Simd>(x: S::V) -> S::V {
     }
     let p = S::add(c(1.0), p);
     let scale = S::pow2_from_magic(t, magic);
-    let e = S::zero_where(tiny, S::mul(p, scale));
-    let neg = S::sub(e, c(1.0));
+    S::zero_where(tiny, S::mul(p, scale))
+}
+
+/// ELU with exactly the operations of the scalar [`crate::cpu::act::elu`] (through [`exp`]), so
+/// the results are bitwise equal.
+///
+/// # Safety
+/// The set `S` is present.
+#[inline(always)]
+pub(crate) unsafe fn elu<S: Simd>(x: S::V) -> S::V {
+    let neg = S::sub(exp::<S>(x), S::splat(1.0));
     S::select(S::gt(x, S::zero()), neg, x)
+}
+
+/// Softmax of every row of `x` (rows of `n` values) in place, after adding `bias` and then
+/// `mask` (each, where given, laid out as `x`): the row's max, `exp` of each value less it (the
+/// scalar [`crate::cpu::act::exp`]'s values), their sum in `LANES` partial sums, the products
+/// with its reciprocal. Three passes over a row that stays in L1, with no call per row.
+///
+/// # Safety
+/// The set `S` is present; `x.len()` is a multiple of `n`; `bias` and `mask` hold `x.len()`
+/// values.
+#[inline(always)]
+pub(crate) unsafe fn softmax_rows<S: Simd>(x: &mut [f32], n: usize, bias: Option<&[f32]>, mask: Option<&[f32]>) {
+    let l = S::LANES;
+    let whole = n - n % l;
+    for (r, row) in x.chunks_exact_mut(n).enumerate() {
+        let p = row.as_mut_ptr();
+        let add = |j: usize, v: f32| {
+            let v = bias.map_or(v, |b| v + b[r * n + j]);
+            mask.map_or(v, |m| v + m[r * n + j])
+        };
+        let mut mv = S::splat(f32::NEG_INFINITY);
+        for j in (0..whole).step_by(l) {
+            let mut v = S::load(p.add(j));
+            if let Some(b) = bias {
+                v = S::add(v, S::load(b.as_ptr().add(r * n + j)));
+            }
+            if let Some(m) = mask {
+                v = S::add(v, S::load(m.as_ptr().add(r * n + j)));
+            }
+            S::store(p.add(j), v);
+            mv = S::max(v, mv);
+        }
+        let mut m = S::reduce_max(mv);
+        for j in whole..n {
+            let v = add(j, *p.add(j));
+            *p.add(j) = v;
+            m = m.max(v);
+        }
+        let (ms, mut sv) = (S::splat(m), S::zero());
+        for j in (0..whole).step_by(l) {
+            let e = exp::<S>(S::sub(S::load(p.add(j)), ms));
+            S::store(p.add(j), e);
+            sv = S::add(sv, e);
+        }
+        let mut s = S::reduce_add(sv);
+        for j in whole..n {
+            let e = crate::cpu::act::exp(*p.add(j) - m);
+            *p.add(j) = e;
+            s += e;
+        }
+        let inv = 1.0 / s;
+        let iv = S::splat(inv);
+        for j in (0..whole).step_by(l) {
+            S::store(p.add(j), S::mul(S::load(p.add(j)), iv));
+        }
+        for j in whole..n {
+            *p.add(j) *= inv;
+        }
+    }
 }
 
 /// One output row of a 3x3 `same` conv with `CO` (1 to 4) output channels from its three input

@@ -19,9 +19,11 @@ fn rnds(seed: &mut u64, n: usize) -> Vec<f32> {
     (0..n).map(|_| rnd(seed)).collect()
 }
 
-/// The values the ELU tests run through: both sides of 0, the exp clamp, huge negatives.
+/// The values the ELU tests run through: both sides of 0, the exp clamp, huge negatives,
+/// infinities and NaN.
 fn elu_inputs() -> Vec<f32> {
-    (0..4000).map(|i| (i as f32 - 2000.0) * 0.0517).chain([-1e10, -87.31, -87.3, 0.0, -0.0, 1e-30, 88.0, 100.0]).collect()
+    let specials = [-1e10, -87.31, -87.3, 0.0, -0.0, 1e-30, 88.0, 100.0, f32::INFINITY, f32::NEG_INFINITY, f32::NAN];
+    (0..4000).map(|i| (i as f32 - 2000.0) * 0.0517).chain(specials).collect()
 }
 
 /// The fused ELU is bitwise the scalar one, on every set.
@@ -31,7 +33,8 @@ fn fused_elu_is_the_scalar_elu() {
     let xs = elu_inputs();
     let check = |got: &[f32], x: &[f32], set: &str| {
         for (g, &x) in got.iter().zip(x) {
-            assert_eq!(g.to_bits(), crate::cpu::act::elu(x).to_bits(), "{set}: elu({x})");
+            let want = crate::cpu::act::elu(x);
+            assert!(g.to_bits() == want.to_bits() || (g.is_nan() && want.is_nan()), "{set}: elu({x}) {g} vs {want}");
         }
     };
     let mut ran = 0;
@@ -54,6 +57,47 @@ fn fused_elu_is_the_scalar_elu() {
         ran += 1;
     }
     assert_eq!(ran, own_sets().len());
+}
+
+/// The attention softmax against the definition in f64: row lengths below, at and above one
+/// vector and not a multiple of one, with and without the bias and the mask (-100 or 0, as the
+/// shifted windows add), a row of -1e10 additions (uniform, as a fully masked query) and a NaN
+/// (its row all NaN, the other rows untouched by it).
+#[test]
+fn softmax_rows_match_the_definition() {
+    for own in own_sets() {
+        let mut seed = 41u64;
+        for n in [1, 3, 8, 13, 16, 17, 42, 64, 70] {
+            let rows = 5;
+            let logits: Vec<f32> = rnds(&mut seed, rows * n).iter().map(|v| v * 20.0).collect();
+            let bias = rnds(&mut seed, rows * n);
+            let mask: Vec<f32> = (0..rows * n).map(|e| if (e * 7) % 5 == 0 { -100.0 } else { 0.0 }).collect();
+            for (b, m) in [(None, None), (Some(&bias[..]), None), (Some(&bias[..]), Some(&mask[..]))] {
+                let mut got = logits.clone();
+                got[n..2 * n].iter_mut().for_each(|v| *v += -1e10);
+                let input = got.clone();
+                own.softmax_rows(&mut got, n, b, m);
+                for r in 0..rows {
+                    let at = |j: usize| {
+                        let e = r * n + j;
+                        let v = input[e] + b.map_or(0.0, |b| b[e]);
+                        (v + m.map_or(0.0, |m| m[e])) as f64
+                    };
+                    let mx = (0..n).map(at).fold(f64::NEG_INFINITY, f64::max);
+                    let sum: f64 = (0..n).map(|j| (at(j) - mx).exp()).sum();
+                    for j in 0..n {
+                        let (g, w) = (got[r * n + j] as f64, (at(j) - mx).exp() / sum);
+                        assert!((g - w).abs() < 1e-6, "{own:?} n {n} row {r} key {j}: {g} vs {w}");
+                    }
+                }
+            }
+            let mut got = logits.clone();
+            got[2 * n + n / 2] = f32::NAN;
+            own.softmax_rows(&mut got, n, None, None);
+            assert!(got[2 * n..3 * n].iter().all(|v| v.is_nan()), "{own:?} n {n}: a NaN logit makes its row NaN");
+            assert!(got[..2 * n].iter().chain(&got[3 * n..]).all(|v| v.is_finite()), "{own:?} n {n}: other rows");
+        }
+    }
 }
 
 /// Rows gathered at arbitrary offsets, written in reverse order, with the fused ELU and residual.
