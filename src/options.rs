@@ -5,6 +5,21 @@
 use crate::error::{Error, Result};
 use std::str::FromStr;
 
+/// The value of `all` whose `name` is `s`, else an error naming `what` and listing every name
+/// (`unknown CPU batch mode `x` (expected per-scene or whole)`): parsing from the one list of
+/// names the values print with, so that the two cannot disagree.
+fn parse_named<T: Copy>(s: &str, what: &str, all: &[T], name: impl Fn(T) -> &'static str) -> Result<T> {
+    if let Some(&v) = all.iter().find(|&&v| name(v) == s) {
+        return Ok(v);
+    }
+    let names: Vec<&str> = all.iter().map(|&v| name(v)).collect();
+    let expected = match names.split_last() {
+        Some((last, rest)) if !rest.is_empty() => format!("{} or {last}", rest.join(", ")),
+        _ => names.join(""),
+    };
+    Err(Error::Config(format!("unknown {what} `{s}` (expected {expected})")))
+}
+
 /// Which executor runs the model graph.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
 pub enum Backend {
@@ -83,6 +98,9 @@ pub enum CpuKernels {
 }
 
 impl CpuKernels {
+    /// Every value, in the order the error of [`FromStr`] lists them.
+    pub const ALL: [CpuKernels; 4] = [CpuKernels::Auto, CpuKernels::Avx512, CpuKernels::Avx2, CpuKernels::Fallback];
+
     /// The name the command line and [`FromStr`] use (`auto`, `avx512`, `avx2`, `fallback`).
     pub fn name(self) -> &'static str {
         match self {
@@ -114,13 +132,7 @@ impl std::fmt::Display for CpuKernels {
 impl FromStr for CpuKernels {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "auto" => Ok(CpuKernels::Auto),
-            "avx512" => Ok(CpuKernels::Avx512),
-            "avx2" => Ok(CpuKernels::Avx2),
-            "fallback" => Ok(CpuKernels::Fallback),
-            o => Err(Error::Config(format!("unknown CPU kernel set `{o}` (expected auto, avx512, avx2 or fallback)"))),
-        }
+        parse_named(s, "CPU kernel set", &CpuKernels::ALL, CpuKernels::name)
     }
 }
 
@@ -139,6 +151,9 @@ pub enum CpuBatch {
 }
 
 impl CpuBatch {
+    /// Every value, in the order the error of [`FromStr`] lists them.
+    pub const ALL: [CpuBatch; 2] = [CpuBatch::PerScene, CpuBatch::Whole];
+
     /// The name the command line and [`FromStr`] use (`per-scene`, `whole`).
     pub fn name(self) -> &'static str {
         match self {
@@ -157,11 +172,7 @@ impl std::fmt::Display for CpuBatch {
 impl FromStr for CpuBatch {
     type Err = Error;
     fn from_str(s: &str) -> Result<Self> {
-        match s {
-            "per-scene" => Ok(CpuBatch::PerScene),
-            "whole" => Ok(CpuBatch::Whole),
-            o => Err(Error::Config(format!("unknown CPU batch mode `{o}` (expected per-scene or whole)"))),
-        }
+        parse_named(s, "CPU batch mode", &CpuBatch::ALL, CpuBatch::name)
     }
 }
 
@@ -249,4 +260,24 @@ pub struct RunOptions {
     /// Time every stage (wall time on the CPU, timestamp queries on the GPU where the adapter
     /// has them); read them with [`crate::Session::stage_times`].
     pub profile: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every name parses back to its value, and an unknown one is an error listing them all.
+    #[test]
+    fn named_options_parse_from_their_names() {
+        for k in CpuKernels::ALL {
+            assert_eq!(k.name().parse::<CpuKernels>().unwrap(), k);
+        }
+        for b in CpuBatch::ALL {
+            assert_eq!(b.to_string().parse::<CpuBatch>().unwrap(), b);
+        }
+        let e = "avx9".parse::<CpuKernels>().unwrap_err().to_string();
+        assert!(e.contains("unknown CPU kernel set `avx9` (expected auto, avx512, avx2 or fallback)"), "{e}");
+        let e = "all".parse::<CpuBatch>().unwrap_err().to_string();
+        assert!(e.contains("unknown CPU batch mode `all` (expected per-scene or whole)"), "{e}");
+    }
 }
